@@ -1,0 +1,168 @@
+"""Builds a volume's material for one optical model and sets only the render settings that model needs.
+
+Every model starts from the same classification chain: Volume Info density (the data's own
+values) → `VO TF <name>` (colour, opacity per reference length) → `VO Extinction` (σ per scene
+unit) → cutting-plane masks. Then, per model (docs/CONVENTIONS.md):
+
+  EMISSION_ABSORPTION  Volume Absorption (black, σ) + Emission (colour, strength σ)
+  XRAY                 Volume Absorption (black, σ) in front of a white world: the image is T
+  EMISSION             Emission (colour, strength σ) alone: additive, no absorption
+  LIT                  Volume Scatter (colour, σ, phase) + Volume Absorption (colour, σ): albedo = colour
+
+MIP, MinIP, average, shaded and isosurface cannot be written as Blender's additive volume
+integrals; they need the OSL ray-marcher or the Voxel Optics engine.
+"""
+import bpy
+
+from . import clip, transfer
+
+NATIVE_MODES = ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT")
+PHASE_FUNCTIONS = ("HENYEY_GREENSTEIN", "FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE")
+QUALITY = {
+    # Cycles samples and step rate (multiplier of the voxel-size step); EEVEE slices and tile size.
+    "DRAFT": {"samples": 16, "step_rate": 2.0, "eevee_slices": 64, "eevee_tile": "8"},
+    "STANDARD": {"samples": 64, "step_rate": 1.0, "eevee_slices": 128, "eevee_tile": "4"},
+    "FINAL": {"samples": 256, "step_rate": 0.5, "eevee_slices": 256, "eevee_tile": "2"},
+}
+
+
+class ModeError(ValueError):
+    """A mode/engine combination or setting that cannot be built."""
+
+
+def material_name(obj):
+    return f"VO {obj.name}"
+
+
+def _shader(tree, kind, location):
+    node = tree.nodes.new(kind)
+    node.location = location
+    return node
+
+
+def build_material(obj, tf, mode, planes=(), phase="HENYEY_GREENSTEIN", anisotropy=0.0):
+    """Create or rebuild the object's material for `mode`; `planes` are (empty, kind, inverted)."""
+    if mode not in NATIVE_MODES:
+        raise ModeError(
+            f"mode {mode!r} needs the OSL ray-marcher or the Voxel Optics engine; "
+            f"Cycles and EEVEE volumes offer {', '.join(NATIVE_MODES)}"
+        )
+    settings = obj.data.voxel_optics
+    material = bpy.data.materials.get(material_name(obj)) or bpy.data.materials.new(material_name(obj))
+    material.use_nodes = True
+    tree = material.node_tree
+    tree.nodes.clear()
+    links = tree.links
+
+    info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
+    tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
+    tf_node.node_tree = transfer.build_transfer_group(tf)
+    links.new(info.outputs["Density"], tf_node.inputs["Value"])
+    ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
+    ext_node.node_tree = transfer.build_extinction_group()
+    ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size
+    ext_node.inputs["Scale"].default_value = settings.density_scale
+    links.new(tf_node.outputs["Alpha"], ext_node.inputs["Alpha"])
+    sigma = clip.apply_masks(tree, ext_node.outputs["Extinction"], planes)
+    colour = tf_node.outputs["Color"]
+
+    output = _shader(tree, "ShaderNodeOutputMaterial", (300, 0))
+    if mode in ("EMISSION_ABSORPTION", "XRAY", "LIT"):
+        absorb = _shader(tree, "ShaderNodeVolumeAbsorption", (-100, -150))
+        links.new(sigma, absorb.inputs["Density"])
+        if mode == "LIT":
+            links.new(colour, absorb.inputs["Color"])
+        else:
+            absorb.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    if mode in ("EMISSION_ABSORPTION", "EMISSION"):
+        emit = _shader(tree, "ShaderNodeEmission", (-100, 100))
+        links.new(colour, emit.inputs["Color"])
+        links.new(sigma, emit.inputs["Strength"])
+    if mode == "LIT":
+        scatter = _shader(tree, "ShaderNodeVolumeScatter", (-100, 100))
+        if phase not in PHASE_FUNCTIONS:
+            raise ModeError(f"phase function must be one of {', '.join(PHASE_FUNCTIONS)}, found {phase!r}")
+        scatter.phase = phase
+        links.new(colour, scatter.inputs["Color"])
+        links.new(sigma, scatter.inputs["Density"])
+        scatter.inputs["Anisotropy"].default_value = anisotropy
+        emit = scatter
+    if mode == "XRAY":
+        links.new(absorb.outputs[0], output.inputs["Volume"])
+    elif mode == "EMISSION":
+        links.new(emit.outputs[0], output.inputs["Volume"])
+    else:
+        add = _shader(tree, "ShaderNodeAddShader", (100, 0))
+        links.new(emit.outputs[0], add.inputs[0])
+        links.new(absorb.outputs[0], add.inputs[1])
+        links.new(add.outputs[0], output.inputs["Volume"])
+    if obj.data.materials:
+        obj.data.materials[0] = material
+    else:
+        obj.data.materials.append(material)
+    return material
+
+
+def _world(scene, colour):
+    world = bpy.data.worlds.get("VO World") or bpy.data.worlds.new("VO World")
+    world.use_nodes = True
+    background = world.node_tree.nodes.get("Background")
+    if background is None:
+        world.node_tree.nodes.clear()
+        background = world.node_tree.nodes.new("ShaderNodeBackground")
+        out = world.node_tree.nodes.new("ShaderNodeOutputWorld")
+        world.node_tree.links.new(background.outputs[0], out.inputs["Surface"])
+    background.inputs["Color"].default_value = (*colour, 1.0)
+    background.inputs["Strength"].default_value = 1.0
+    scene.world = world
+    return world
+
+
+def volume_depth_range(obj, camera_obj):
+    """(nearest, farthest) view depth of the object's bounding box from the camera, clamped in front of it."""
+    from mathutils import Vector
+
+    to_camera = camera_obj.matrix_world.inverted() @ obj.matrix_world
+    depths = [-(to_camera @ Vector(corner)).z for corner in obj.bound_box]
+    near = max(min(depths), camera_obj.data.clip_start)
+    far = max(max(depths), near + 1e-6)
+    return near, far
+
+
+def apply_render_settings(scene, obj, mode, engine, quality):
+    """Set exactly the settings `mode` needs on `engine`; returns them as a dict for the render report."""
+    q = QUALITY[quality]
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    _world(scene, (1.0, 1.0, 1.0) if mode == "XRAY" else (0.0, 0.0, 0.0))
+    report = {"mode": mode, "engine": engine, "quality": quality, "view_transform": "Standard"}
+    if engine == "CYCLES":
+        scene.render.engine = "CYCLES"
+        cycles = scene.cycles
+        cycles.device = "CPU"
+        cycles.samples = q["samples"]
+        cycles.use_denoising = False
+        cycles.volume_biased = True
+        cycles.volume_step_rate = q["step_rate"]
+        cycles.volume_bounces = 4 if mode == "LIT" else 0
+        cycles.max_bounces = max(cycles.volume_bounces, 0)
+        report.update(samples=cycles.samples, volume_step_rate=cycles.volume_step_rate,
+                      volume_bounces=cycles.volume_bounces, volume_biased=True)
+    elif engine == "EEVEE":
+        scene.render.engine = "BLENDER_EEVEE"
+        eevee = scene.eevee
+        eevee.volumetric_samples = q["eevee_slices"]
+        eevee.volumetric_tile_size = q["eevee_tile"]
+        eevee.use_volumetric_shadows = mode == "LIT"
+        eevee.use_volume_custom_range = True
+        if scene.camera is not None:
+            near, far = volume_depth_range(obj, scene.camera)
+            eevee.volumetric_start, eevee.volumetric_end = near, far
+        report.update(volumetric_samples=eevee.volumetric_samples, volumetric_tile_size=eevee.volumetric_tile_size,
+                      volumetric_start=eevee.volumetric_start, volumetric_end=eevee.volumetric_end,
+                      volumetric_shadows=eevee.use_volumetric_shadows)
+    else:
+        raise ModeError(f"engine must be CYCLES or EEVEE here, found {engine!r}")
+    return report

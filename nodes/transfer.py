@@ -1,0 +1,112 @@
+"""Builds one shader node group per transfer function: data value → colour and opacity, through an exact LUT image.
+
+The group `VO TF <name>` has an input `Value` (the data's own units, e.g. HU) and outputs `Color`
+(linear RGB) and `Alpha` (opacity per reference length). It maps the value onto the LUT's texel
+centres (core.transfer.TransferFunction.lut samples value lo + (i + 0.5)/n · (hi − lo) at texel
+i), so Blender's linear image interpolation reproduces the piecewise-linear function between
+texel centres and clamps beyond them, with no 32-stop limit of a ColorRamp. The same group
+serves Cycles and EEVEE. Rebuilt in place when the function changes (materials that use it
+keep their links).
+"""
+import bpy
+import numpy as np
+
+LUT_SIZE = 1024
+EXTINCTION_GROUP = "VO Extinction"
+ALPHA_MAX = 1.0 - 1e-6
+
+
+def group_name(tf_name):
+    return f"VO TF {tf_name}"
+
+
+def _lut_image(name, rgba):
+    """A packed float image, one row of RGBA texels, read raw (Non-Color, channel-packed alpha)."""
+    image = bpy.data.images.get(name)
+    n = rgba.shape[0]
+    if image is not None and (image.size[0] != n or image.size[1] != 1):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, width=n, height=1, alpha=True, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    image.alpha_mode = "CHANNEL_PACKED"
+    image.pixels.foreach_set(np.ascontiguousarray(rgba, dtype=np.float32).ravel())
+    image.update()
+    image.pack()
+    return image
+
+
+def _clear(tree):
+    tree.nodes.clear()
+    tree.interface.clear()
+
+
+def build_transfer_group(tf, lut_size=LUT_SIZE):
+    """Create or rebuild `VO TF <tf.name>`; returns the node group."""
+    name = group_name(tf.name)
+    tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
+    _clear(tree)
+    tree.interface.new_socket("Value", in_out="INPUT", socket_type="NodeSocketFloat")
+    tree.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+    tree.interface.new_socket("Alpha", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    lo, hi, rgba = tf.lut(lut_size)
+    image = _lut_image(f"VO LUT {tf.name}", rgba)
+
+    nodes, links = tree.nodes, tree.links
+    group_in = nodes.new("NodeGroupInput")
+    group_out = nodes.new("NodeGroupOutput")
+    to_unit = nodes.new("ShaderNodeMapRange")
+    to_unit.clamp = True
+    to_unit.inputs["From Min"].default_value = lo
+    to_unit.inputs["From Max"].default_value = hi if hi > lo else lo + 1.0
+    to_uv = nodes.new("ShaderNodeCombineXYZ")
+    to_uv.inputs["Y"].default_value = 0.5
+    lut = nodes.new("ShaderNodeTexImage")
+    lut.image = image
+    lut.interpolation = "Linear"
+    lut.extension = "EXTEND"
+    links.new(group_in.outputs["Value"], to_unit.inputs["Value"])
+    links.new(to_unit.outputs["Result"], to_uv.inputs["X"])
+    links.new(to_uv.outputs["Vector"], lut.inputs["Vector"])
+    links.new(lut.outputs["Color"], group_out.inputs["Color"])
+    links.new(lut.outputs["Alpha"], group_out.inputs["Alpha"])
+    for x, node in enumerate((group_in, to_unit, to_uv, lut, group_out)):
+        node.location = (x * 220, 0)
+    return tree
+
+
+def build_extinction_group():
+    """`VO Extinction`: σ = −ln(1 − min(α, 1 − 1e-6)) / Δ0 × scale (opacity per reference length → per scene unit)."""
+    tree = bpy.data.node_groups.get(EXTINCTION_GROUP)
+    if tree is None:
+        tree = bpy.data.node_groups.new(EXTINCTION_GROUP, "ShaderNodeTree")
+    _clear(tree)
+    iface = tree.interface
+    iface.new_socket("Alpha", in_out="INPUT", socket_type="NodeSocketFloat")
+    length = iface.new_socket("Reference Length", in_out="INPUT", socket_type="NodeSocketFloat")
+    length.default_value = 1.0
+    scale = iface.new_socket("Scale", in_out="INPUT", socket_type="NodeSocketFloat")
+    scale.default_value = 1.0
+    iface.new_socket("Extinction", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nodes, links = tree.nodes, tree.links
+    group_in, group_out = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
+
+    def math(op, a=None, b=None):
+        node = nodes.new("ShaderNodeMath")
+        node.operation = op
+        for socket, value in zip(node.inputs, (a, b)):
+            if isinstance(value, bpy.types.NodeSocket):
+                links.new(value, socket)
+            elif value is not None:
+                socket.default_value = value
+        return node.outputs[0]
+
+    alpha = math("MINIMUM", group_in.outputs["Alpha"], ALPHA_MAX)
+    transparency = math("SUBTRACT", 1.0, alpha)
+    log_t = math("LOGARITHM", transparency, float(np.e))
+    per_length = math("DIVIDE", log_t, group_in.outputs["Reference Length"])
+    scaled = math("MULTIPLY", per_length, group_in.outputs["Scale"])
+    sigma = math("MULTIPLY", scaled, -1.0)
+    links.new(sigma, group_out.inputs["Extinction"])
+    return tree

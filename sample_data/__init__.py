@@ -1,0 +1,1 @@
+"""Synthetic sample volumes (generated, no downloads) and a fetcher for the real ones."""

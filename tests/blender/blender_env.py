@@ -1,0 +1,35 @@
+"""Shared by the real-Blender tests: bpy started with an isolated user folder, the built zip, and a render reader."""
+import glob
+import os
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(ROOT, "tools"))
+import blender_session  # noqa: E402
+
+USER_DIR = tempfile.mkdtemp(prefix="voxel-optics-user-")
+bpy = blender_session.start(USER_DIR)
+
+
+def built_zip():
+    zips = sorted(glob.glob(os.path.join(ROOT, "dist", "voxel_optics-*.zip")), key=os.path.getmtime)
+    if not zips:
+        subprocess.run([sys.executable, os.path.join(ROOT, "tools", "build.py"), "build"], check=True)
+        return built_zip()
+    return zips[-1]
+
+
+def render_to_array(scene, path):
+    """Render the scene's camera to an OpenEXR file and read it back as float (H, W, 4), row 0 at the top."""
+    import OpenImageIO as oiio
+
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = oiio.ImageBuf(str(path))
+    pixels = image.get_pixels(oiio.FLOAT)
+    assert pixels is not None, image.geterror()
+    return pixels

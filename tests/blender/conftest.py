@@ -1,0 +1,26 @@
+"""Fixtures of the real-Blender tests: the extension installed by Blender itself, and a clean scene."""
+import pytest
+
+from blender_env import blender_session, bpy, built_zip  # noqa: F401
+
+
+@pytest.fixture(scope="session")
+def extension():
+    """The installed, enabled extension's module name (installed once per test session)."""
+    module = blender_session.install(built_zip())
+    yield module
+
+
+@pytest.fixture
+def clean_scene(extension, tmp_path):
+    """An empty scene (factory settings would drop the add-on, so objects and data are removed by hand)."""
+    for collection in (bpy.data.objects, bpy.data.volumes, bpy.data.materials, bpy.data.cameras,
+                       bpy.data.node_groups, bpy.data.images, bpy.data.lights):
+        for item in list(collection):
+            if not (collection is bpy.data.images and item.name == "Render Result"):
+                collection.remove(item)
+    addon = bpy.context.preferences.addons[extension]
+    addon.preferences.cache_dir = str(tmp_path / "cache")
+    scene = bpy.context.scene
+    scene.render.resolution_percentage = 100
+    yield scene

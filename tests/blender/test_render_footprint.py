@@ -1,0 +1,67 @@
+"""The sample volume renders in Cycles and EEVEE exactly where its projected footprint (computed in core) says."""
+import numpy as np
+import pytest
+from blender_env import bpy, render_to_array
+
+from voxel_optics.core.camera import Camera
+from voxel_optics.sample_data.synthetic import SHEPP_LOGAN_3D
+
+SIZE_MM = 200.0
+N = 32
+RES = 40
+ORTHO_SCALE = 0.3  # scene units (m); the phantom is 0.2 m across
+
+
+def _camera_matrix(height):
+    m = np.eye(4)
+    m[2, 3] = height  # looks down −Z at the origin, +Y up
+    return m
+
+
+def footprint_inside(camera):
+    """Per pixel: does the ray meet the phantom's outer ellipsoid? Computed from core's camera model."""
+    origins, directions = camera.rays()
+    value, a, b, c, *_ = SHEPP_LOGAN_3D[0]
+    half = SIZE_MM / 2 * 0.001  # scene units per unit of the phantom's [-1, 1] cube
+    x, y = origins[..., 0] / half, origins[..., 1] / half
+    return (x / a) ** 2 + (y / b) ** 2  # < 1 inside the footprint (ortho rays along −Z)
+
+
+def _grow(mask, pixels):
+    out = mask.copy()
+    for _ in range(pixels):
+        out[1:] |= out[:-1]
+        out[:-1] |= out[1:]
+        out[:, 1:] |= out[:, :-1]
+        out[:, :-1] |= out[:, 1:]
+    return out
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_volume_visible_exactly_in_its_footprint(clean_scene, tmp_path, engine):
+    scene = clean_scene
+    assert bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=N, size_mm=SIZE_MM) == {"FINISHED"}
+    obj = bpy.context.active_object
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type, cam_data.ortho_scale = "ORTHO", ORTHO_SCALE
+    cam_data.clip_start, cam_data.clip_end = 0.01, 2.0
+    cam = bpy.data.objects.new("cam", cam_data)
+    scene.collection.objects.link(cam)
+    cam.matrix_world = [list(r) for r in _camera_matrix(0.5)]
+    scene.camera = cam
+    scene.render.resolution_x = scene.render.resolution_y = RES
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="DRAFT") == {"FINISHED"}
+    scene.cycles.samples = 4
+    image = render_to_array(scene, tmp_path / f"{engine}.exr")
+    assert image.shape == (RES, RES, 4)
+
+    core_cam = Camera(matrix_world=_camera_matrix(0.5), type="ORTHO", ortho_scale=ORTHO_SCALE,
+                      clip_start=0.01, clip_end=2.0, resolution_x=RES, resolution_y=RES)
+    r2 = footprint_inside(core_cam)
+    inside = r2 < 0.8  # well inside the outer shell: every such ray crosses the skull twice
+    outside = ~_grow(r2 < 1.0, 1)  # beyond the footprint, with a one-pixel margin for the voxel-cell edge
+    luminance = image[..., :3].mean(axis=2)
+    assert inside.sum() > 100 and outside.sum() > 100
+    assert np.all(luminance[inside] > 0.02), f"{engine}: dark pixels inside the footprint: {luminance[inside].min()}"
+    assert np.all(luminance[outside] < 1e-3), f"{engine}: light outside the footprint: {luminance[outside].max()}"
+    assert obj.name == "head_phantom"
