@@ -1,0 +1,139 @@
+"""Reads every common volume format into a Volume, true to physical size: a registry that picks the reader.
+
+`read(path, **options)` chooses the reader by magic bytes first and extension second (raw binary
+whenever a raw_* option is given), applies `crop` and `downsample` after reading, and returns a
+`core.volume.Volume`. `detect(path)` names the format; `FORMATS` lists them with their extensions
+and options. Every failure to read raises `VolumeReadError` (a ValueError) naming the file, what
+was expected and what was found.
+
+| format | module | library |
+|---|---|---|
+| NIfTI-1/2 (.nii, .nii.gz) | nifti | nibabel |
+| DICOM series / multi-frame | dicom | pydicom |
+| NRRD (.nrrd, .nhdr) | nrrd | pynrrd |
+| TIFF stacks, OME-TIFF, slice folders | tiff | tifffile |
+| raw binary | raw | numpy |
+| NumPy (.npy, .npz) | numpy_io | numpy |
+| MRC/CCP4 (.mrc, .map, .ccp4) | mrc | mrcfile |
+| OpenDX (.dx, .dx.gz) | opendx | own parser (numpy) |
+| OpenVDB (.vdb) | core.vdb | openvdb (Blender's) |
+"""
+import importlib
+import os
+from dataclasses import dataclass
+
+from ._common import VDB_MAGIC, VolumeReadError, check_file, crop_and_downsample, read_head, value_range
+from .dicom import file_is_dicom, is_dicom
+from .mrc import is_mrc
+from .nifti import is_nifti
+from .numpy_io import NPY_MAGIC, ZIP_MAGIC
+from .nrrd import NRRD_MAGIC
+from .opendx import looks_like_dx
+from .tiff import TIFF_EXTENSIONS, is_tiff
+
+__all__ = ["FORMATS", "Format", "VolumeReadError", "detect", "read"]
+
+
+@dataclass(frozen=True)
+class Format:
+    """One format family: its name, a label for menus, extensions, reader (module, function) and options."""
+
+    name: str
+    label: str
+    extensions: tuple
+    module: str
+    function: str = "read"
+    options: tuple = ()
+
+    def reader(self):
+        return getattr(importlib.import_module(self.module, __package__), self.function)
+
+
+FORMATS = {f.name: f for f in (
+    Format("nifti", "NIfTI", (".nii", ".nii.gz"), ".nifti"),
+    Format("dicom", "DICOM series", (".dcm", ".dicom", ".ima"), ".dicom", options=("series_uid",)),
+    Format("nrrd", "NRRD", (".nrrd", ".nhdr"), ".nrrd"),
+    Format("tiff", "TIFF stack", (".tif", ".tiff", ".ome.tif", ".ome.tiff"), ".tiff",
+           options=("spacing", "channel")),
+    Format("raw", "Raw binary", (".raw", ".bin", ".img", ".dat"), ".raw",
+           options=("raw_shape", "raw_dtype", "raw_byte_order", "raw_offset", "raw_spacing")),
+    Format("numpy", "NumPy", (".npy", ".npz"), ".numpy_io", options=("array_name", "spacing")),
+    Format("mrc", "MRC/CCP4 map", (".mrc", ".map", ".ccp4", ".mrcs", ".rec", ".mrc.gz", ".map.gz", ".ccp4.gz"),
+           ".mrc"),
+    Format("opendx", "OpenDX", (".dx", ".dx.gz"), ".opendx"),
+    Format("vdb", "OpenVDB", (".vdb",), "..vdb", function="read_vdb", options=("grid_name", "scene_units_per_mm")),
+)}
+
+HEAD_BYTES = 4096
+
+
+def detect(path):
+    """The FORMATS name of a file or folder, from its magic bytes, else its extension."""
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        return _detect_folder(path)
+    check_file(path)
+    first = read_head(path, HEAD_BYTES, decompress=False)
+    head = read_head(path, HEAD_BYTES)
+    lower = os.path.basename(path).lower()
+    if first.startswith(NRRD_MAGIC):
+        return "nrrd"
+    if first[:4] == VDB_MAGIC:
+        return "vdb"
+    if first.startswith(NPY_MAGIC) or (first.startswith(ZIP_MAGIC) and lower.endswith(".npz")):
+        return "numpy"
+    if is_dicom(first):
+        return "dicom"
+    if is_tiff(first):
+        return "tiff"
+    if is_nifti(head):
+        return "nifti"
+    if is_mrc(head):
+        return "mrc"
+    if looks_like_dx(head):
+        return "opendx"
+    by_extension = [f for f in FORMATS.values() if lower.endswith(f.extensions)]
+    if by_extension:
+        return max(by_extension, key=lambda f: max(len(e) for e in f.extensions if lower.endswith(e))).name
+    raise VolumeReadError(path, "a volume format: " + ", ".join(f.label for f in FORMATS.values()),
+                          f"extension {os.path.splitext(lower)[1]!r} and first bytes {first[:16]!r}")
+
+
+def _detect_folder(path):
+    """'dicom' for a folder (tree) with DICOM files, 'tiff' for one of TIFF slices."""
+    names = sorted(os.listdir(path))
+    if any(file_is_dicom(os.path.join(root, name)) for root, _, files in os.walk(path) for name in files):
+        return "dicom"
+    if any(name.lower().endswith(TIFF_EXTENSIONS) for name in names):
+        return "tiff"
+    raise VolumeReadError(path, "a folder with a DICOM series or numbered TIFF slices",
+                          f"{len(names)} entries and no readable series"
+                          + (f" (e.g. {names[:3]})" if names else ""))
+
+
+def read(path, format_name=None, crop=None, downsample=1, **options):
+    """Reads a volume file or folder; options go to its reader (see FORMATS[name].options).
+
+    format_name forces a reader; raw binary is chosen whenever a raw_* option is given. crop
+    ((i0, i1), (j0, j1), (k0, k1)), half-open index ranges, and downsample (integer block-mean
+    factor) are applied after reading, the affine adjusted to keep the volume where it was.
+    """
+    path = os.fspath(path)
+    if format_name is None:
+        format_name = "raw" if any(key.startswith("raw_") for key in options) else detect(path)
+    if format_name not in FORMATS:
+        raise ValueError(f"unknown format {format_name!r}; known: {sorted(FORMATS)}")
+    fmt = FORMATS[format_name]
+    unexpected = sorted(set(options) - set(fmt.options))
+    if unexpected:
+        raise TypeError(f"the {fmt.label} reader takes no option {', '.join(unexpected)} "
+                        f"(it takes: {', '.join(fmt.options) or 'none'})")
+    volume = fmt.reader()(path, **options)
+    volume.metadata.update({"path": os.path.abspath(path), "format": fmt.name})
+    if crop is not None or downsample != 1:
+        volume = crop_and_downsample(volume, crop, downsample)
+        volume.metadata["value_range"] = list(value_range(volume.data))
+    volume.metadata["shape"] = [int(n) for n in volume.data.shape]
+    volume.metadata["spacing_mm"] = [float(s) for s in volume.spacing]
+    volume.metadata["original_dtype"] = volume.data.dtype.name
+    return volume

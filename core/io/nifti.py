@@ -1,0 +1,78 @@
+"""Reads NIfTI-1/NIfTI-2 volumes (.nii, .nii.gz; 3D and 4D) with nibabel.
+
+World space is the file's RAS+ millimetres: the sform when its code is set, else the qform, else the
+pixdim scaling (NIfTI's own order of preference, as nibabel's get_best_affine); lengths stored in
+metres or microns (xyzt_units) are converted to mm. scl_slope/scl_inter are applied when set.
+NIfTI has no modality field: a signed array whose minimum looks like CT air is taken as CT in HU,
+anything else as MR (the format's usual content), and metadata says it was guessed.
+"""
+import numpy as np
+
+from ..volume import Volume
+from ._common import (VolumeReadError, check_array, check_file, looks_like_ct, mm_per_unit, read_head, stem,
+                      value_range)
+
+NIFTI1_MAGICS = (b"n+1\0", b"ni1\0")
+NIFTI2_MAGICS = (b"n+2\0", b"ni2\0")
+
+
+def is_nifti(head):
+    """True when the first bytes (≥ 348, decompressed) carry a NIfTI-1 or NIfTI-2 magic."""
+    return head[344:348] in NIFTI1_MAGICS or head[4:8] in NIFTI2_MAGICS
+
+
+def read(path):
+    """The NIfTI file as a Volume (4D files keep their frames on the last axis)."""
+    import nibabel
+
+    path = check_file(path, "a NIfTI file")
+    head = read_head(path, 540)
+    if not is_nifti(head):
+        raise VolumeReadError(path, "a NIfTI header (magic 'n+1' at byte 344, or 'n+2' at byte 4)",
+                              f"bytes {head[344:348]!r} at 344 and {head[4:8]!r} at 4")
+    try:
+        image = nibabel.load(path, mmap=False)
+        header = image.header
+        data = np.asanyarray(image.dataobj)
+    except Exception as exc:  # nibabel raises ImageFileError, OSError, ValueError or EOFError
+        raise VolumeReadError(path, f"a complete NIfTI file of shape {_header_shape(path)}",
+                              f"{type(exc).__name__}: {exc}") from exc
+    data = check_array(data, path)
+    space_unit, time_unit = header.get_xyzt_units()
+    scale_mm = mm_per_unit(space_unit if space_unit != "unknown" else "", path, default=1.0)
+    sform_code, qform_code = int(header["sform_code"]), int(header["qform_code"])
+    affine = np.array(header.get_best_affine(), dtype=np.float64)
+    affine[:3, :] *= scale_mm
+    low_high = value_range(data)
+    is_ct = looks_like_ct(data, low_high)
+    metadata = {
+        "reader": f"nibabel {nibabel.__version__}",
+        "nifti_version": 2 if head[4:8] in NIFTI2_MAGICS else 1,
+        "space": "RAS",
+        "affine_source": "sform" if sform_code else ("qform" if qform_code else "pixdim"),
+        "sform_code": header.get_value_label("sform_code"),
+        "qform_code": header.get_value_label("qform_code"),
+        "xyzt_units": [space_unit, time_unit],
+        "stored_dtype": str(header.get_data_dtype()),
+        "description": header["descrip"].item().decode("latin-1").strip("\0 "),
+        "modality_source": "guessed from the value range" if is_ct else "guessed from the format",
+        "value_range": list(low_high),
+    }
+    slope, intercept = header.get_slope_inter()
+    if slope is not None:
+        metadata["scl_slope"], metadata["scl_inter"] = float(slope), float(intercept or 0.0)
+    if data.ndim == 4:
+        metadata["frame_count"] = int(data.shape[3])
+        metadata["frame_interval"] = [float(header["pixdim"][4]), time_unit]
+    return Volume(data=data, affine=affine, name=stem(path), units="HU" if is_ct else "a.u.",
+                  modality="CT" if is_ct else "MR", metadata=metadata)
+
+
+def _header_shape(path):
+    """The shape a NIfTI header promises, for error messages ('unknown' when unreadable)."""
+    import nibabel
+
+    try:
+        return tuple(int(n) for n in nibabel.load(path).header.get_data_shape())
+    except Exception:  # the header itself may be what is broken
+        return "unknown"

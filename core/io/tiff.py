@@ -1,0 +1,193 @@
+"""Reads TIFF stacks (multi-page .tif/.tiff, OME-TIFF, ImageJ hyperstacks, folders of numbered 2D slices) with tifffile.
+
+Pages (or slice files in natural order: 'z2' before 'z10') are the k axis, image rows j, columns i;
+the affine is axis-aligned with the first voxel at the origin. Spacing, in order of precedence: the
+`spacing` option (mm); OME-XML PhysicalSizeX/Y/Z with their units; ImageJ's `spacing`/`unit`
+with the resolution tags; the TIFF resolution tags when ResolutionUnit is inch or cm (the z
+spacing then copies x); else 1 mm per voxel, and metadata['spacing_source'] says which was used.
+Deflate, LZW, PackBits and zstd pages decode without extra packages; JPEG-family pages need
+imagecodecs, which is not bundled.
+"""
+import os
+import xml.etree.ElementTree as ElementTree
+
+import numpy as np
+
+from ..volume import Volume
+from ._common import (VolumeReadError, check_array, check_file, check_spacing, diagonal_affine, mm_per_unit,
+                      natural_key, stem, value_range)
+
+TIFF_MAGICS = (b"II*\0", b"MM\0*", b"II+\0", b"MM\0+")
+TIFF_EXTENSIONS = (".tif", ".tiff")
+DEPTH_AXES = "ZQI"  # tifffile's letters for a stack axis: depth, unknown, image sequence
+SCREEN_DPI = (72.0, 96.0)  # writers' default resolutions, which say nothing about the sample
+
+
+def is_tiff(head):
+    return head[:4] in TIFF_MAGICS
+
+
+def read(path, spacing=None, channel=None):
+    """A multi-page TIFF file, or a folder of 2D TIFF slices, as a Volume (spacing in mm overrides the file's)."""
+    import tifffile
+
+    if os.path.isdir(path):
+        data, file_spacing, source, extra = _read_folder(path, tifffile)
+    else:
+        path = check_file(path, "a TIFF file")
+        with open(path, "rb") as handle:
+            head = handle.read(4)
+        if not is_tiff(head):
+            raise VolumeReadError(path, "a TIFF header (II*\\0 or MM\\0*)", f"first bytes {head!r}")
+        data, file_spacing, source, extra = _read_file(path, tifffile, channel)
+    data = check_array(data, path)
+    if spacing is not None:
+        file_spacing, source = check_spacing(spacing, path), "option"
+    low_high = value_range(data)
+    metadata = {"reader": f"tifffile {tifffile.__version__}", "spacing_source": source,
+                "value_range": list(low_high), **extra}
+    if data.ndim == 4:
+        metadata["frame_count"] = int(data.shape[3])
+    return Volume(data=data, affine=diagonal_affine(file_spacing), name=stem(path), units="a.u.",
+                  modality="MICROSCOPY", metadata=metadata)
+
+
+def _read_file(path, tifffile, channel):
+    """(array (x, y, z[, t]), spacing mm, spacing source, metadata) of one TIFF file."""
+    try:
+        with tifffile.TiffFile(path) as tif:
+            series = tif.series[0]
+            axes = series.axes
+            stack = series.asarray()
+            spacing, source = _file_spacing(tif)
+            extra = {"tiff_axes": axes, "page_count": len(tif.pages),
+                     "compression": str(tif.pages[0].compression.name)}
+    except (tifffile.TiffFileError, OSError, ValueError, IndexError, KeyError) as exc:
+        raise VolumeReadError(path, "a complete, readable TIFF", f"{type(exc).__name__}: {exc}") from exc
+    return _to_xyz(stack, axes, path, channel), spacing, source, extra
+
+
+def _to_xyz(stack, axes, path, channel):
+    """Reorders a tifffile array (named axes, e.g. 'ZYX', 'TZCYX') to (x, y, z[, t])."""
+    if "C" in axes:
+        count = stack.shape[axes.index("C")]
+        if channel is None and count > 1:
+            raise VolumeReadError(path, "one channel (pass channel=N)", f"{count} channels (axes {axes})")
+        index = 0 if channel is None else int(channel)
+        if not 0 <= index < count:
+            raise VolumeReadError(path, f"channel in 0…{count - 1}", repr(channel))
+        stack = np.take(stack, index, axis=axes.index("C"))
+        axes = axes.replace("C", "")
+    keep = [n for n, letter in enumerate(axes) if stack.shape[n] > 1 or letter in "YX"]
+    stack = stack.reshape([stack.shape[n] for n in keep])
+    axes = "".join(axes[n] for n in keep)
+    depth = [letter for letter in axes if letter in DEPTH_AXES]
+    if "S" in axes:
+        raise VolumeReadError(path, "one sample per pixel (grey values)", f"{stack.shape[axes.index('S')]} "
+                              "samples per pixel (RGB or similar)")
+    if len(depth) == 0:
+        return stack  # a 2D page: check_array names it
+    unexpected = set(axes) - set("YXT") - set(depth[:1])
+    if unexpected or len(depth) > 1:
+        raise VolumeReadError(path, "axes Z, Y, X (and optionally T)", f"axes {axes} of shape {stack.shape}")
+    order = [axes.index(letter) for letter in ("X", "Y", depth[0])]
+    if "T" in axes:
+        order.append(axes.index("T"))
+    return np.transpose(stack, order)
+
+
+def _file_spacing(tif):
+    """(spacing (x, y, z) mm, source) from OME, ImageJ or the resolution tags of an open TiffFile."""
+    if tif.is_ome and tif.ome_metadata:
+        found = _ome_spacing(tif.ome_metadata)
+        if found:
+            return found, "OME-XML"
+    page = tif.pages[0]
+    xy = _resolution_mm(page)
+    if tif.is_imagej and tif.imagej_metadata:
+        meta = tif.imagej_metadata
+        unit = meta.get("unit", "")
+        try:
+            per_unit = mm_per_unit(unit, tif.filehandle.path)
+        except VolumeReadError:
+            per_unit = None
+        if per_unit:
+            resolution = _resolution_pixels_per_unit(page)
+            if resolution:
+                x, y = (per_unit / r for r in resolution)
+                z = float(meta["spacing"]) * per_unit if "spacing" in meta else x
+                return (x, y, z), "ImageJ"
+    if xy:
+        return (xy[0], xy[1], xy[0]), "resolution tags (z spacing copies x)"
+    return (1.0, 1.0, 1.0), "default 1 mm (none stored)"
+
+
+def _resolution_pixels_per_unit(page):
+    """(x, y) pixels per unit from XResolution/YResolution, or None when absent or degenerate."""
+    try:
+        values = [page.tags[name].value for name in ("XResolution", "YResolution")]
+    except KeyError:
+        return None
+    per_unit = [numerator / denominator for numerator, denominator in values if denominator]
+    if len(per_unit) != 2 or min(per_unit) <= 0 or per_unit == [1.0, 1.0]:
+        return None
+    return per_unit
+
+
+def _resolution_mm(page):
+    """(x, y) pixel size in mm from resolution tags with ResolutionUnit inch (2) or cm (3), else None."""
+    tag = page.tags.get("ResolutionUnit")
+    mm_per = {2: 25.4, 3: 10.0}.get(int(tag.value) if tag is not None else 2)
+    resolution = _resolution_pixels_per_unit(page)
+    if mm_per is None or resolution is None or (mm_per == 25.4 and resolution[0] in SCREEN_DPI):
+        return None
+    return tuple(mm_per / r for r in resolution)
+
+
+def _ome_spacing(xml_text):
+    """(x, y, z) mm from the first OME Pixels element's PhysicalSize attributes (default unit µm), or None."""
+    try:
+        root = ElementTree.fromstring(xml_text)
+    except ElementTree.ParseError:
+        return None
+    pixels = next((e for e in root.iter() if e.tag.rsplit("}", 1)[-1] == "Pixels"), None)
+    if pixels is None or "PhysicalSizeX" not in pixels.attrib:
+        return None
+    sizes = []
+    for axis in "XYZ":
+        value = pixels.attrib.get(f"PhysicalSize{axis}")
+        if value is None:
+            sizes.append(sizes[0])
+            continue
+        unit = pixels.attrib.get(f"PhysicalSize{axis}Unit", "µm")
+        sizes.append(float(value) * mm_per_unit(unit, "OME-XML"))
+    return tuple(sizes)
+
+
+def _read_folder(path, tifffile):
+    """(array (x, y, z), spacing mm, source, metadata) of a folder of 2D TIFF slices in natural order."""
+    names = sorted((n for n in os.listdir(path) if n.lower().endswith(TIFF_EXTENSIONS)
+                    and os.path.isfile(os.path.join(path, n))), key=natural_key)
+    if not names:
+        raise VolumeReadError(path, "a folder of numbered 2D TIFF slices", "no .tif/.tiff files")
+    data = None
+    spacing, source = (1.0, 1.0, 1.0), "default 1 mm (none stored)"
+    for k, name in enumerate(names):
+        file_path = os.path.join(path, name)
+        try:
+            with tifffile.TiffFile(file_path) as tif:
+                page = tif.asarray()
+                if k == 0:
+                    spacing, source = _file_spacing(tif)
+        except (tifffile.TiffFileError, OSError, ValueError, IndexError) as exc:
+            raise VolumeReadError(file_path, "a readable 2D TIFF slice", f"{type(exc).__name__}: {exc}") from exc
+        if page.ndim != 2:
+            raise VolumeReadError(file_path, "a 2D grey-value slice", f"an image of shape {page.shape}")
+        if data is None:
+            data = np.empty((page.shape[1], page.shape[0], len(names)), dtype=page.dtype, order="F")
+        elif page.shape != (data.shape[1], data.shape[0]) or page.dtype != data.dtype:
+            raise VolumeReadError(file_path, f"a slice like the first: {data.shape[1]}×{data.shape[0]} "
+                                             f"{data.dtype}", f"{page.shape[0]}×{page.shape[1]} {page.dtype}")
+        data[:, :, k] = page.T
+    extra = {"slice_files": [names[0], names[-1]], "slice_count": len(names)}
+    return data, spacing, source, extra

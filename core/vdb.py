@@ -1,0 +1,282 @@
+"""Volume ⇄ OpenVDB: writes a Volume (and extra grids) to a .vdb file and reads .vdb files back, with OpenVDB 12.
+
+write_vdb stores the ORIGINAL values (HU, kT/e, …) as a float32 grid named `grid_name`; NaN and ±Inf
+become `background` (and are counted). The grid's transform is the Blender object matrix
+diag(s, s, s, 1) @ affine (s = scene_units_per_mm), so OpenVDB's indexToWorld of a voxel centre is
+the voxel's position in scene units; OpenVDB keeps matrices in the row-vector convention, hence the
+transpose handed to createLinearTransform. Metadata on the grid records units, modality, value
+range, original dtype, the affine in mm, the scale and a content hash (vdb_is_current compares it,
+so an unchanged volume need not be converted again). Files are written to a temporary file in the
+same folder and moved into place with os.replace: a failed write leaves the old file (or none).
+
+OpenVDB refuses linear transforms whose determinant is below about 1e-15, i.e. voxels smaller than
+about 1.5e-5 scene units: microscopy (µm) or molecular (Å) data needs a larger scene_units_per_mm.
+"""
+import hashlib
+import json
+import os
+import tempfile
+import time
+
+import numpy as np
+
+from . import _deps
+from .io._common import VDB_MAGIC, VolumeReadError, check_file, stem, value_range
+from .volume import Volume
+
+FORMAT_TAG = "voxel_optics"
+DEFAULT_SCENE_UNITS_PER_MM = 0.001  # Blender's metre scene: 1 mm = 0.001 scene units
+_HASH_VERSION = 1
+
+
+def is_vdb(head):
+    return head[:4] == VDB_MAGIC
+
+
+def scene_matrix(affine_mm, scene_units_per_mm):
+    """The 4×4 index → scene-units matrix diag(s, s, s, 1) @ affine (column-vector convention)."""
+    s = float(scene_units_per_mm)
+    return np.diag([s, s, s, 1.0]) @ np.asarray(affine_mm, dtype=np.float64)
+
+
+def content_hash(volume, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, background=0.0, prune_tolerance=0.0,
+                 grid_name="density", extra_grids=None):
+    """A hex digest of the volume's values, dtype, shape, affine, units and the write options.
+
+    Values are hashed slice by slice in x-fastest order and little-endian, so the same content hashes
+    the same whatever the array's memory layout.
+    """
+    digest = hashlib.blake2b(digest_size=20)
+    options = {"version": _HASH_VERSION, "shape": list(volume.data.shape), "dtype": volume.data.dtype.str,
+               "affine": np.asarray(volume.affine, dtype=np.float64).tolist(), "units": volume.units,
+               "modality": volume.modality, "scene_units_per_mm": float(scene_units_per_mm),
+               "background": float(background), "prune_tolerance": float(prune_tolerance), "grid_name": grid_name,
+               "extra_grids": sorted((extra_grids or {}).keys())}
+    digest.update(json.dumps(options, sort_keys=True).encode())
+    for array in [volume.data] + [np.asarray(extra_grids[name]) for name in sorted(extra_grids or {})]:
+        little = array.dtype.newbyteorder("<")
+        for k in range(array.shape[2]):
+            digest.update(np.ascontiguousarray(array[:, :, k].T, dtype=little).data)
+    return digest.hexdigest()
+
+
+def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, background=0.0, prune_tolerance=0.0,
+              grid_name="density", extra_grids=None):
+    """Writes the volume as a float32 grid (plus extra_grids, {name: array (nx, ny, nz) or (nx, ny, nz, 3)}).
+
+    Returns a report: voxel_count, active_voxel_count, nan_count (non-finite values replaced by
+    background), seconds, path, grid_names, content_hash.
+    """
+    openvdb = _deps.openvdb()
+    started = time.perf_counter()
+    path = os.fspath(path)
+    if volume.data.ndim != 3:
+        raise ValueError(f"write_vdb writes one 3D grid; {volume.name!r} has shape {volume.data.shape} "
+                         "(write one frame: Volume(data=data[..., t], …))")
+    matrix = scene_matrix(volume.affine, scene_units_per_mm)
+    transform = _transform(openvdb, matrix, volume)
+    values = np.array(volume.data, dtype=np.float32, order="C", copy=True)
+    nan_count = 0
+    if volume.data.dtype.kind == "f":
+        bad = ~np.isfinite(values)
+        nan_count = int(np.count_nonzero(bad))
+        if nan_count:
+            values[bad] = background
+        del bad
+    grid = openvdb.FloatGrid(float(background))
+    grid.copyFromArray(values, tolerance=float(prune_tolerance))
+    del values
+    grid.prune(float(prune_tolerance))
+    grid.name = grid_name
+    grid.transform = transform
+    low, high = value_range(volume.data)
+    digest = content_hash(volume, scene_units_per_mm, background, prune_tolerance, grid_name, extra_grids)
+    stamp = {
+        "voxel_optics": FORMAT_TAG, "units": volume.units, "modality": volume.modality,
+        "value_min": low, "value_max": high, "original_dtype": volume.data.dtype.name,
+        "affine_mm": json.dumps(np.asarray(volume.affine, dtype=np.float64).tolist()),
+        "scene_units_per_mm": float(scene_units_per_mm), "source_name": volume.name,
+        "source_path": str(volume.metadata.get("path", "")), "content_hash": digest,
+        "shape": tuple(int(n) for n in volume.data.shape), "nan_count": nan_count,
+    }
+    for key, value in stamp.items():
+        grid[key] = value
+    shared_stamp = {key: stamp[key] for key in ("voxel_optics", "shape", "scene_units_per_mm", "affine_mm",
+                                                 "source_name")}
+    grids = [grid] + [_extra_grid(openvdb, name, array, volume.data.shape, transform, background, shared_stamp)
+                      for name, array in (extra_grids or {}).items()]
+    _write_atomically(openvdb, path, grids)
+    return {"path": path, "voxel_count": int(np.prod(volume.data.shape)),
+            "active_voxel_count": int(grid.activeVoxelCount()), "nan_count": nan_count,
+            "seconds": time.perf_counter() - started, "grid_names": [g.name for g in grids],
+            "content_hash": digest}
+
+
+def vdb_is_current(path, volume, **write_options):
+    """True when path is a .vdb that write_vdb made from this very volume with the same options."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        return False
+    openvdb = _deps.openvdb()
+    try:
+        grids = openvdb.readAllGridMetadata(path)
+    except (OSError, RuntimeError, ValueError):
+        return False
+    grid_name = write_options.get("grid_name", "density")
+    stored = next((g.metadata.get("content_hash") for g in grids if g.name == grid_name), None)
+    return stored is not None and stored == content_hash(volume, **write_options)
+
+
+def read_vdb_grids(path, scene_units_per_mm=None):
+    """{grid name: Volume} for every grid in a .vdb file (vector grids give (nx, ny, nz, 3) arrays).
+
+    The affine is returned in mm using the file's scene_units_per_mm stamp, else the given value,
+    else 0.001 (a Blender metre scene); metadata says which.
+    """
+    path = check_file(path, "an OpenVDB file")
+    with open(path, "rb") as handle:
+        head = handle.read(4)
+    if not is_vdb(head):
+        raise VolumeReadError(path, "an OpenVDB file (magic 0x56444220)", f"first bytes {head!r}")
+    openvdb = _deps.openvdb()
+    try:
+        grids, file_metadata = openvdb.readAll(path)
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        raise VolumeReadError(path, "a complete, readable OpenVDB file", f"{type(exc).__name__}: {exc}") from exc
+    volumes = {}
+    for index, grid in enumerate(grids):
+        name = grid.name or f"grid{index}"
+        volume = _grid_volume(grid, name, path, scene_units_per_mm)
+        if volume is not None:
+            volume.metadata["file_metadata"] = _jsonable(file_metadata)
+            volumes[name] = volume
+    if not volumes:
+        raise VolumeReadError(path, "at least one grid with voxels", f"grids {[g.name for g in grids]}")
+    return volumes
+
+
+def read_vdb(path, grid_name=None, scene_units_per_mm=None):
+    """The first float grid (or grid_name) of a .vdb file as a Volume; metadata['grid_names'] lists all grids.
+
+    Inverse of write_vdb: values come back in their original dtype and the affine in mm.
+    """
+    volumes = read_vdb_grids(path, scene_units_per_mm)
+    if grid_name is None:
+        grid_name = next((n for n, v in volumes.items() if v.metadata["vdb_value_type"] in ("float", "double")),
+                         None)
+    if grid_name not in volumes:
+        raise VolumeReadError(path, f"a float grid{f' named {grid_name!r}' if grid_name else ''}",
+                              f"grids {list(volumes)}")
+    volume = volumes[grid_name]
+    volume.metadata["grid_names"] = list(volumes)
+    return volume
+
+
+def _transform(openvdb, matrix, volume):
+    try:
+        return openvdb.createLinearTransform(matrix.T.tolist())
+    except (ValueError, RuntimeError, ArithmeticError) as exc:
+        voxel = np.linalg.norm(matrix[:3, :3], axis=0)
+        raise ValueError(f"OpenVDB refuses the transform of {volume.name!r}: voxel size {voxel.tolist()} scene "
+                         f"units ({exc}); OpenVDB needs voxels larger than about 1.5e-5 scene units, so "
+                         "raise scene_units_per_mm for microscopic or atomic data") from exc
+
+
+def _extra_grid(openvdb, name, array, shape, transform, background, stamp):
+    array = np.asarray(array)
+    if array.shape[:3] != shape or array.ndim not in (3, 4) or (array.ndim == 4 and array.shape[3] != 3):
+        raise ValueError(f"extra grid {name!r} must be shaped {shape} or {shape + (3,)}, found {array.shape}")
+    values = np.array(array, dtype=np.float32, order="C", copy=True)
+    values[~np.isfinite(values)] = background
+    if values.ndim == 3:
+        grid = openvdb.FloatGrid(float(background))
+        grid.copyFromArray(values)
+        grid.prune(0.0)
+    else:
+        grid = openvdb.Vec3SGrid()
+        grid.copyFromArray(values)
+        grid.prune((0.0, 0.0, 0.0))
+    grid.name = name
+    grid.transform = transform
+    for key, value in stamp.items():
+        grid[key] = value
+    return grid
+
+
+def _write_atomically(openvdb, path, grids):
+    folder = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    os.close(handle)
+    try:
+        openvdb.write(temporary, grids=grids)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+        raise
+
+
+def _grid_volume(grid, name, path, scene_units_per_mm):
+    """A Volume of one grid (None for grid types that hold no values on voxels, e.g. point data)."""
+    metadata = {key: _jsonable(value) for key, value in grid.metadata.items()}
+    value_type = grid.valueTypeName
+    dtypes = {"float": np.float32, "double": np.float64, "int32": np.int32, "int64": np.int64, "bool": np.bool_,
+              "vec3s": np.float32, "vec3d": np.float64, "vec3i": np.int32}
+    if value_type not in dtypes:
+        return None
+    if "shape" in metadata and metadata.get("voxel_optics") == FORMAT_TAG:
+        shape, start = tuple(int(n) for n in metadata["shape"]), (0, 0, 0)
+    else:
+        if grid.activeVoxelCount() == 0:
+            return None
+        low, high = grid.evalActiveVoxelBoundingBox()
+        start = tuple(int(v) for v in low)
+        shape = tuple(int(h) - int(l) + 1 for l, h in zip(low, high))
+    shape_full = shape + ((3,) if value_type.startswith("vec3") else ())
+    data = np.empty(shape_full, dtype=dtypes[value_type])
+    data[...] = grid.background
+    grid.copyToArray(data, ijk=start)
+    stamped = metadata.get("scene_units_per_mm")
+    if stamped:
+        scale, scale_source = float(stamped), "file"
+    elif scene_units_per_mm:
+        scale, scale_source = float(scene_units_per_mm), "argument"
+    else:
+        scale, scale_source = DEFAULT_SCENE_UNITS_PER_MM, "assumed (Blender metre scene)"
+    transform = grid.transform
+    origin = np.array(transform.indexToWorld(start))
+    matrix = np.eye(4)
+    for axis in range(3):
+        step = list(start)
+        step[axis] += 1
+        matrix[:3, axis] = np.array(transform.indexToWorld(tuple(step))) - origin
+    matrix[:3, 3] = origin
+    affine = np.diag([1.0 / scale] * 3 + [1.0]) @ matrix
+    if "affine_mm" in metadata and start == (0, 0, 0):
+        stamped_affine = np.array(json.loads(metadata["affine_mm"]), dtype=np.float64)
+        tolerance = 1e-5 * np.abs(stamped_affine[:3, :3]).max()
+        if stamped_affine.shape == (4, 4) and np.allclose(stamped_affine, affine, rtol=1e-5, atol=tolerance):
+            affine = stamped_affine  # the exact float64 stamp (grid metadata floats are single precision)
+    original = metadata.get("original_dtype")
+    if original and value_type == "float" and original != "float32":
+        data = data.astype(original)
+    if data.dtype == np.bool_:
+        data = data.view(np.uint8)
+    metadata.update({"reader": "openvdb", "path": path, "vdb_grid": name, "vdb_value_type": value_type,
+                     "scene_units_per_mm": scale, "scene_units_source": scale_source,
+                     "index_start": list(start)})
+    return Volume(data=data, affine=affine, name=str(metadata.get("source_name") or stem(path)),
+                  units=str(metadata.get("units", "")), modality=str(metadata.get("modality", "")),
+                  metadata=metadata)
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)

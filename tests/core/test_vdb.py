@@ -1,0 +1,212 @@
+"""core.vdb: Volume → .vdb → Volume, with the transform, metadata, NaN handling and atomic writes checked."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from voxel_optics.core import _deps, io, vdb
+from voxel_optics.core.io import VolumeReadError
+from voxel_optics.core.volume import Volume
+
+VOLUMES = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))),
+                       "shared", "data", "volumes")
+
+
+def shared(name):
+    path = os.path.join(VOLUMES, name)
+    if not os.path.exists(path):
+        pytest.skip(f"shared data {name} is not here")
+    return path
+
+
+@pytest.fixture(scope="module")
+def ov():
+    try:
+        return _deps.openvdb()
+    except ImportError as exc:
+        pytest.skip(str(exc))
+
+
+def rotation(axis, degrees):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    angle = np.radians(degrees)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def oblique_volume(dtype=np.int16, shape=(7, 9, 11)):
+    rng = np.random.default_rng(5)
+    data = rng.integers(-1024, 3000, size=shape).astype(dtype)
+    affine = np.eye(4)
+    affine[:3, :3] = rotation((1, 2, 3), 25) @ np.diag([0.7, 0.8, 2.5])
+    affine[:3, 3] = (-120.5, 33.25, 7.0)
+    return Volume(data=data, affine=affine, name="oblique", units="HU", modality="CT",
+                  metadata={"path": "/data/oblique.nrrd"})
+
+
+def test_round_trip_values_affine_and_transform(ov, tmp_path):
+    volume = oblique_volume()
+    path = tmp_path / "öblique scan.vdb"
+    report = vdb.write_vdb(volume, path, scene_units_per_mm=0.01)
+    assert report["voxel_count"] == 7 * 9 * 11 and report["nan_count"] == 0
+    assert 0 < report["active_voxel_count"] <= report["voxel_count"] and report["seconds"] >= 0
+    assert os.listdir(tmp_path) == ["öblique scan.vdb"]
+    grids, _ = ov.readAll(str(path))
+    grid = grids[0]
+    assert grid.name == "density" and grid.valueTypeName == "float"
+    matrix = np.diag([0.01, 0.01, 0.01, 1.0]) @ volume.affine
+    for ijk in [(0, 0, 0), (6, 8, 10), (3, 1, 7), (1, 0, 0)]:
+        np.testing.assert_allclose(grid.transform.indexToWorld(ijk), (matrix @ [*ijk, 1.0])[:3], atol=1e-9)
+    accessor = grid.getConstAccessor()
+    for ijk in [(0, 0, 0), (6, 8, 10), (3, 1, 7)]:
+        assert accessor.getValue(ijk) == float(volume.data[ijk])
+    back = vdb.read_vdb(path)
+    assert back.data.dtype == np.int16 and back.shape == volume.shape
+    np.testing.assert_array_equal(back.data, volume.data)
+    np.testing.assert_allclose(back.affine, volume.affine, atol=1e-12)
+    assert (back.units, back.modality, back.name) == ("HU", "CT", "oblique")
+    assert back.metadata["grid_names"] == ["density"]
+    json.dumps(back.metadata)
+
+
+def test_metadata_stamped_on_the_grid(ov, tmp_path):
+    volume = oblique_volume()
+    vdb.write_vdb(volume, tmp_path / "v.vdb")
+    meta = ov.readAllGridMetadata(str(tmp_path / "v.vdb"))[0].metadata
+    assert meta["units"] == "HU" and meta["modality"] == "CT" and meta["original_dtype"] == "int16"
+    assert meta["value_min"] == float(volume.data.min()) and meta["value_max"] == float(volume.data.max())
+    np.testing.assert_allclose(json.loads(meta["affine_mm"]), volume.affine)
+    assert meta["scene_units_per_mm"] == pytest.approx(0.001)
+    assert meta["source_name"] == "oblique" and meta["source_path"] == "/data/oblique.nrrd"
+    assert len(meta["content_hash"]) == 40 and tuple(meta["shape"]) == volume.shape
+
+
+def test_nan_and_inf_become_background(ov, tmp_path):
+    data = np.linspace(-1, 1, 4 * 5 * 6, dtype=np.float32).reshape(4, 5, 6)
+    data[1, 2, 3], data[0, 0, 0], data[3, 4, 5] = np.nan, np.inf, -np.inf
+    volume = Volume(data=data.copy(), affine=np.diag([2.0, 2.0, 2.0, 1.0]), name="nans")
+    report = vdb.write_vdb(volume, tmp_path / "nan.vdb", background=-5.0)
+    assert report["nan_count"] == 3
+    assert np.isnan(volume.data[1, 2, 3])  # the caller's array is left alone
+    back = vdb.read_vdb(tmp_path / "nan.vdb")
+    assert back.data[1, 2, 3] == -5.0 and back.data[0, 0, 0] == -5.0 and back.data[3, 4, 5] == -5.0
+    finite = np.isfinite(data)
+    np.testing.assert_array_equal(back.data[finite], data[finite])
+    meta = back.metadata
+    assert meta["value_min"] == pytest.approx(float(data[finite].min())) and meta["nan_count"] == 3
+
+
+def test_pruning_with_tolerance(ov, tmp_path):
+    data = np.zeros((32, 32, 32), np.float32)
+    data[8:16, 8:16, 8:16] = 1.0
+    data += np.float32(1e-4) * (np.arange(data.size).reshape(data.shape) % 2)
+    volume = Volume(data=data, name="noisy")
+    exact = vdb.write_vdb(volume, tmp_path / "exact.vdb")
+    pruned = vdb.write_vdb(volume, tmp_path / "pruned.vdb", prune_tolerance=1e-3)
+    assert pruned["active_voxel_count"] < exact["active_voxel_count"]
+    assert pruned["active_voxel_count"] == 8 ** 3
+
+
+def test_vdb_is_current(ov, tmp_path):
+    volume = oblique_volume()
+    path = tmp_path / "cache.vdb"
+    assert not vdb.vdb_is_current(path, volume)
+    vdb.write_vdb(volume, path, scene_units_per_mm=0.01)
+    assert vdb.vdb_is_current(path, volume, scene_units_per_mm=0.01)
+    assert not vdb.vdb_is_current(path, volume)  # other options
+    fortran = Volume(data=np.asfortranarray(volume.data), affine=volume.affine, name="x", units="HU",
+                     modality="CT")
+    assert vdb.vdb_is_current(path, fortran, scene_units_per_mm=0.01)  # layout does not matter
+    changed = oblique_volume()
+    changed.data[3, 3, 3] += 1
+    assert not vdb.vdb_is_current(path, changed, scene_units_per_mm=0.01)
+
+
+def test_failed_write_leaves_no_stray_file_and_keeps_the_old(ov, tmp_path, monkeypatch):
+    volume = oblique_volume()
+    path = tmp_path / "keep.vdb"
+    vdb.write_vdb(volume, path)
+    before = path.read_bytes()
+
+    def broken_write(filename, grids):
+        with open(filename, "wb") as handle:
+            handle.write(b" BDV half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(ov, "write", broken_write)
+    with pytest.raises(OSError, match="disk full"):
+        vdb.write_vdb(oblique_volume(shape=(4, 4, 4)), path)
+    assert os.listdir(tmp_path) == ["keep.vdb"] and path.read_bytes() == before
+
+
+def test_extra_grids_and_read_vdb_grids(ov, tmp_path):
+    volume = oblique_volume(np.float32)
+    gradient = np.stack(np.gradient(volume.data.astype(np.float64)), axis=-1)
+    magnitude = np.linalg.norm(gradient, axis=-1)
+    report = vdb.write_vdb(volume, tmp_path / "grids.vdb", extra_grids={"gradient": gradient, "magnitude": magnitude})
+    assert report["grid_names"] == ["density", "gradient", "magnitude"]
+    grids = vdb.read_vdb_grids(tmp_path / "grids.vdb")
+    assert list(grids) == ["density", "gradient", "magnitude"]
+    assert grids["gradient"].data.shape == volume.shape + (3,)
+    np.testing.assert_allclose(grids["gradient"].data, gradient, rtol=1e-6, atol=1e-3)
+    np.testing.assert_allclose(grids["magnitude"].data, magnitude, rtol=1e-6)
+    np.testing.assert_allclose(grids["magnitude"].affine, volume.affine, atol=1e-9)
+    with pytest.raises(ValueError, match="extra grid 'bad'"):
+        vdb.write_vdb(volume, tmp_path / "bad.vdb", extra_grids={"bad": np.zeros((2, 2, 2))})
+    assert not (tmp_path / "bad.vdb").exists()
+
+
+def test_read_foreign_vdb_keeps_its_index_offset(ov, tmp_path):
+    grid = ov.FloatGrid()
+    grid.name = "smoke"
+    block = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4) + 1
+    grid.copyFromArray(block, ijk=(10, 20, 30))
+    grid.transform = ov.createLinearTransform(0.5)  # scene units (m in Blender)
+    other = ov.Int32Grid()
+    other.name = "labels"
+    other.copyFromArray(np.ones((2, 2, 2), np.int32))
+    ov.write(str(tmp_path / "foreign.vdb"), grids=[other, grid])
+    volume = io.read(tmp_path / "foreign.vdb")
+    assert volume.metadata["vdb_grid"] == "smoke" and volume.metadata["grid_names"] == ["labels", "smoke"]
+    np.testing.assert_array_equal(volume.data, block)
+    assert volume.metadata["scene_units_source"].startswith("assumed")
+    np.testing.assert_allclose(volume.affine[:3, 3], np.array([10, 20, 30]) * 0.5 / 0.001)
+    np.testing.assert_allclose(volume.spacing, [500.0] * 3)
+
+
+def test_ct_through_vdb_and_back(ov, tmp_path):
+    ct = io.read(shared("ct_chest_lung1.nrrd"))
+    report = vdb.write_vdb(ct, tmp_path / "ct.vdb", background=-1024.0)
+    assert report["voxel_count"] == 512 * 512 * 48
+    assert io.detect(tmp_path / "ct.vdb") == "vdb"
+    back = io.read(tmp_path / "ct.vdb")
+    assert back.data.dtype == np.int16 and back.units == "HU"
+    for ijk in [(0, 0, 0), (256, 256, 24), (511, 100, 47)]:
+        assert back.data[ijk] == ct.data[ijk]
+    np.testing.assert_allclose(back.affine, ct.affine)
+    corners = back.corners_mm()
+    np.testing.assert_allclose(corners, ct.corners_mm())
+
+
+def test_atomic_scale_is_refused_with_advice(ov, tmp_path):
+    volume = io.read(shared("xray_density_1jzv.ccp4"))
+    with pytest.raises(ValueError, match="scene_units_per_mm"):
+        vdb.write_vdb(volume, tmp_path / "tiny.vdb")
+    assert os.listdir(tmp_path) == []
+    vdb.write_vdb(volume, tmp_path / "sized.vdb", scene_units_per_mm=1e6)  # 1 Å = 0.1 scene units
+    back = vdb.read_vdb(tmp_path / "sized.vdb")
+    np.testing.assert_allclose(back.affine, volume.affine, rtol=1e-12, atol=1e-20)
+
+
+def test_bad_vdb_files(ov, tmp_path):
+    (tmp_path / "junk.vdb").write_bytes(b" BDV" + b"\0" * 50)
+    with pytest.raises(VolumeReadError, match="junk.vdb"):
+        vdb.read_vdb(tmp_path / "junk.vdb")
+    empty = ov.FloatGrid()
+    empty.name = "nothing"
+    ov.write(str(tmp_path / "empty.vdb"), grids=[empty])
+    with pytest.raises(VolumeReadError, match="at least one grid with voxels"):
+        vdb.read_vdb(tmp_path / "empty.vdb")
+    with pytest.raises(ValueError, match="one 3D grid"):
+        vdb.write_vdb(Volume(data=np.zeros((2, 2, 2, 2))), tmp_path / "4d.vdb")
