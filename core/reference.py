@@ -1,0 +1,816 @@
+"""The reference renderer: a numpy float64 ray caster giving the ground-truth image of a scene, and a shear-warp preview.
+
+``render`` takes what a Blender render sees — the value grid, its index→scene matrix
+(``diag(s, s, s, 1) @ affine``), a TransferFunction, a core.camera.Camera, cutting planes and
+an optical mode — and returns the image every Blender path is checked against. Rays are walked
+by core.march and composited by core.composite; this module classifies samples and wires the
+two together.
+
+Conventions (docs/CONVENTIONS.md): the volume is its box of voxel cells (index −0.5 … n − 0.5),
+values are trilinearly interpolated in index space with clamp-to-edge, a ray starts at
+max(box entry, the camera's near plane, cutting planes) — so a camera inside the volume works —
+and ends at min(box exit, far plane, cutting planes).
+
+Lengths. ``voxel_size`` is the mean voxel spacing in scene units (mean length of the columns of
+``index_to_world[:3, :3]``) unless given. The step is Δ = ``step_voxels`` × voxel_size scene
+units along every ray whatever its direction; the transfer function's opacity α is per
+Δ0 = ``tf.unit_distance_voxels`` × voxel_size, so σ = −ln(1 − α)/Δ0 per scene unit.
+
+Classification of a segment (see core.march for the segments):
+
+- ``'post'``: sample the value v at the segment midpoint, then c = tf.color(v),
+  σ = tf.extinction(v); the segment brings C_k = c·(1 − e^(−σΔ_k)) and τ_k = σΔ_k.
+- ``'pre'``: classify the voxels first — grids σ_voxel and e_voxel = c·σ (emission) —
+  interpolate both at the midpoint, c = e/σ (0 where σ = 0). A non-finite voxel is empty (σ = 0).
+- ``'preintegrated'``: sample v at both segment ends, value assumed linear in between:
+  C_k from core.preintegrate's full table (segments of length Δ; the first, jittered, and the
+  last, truncated, segments are integrated on 32 sub-pieces with Ψ), τ_k = Δ_k·(S(v_b) −
+  S(v_f))/(v_b − v_f) with S the integral of σ over values (Δ_k·σ(v) when v_f = v_b); EMISSION
+  likewise takes ∫ c σ ds = Δ_k·(E(v_b) − E(v_f))/(v_b − v_f), E the integral of c·σ.
+
+Void samples (a NaN or infinite voxel in the trilinear stencil) are empty: no colour, no
+opacity, not counted by MIP/MINIP/AVERAGE. MIP, MINIP, AVERAGE and ISOSURFACE classify a
+single value per ray and ignore ``classification``.
+
+Shading (SHADED, ISOSURFACE): the index-space gradient (central differences on the grid,
+trilinearly interpolated) is mapped to scene space by ∇f = A^(−T)·∇_index f (A =
+``index_to_world[:3, :3]``); n = −∇f/|∇f| where |∇f| > ε, else n = 0 (core.composite.ShadingParams).
+SHADED shades every segment: C_k ← C_k·(k_a + k_d·max(0, n·l)) + k_s·max(0, n·h)^p·α′_k, with
+one-sided lighting. ISOSURFACE uses two-sided lighting (n flipped toward the viewer) and colour
+tf.color(iso_value): P = c·(k_a + k_d·max(0, n·l)) + k_s·max(0, n·h)^p.
+
+Light. ``light_direction`` is the direction the light *travels* in scene space (a Blender Sun's
+local −Z); l = −light_direction. None means a headlight: l = v = −(ray direction) for SHADED and
+ISOSURFACE, and light travelling along the camera's view axis for SHADOWS.
+
+SHADOWS (two passes): first T_light at every voxel centre, exp(−∫σ) from the voxel toward the
+light to the edge of the kept volume (same step, same classification; pre-integration uses
+the exact τ_k above); then the view pass as EMISSION_ABSORPTION with C_k ← C_k·T_light(x_mid),
+T_light trilinearly interpolated.
+
+ISOSURFACE: segment ends are sampled; the first segment whose end values lie on different
+sides of ``iso_value`` (v < iso versus v ≥ iso, both valid) holds the hit, refined by 24
+bisections of the trilinear field and a final linear interpolation. No capping: a ray that
+starts inside the surface (cut by a plane or the box) shows the next crossing.
+
+Accelerations (off by default; their effect shows in ``RenderResult.stats``):
+- ``early_termination``: stop a ray once its opacity 1 − e^(−τ) reaches the threshold (True →
+  0.99); the error is at most (1 − threshold) × the brightest colour behind. XRAY, EMISSION_ABSORPTION,
+  SHADED, SHADOWS only.
+- ``empty_space_skipping``: macrocells of ``macrocell`` voxels are skipped where the transfer
+  function's opacity is 0 over their whole [min, max] (pre-classification: σ = 0 on all their
+  voxels); MIP skips macrocells whose max is ≤ the ray's running max, MINIP those whose min is
+  ≥ its running min. Sample positions do not move, so images are unchanged. Not for AVERAGE
+  or ISOSURFACE. SHADOWS' light pass then also skips, and computes T_light only at voxels that
+  are corners of cells with some opacity (post/pre-classification): elsewhere C_k = 0.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import composite, march, preintegrate
+from .camera import Camera
+from .composite import ShadingParams
+
+MODES = ("MIP", "MINIP", "AVERAGE", "XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "ISOSURFACE")
+CLASSIFICATIONS = ("post", "pre", "preintegrated")
+OPTICAL_MODES = ("XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
+TERMINATING_MODES = ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
+DEFAULT_TERMINATION_OPACITY = 0.99
+ISO_BISECTIONS = 24
+PREINTEGRATION_PIECES = 32
+"""Sub-pieces of a segment whose length is not the table's (first jittered, last truncated)."""
+CHUNK_RAYS = 32768
+"""Rays processed together: bounds memory to a few tens of MB whatever the image size."""
+
+
+@dataclass
+class RenderResult:
+    """image (H, W, 3) float64 linear RGB, row 0 at the top; alpha (H, W); stats (samples, rays, seconds, …)."""
+
+    image: np.ndarray
+    alpha: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def voxel_size_of(index_to_world):
+    """Mean voxel spacing in scene units: the mean length of the columns of index_to_world[:3, :3]."""
+    return float(np.mean(np.linalg.norm(np.asarray(index_to_world, dtype=np.float64)[:3, :3], axis=0)))
+
+
+def _plane_tuple(plane):
+    """(point, unit normal) of a cutting plane given as (point, normal[, inverted]), a dict or an object."""
+    if isinstance(plane, dict):
+        point, normal, inverted = plane["point"], plane["normal"], plane.get("inverted", False)
+    elif hasattr(plane, "point") and hasattr(plane, "normal"):
+        point, normal, inverted = plane.point, plane.normal, getattr(plane, "inverted", False)
+    else:
+        point, normal, *rest = plane
+        inverted = bool(rest[0]) if rest else False
+    normal = np.asarray(normal, dtype=np.float64)
+    length = np.linalg.norm(normal)
+    if not length > 0:
+        raise ValueError(f"a cutting plane needs a non-zero normal, found {normal.tolist()}")
+    normal = normal / length
+    return np.asarray(point, dtype=np.float64), (-normal if inverted else normal)
+
+
+def max_opacity_over(tf, low, high):
+    """The largest TF opacity over each value interval [low, high] (arrays); 0 where low > high.
+
+    Exact for the piecewise-linear TransferFunction: the max is at an end or a control point inside.
+    """
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    empty = low > high
+    lo, hi = np.where(empty, 0.0, low), np.where(empty, 0.0, high)
+    result = np.maximum(tf.opacity(lo), tf.opacity(hi))
+    xs, alphas = tf.opacity_points[:, 0], tf.opacity_points[:, 1]
+    for x, alpha in zip(xs, alphas):
+        result = np.where((lo <= x) & (x <= hi), np.maximum(result, alpha), result)
+    return np.where(empty, 0.0, result)
+
+
+# -- classification -------------------------------------------------------------------------------
+
+
+class _PostClassifier:
+    """Classify the interpolated value at the segment midpoint."""
+
+    placement = march.MIDPOINT
+
+    def __init__(self, tf, voxel_size, value_field):
+        self.tf, self.voxel_size, self.field = tf, voxel_size, value_field
+        self.light_field = value_field
+
+    def light_depth(self, batch):
+        """τ_k of a segment of ``light_field`` (SHADOWS' light pass needs no colour)."""
+        return self.tf.extinction(batch.values, self.voxel_size) * batch.lengths
+
+    def lit_voxels(self, data):
+        """Voxels whose T_light a visible sample can read (corners of cells with some opacity)."""
+        low, high = _cell_ranges(march.finite_or_nan(data))
+        return _cell_corners(max_opacity_over(self.tf, low, high) > 0.0, data.shape)
+
+    def segment(self, batch):
+        """(premultiplied colour C_k (n, 3), optical depth τ_k (n,), opacity α′_k (n,))."""
+        color = self.tf.color(batch.values)
+        depth = self.tf.extinction(batch.values, self.voxel_size) * batch.lengths
+        opacity = composite.opacity_of_depth(depth)
+        return color * opacity[:, None], depth, opacity
+
+    def emission(self, batch):
+        """(emitted colour ∫ c σ ds (n, 3), optical depth τ_k (n,)) of each segment, for EMISSION."""
+        depth = self.tf.extinction(batch.values, self.voxel_size) * batch.lengths
+        return self.tf.color(batch.values) * depth[:, None], depth
+
+    def empty_macrocells(self, data, size):
+        cells = march.Macrocells(data, size)
+        return cells, max_opacity_over(self.tf, cells.minimum, cells.maximum) <= 0.0
+
+
+class _PreClassifier:
+    """Classify the voxels (σ and emission c·σ grids), interpolate the classified grids."""
+
+    placement = march.MIDPOINT
+
+    def __init__(self, tf, voxel_size, data):
+        values = march.finite_or_nan(data)
+        sigma = tf.extinction(values, voxel_size)
+        grid = np.empty(values.shape + (4,))
+        grid[..., :3] = tf.color(values) * sigma[..., None]
+        grid[..., 3] = sigma
+        self.field = march.GridField(grid)
+        self.sigma = sigma
+        self.light_field = march.GridField(sigma)
+
+    @staticmethod
+    def light_depth(batch):
+        return batch.values * batch.lengths
+
+    def lit_voxels(self, data):
+        return _cell_corners(_cell_ranges(self.sigma)[1] > 0.0, self.sigma.shape)
+
+    @staticmethod
+    def _color_sigma(values):
+        sigma = values[:, 3]
+        color = values[:, :3] / np.where(sigma > 0, sigma, 1.0)[:, None]
+        return np.where((sigma > 0)[:, None], color, 0.0), sigma
+
+    def segment(self, batch):
+        color, sigma = self._color_sigma(batch.values)
+        depth = sigma * batch.lengths
+        opacity = composite.opacity_of_depth(depth)
+        return color * opacity[:, None], depth, opacity
+
+    def emission(self, batch):
+        return batch.values[:, :3] * batch.lengths[:, None], batch.values[:, 3] * batch.lengths
+
+    def empty_macrocells(self, data, size):
+        cells = march.Macrocells(self.sigma, size)
+        return cells, cells.maximum <= 0.0
+
+
+class _PreintegratedClassifier:
+    """Classify each segment from its end values with core.preintegrate's full table."""
+
+    placement = march.ENDS
+
+    def __init__(self, tf, voxel_size, value_field, step, value_range, table_size):
+        self.tf, self.voxel_size, self.field, self.step = tf, voxel_size, value_field, step
+        self.light_field = value_field
+        lo, hi = min(tf.value_range[0], value_range[0]), max(tf.value_range[1], value_range[1])
+        if hi <= lo:
+            hi = lo + 1.0
+        self.lo, self.hi = lo, hi
+        grid = np.linspace(lo, hi, table_size)
+        self.table = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, voxel_size), step, table_size)
+        self.psi_table = preintegrate.psi_table(256)
+        # value integrals of σ and of c·σ, for τ_k and EMISSION (trapezoid on a fine grid)
+        fine = np.linspace(lo, hi, 16 * table_size + 1)
+        sigma = tf.extinction(fine, voxel_size)
+        emission = tf.color(fine) * sigma[:, None]
+        self._fine = fine
+        self._sigma_integral = _cumulative_trapezoid(sigma, fine)
+        self._sigma_end = (sigma[0], sigma[-1])
+        self._emission_integral = [_cumulative_trapezoid(emission[:, c], fine) for c in range(3)]
+        self._emission_end = [(emission[0, c], emission[-1, c]) for c in range(3)]
+
+    def _mean(self, front, back, integral, end_values, function):
+        """Mean of ``function`` over values linear from ``front`` to ``back``, from its value ``integral``.
+
+        (F(b) − F(f))/(b − f), with F extended linearly beyond the table range (where the TF is
+        constant, ``end_values`` = function at lo and hi); ``function`` at the midpoint when b ≈ f.
+        """
+        def primitive(values):
+            inside = np.interp(values, self._fine, integral)
+            return inside + np.where(values < self.lo, (values - self.lo) * end_values[0],
+                                     np.where(values > self.hi, (values - self.hi) * end_values[1], 0.0))
+
+        span = back - front
+        close = np.abs(span) <= 1e-9 * (self.hi - self.lo)
+        mean = (primitive(back) - primitive(front)) / np.where(close, 1.0, span)
+        return np.where(close, function(0.5 * (front + back)), mean)
+
+    def _mean_extinction(self, front, back):
+        return self._mean(front, back, self._sigma_integral, self._sigma_end,
+                          lambda v: self.tf.extinction(v, self.voxel_size))
+
+    def light_depth(self, batch):
+        valid = np.isfinite(batch.values_front) & np.isfinite(batch.values)
+        front = np.where(valid, batch.values_front, self.lo)
+        back = np.where(valid, batch.values, self.lo)
+        return np.where(valid, self._mean_extinction(front, back) * batch.lengths, 0.0)
+
+    @staticmethod
+    def lit_voxels(data):
+        """Every voxel: a segment takes the values between its ends, which neither end's cell need hold."""
+        return np.ones(data.shape, dtype=bool)
+
+    def _pieces(self, front, back, lengths):
+        """Premultiplied colour of segments of any length: composite of PREINTEGRATION_PIECES linear pieces."""
+        u = np.linspace(0.0, 1.0, PREINTEGRATION_PIECES + 1)
+        values = front[:, None] + (back - front)[:, None] * u
+        color = self.tf.color(values)
+        sigma = self.tf.extinction(values, self.voxel_size)
+        piece = (lengths / PREINTEGRATION_PIECES)[:, None]
+        piece_color, piece_opacity = preintegrate.partial_segment(
+            color[:, :-1], color[:, 1:], sigma[:, :-1], sigma[:, 1:], piece, table=self.psi_table)
+        before = np.cumprod(np.concatenate([np.ones((len(front), 1)), 1.0 - piece_opacity[:, :-1]], axis=1), axis=1)
+        return np.sum(before[..., None] * piece_color, axis=1)
+
+    def segment(self, batch):
+        front, back, lengths = batch.values_front, batch.values, batch.lengths
+        valid = np.isfinite(front) & np.isfinite(back)
+        front, back = np.where(valid, front, self.lo), np.where(valid, back, self.lo)
+        depth = np.where(valid, self._mean_extinction(front, back) * lengths, 0.0)
+        opacity = composite.opacity_of_depth(depth)
+        regular = np.abs(lengths - self.step) <= 1e-9 * self.step
+        color = np.zeros((len(front), 3))
+        if np.any(regular):
+            color[regular] = preintegrate.full_from_table(self.table, self.lo, self.hi,
+                                                          front[regular], back[regular])[:, :3]
+        odd = ~regular & valid
+        if np.any(odd):
+            color[odd] = self._pieces(front[odd], back[odd], lengths[odd])
+        color[~valid] = 0.0
+        return color, depth, opacity
+
+    def emission(self, batch):
+        """∫ c σ ds = Δ_k·(E(v_b) − E(v_f))/(v_b − v_f), E the integral of c·σ over values; and τ_k."""
+        front, back, lengths = batch.values_front, batch.values, batch.lengths
+        valid = np.isfinite(front) & np.isfinite(back)
+        front, back = np.where(valid, front, self.lo), np.where(valid, back, self.lo)
+        mean_emission = np.stack([self._mean(front, back, self._emission_integral[c], self._emission_end[c],
+                                             lambda v, c=c: self.tf.color(v)[..., c]
+                                             * self.tf.extinction(v, self.voxel_size))
+                                  for c in range(3)], axis=-1)
+        depth = self._mean_extinction(front, back) * lengths
+        return np.where(valid[:, None], mean_emission * lengths[:, None], 0.0), np.where(valid, depth, 0.0)
+
+    def empty_macrocells(self, data, size):
+        cells = march.Macrocells(data, size)
+        return cells, max_opacity_over(self.tf, cells.minimum, cells.maximum) <= 0.0
+
+
+def _cell_ranges(values):
+    """Finite min and max over the 8 corners of every trilinear cell (an axis of one voxel is its own cell)."""
+    low, high = values, values
+    for axis in range(3):
+        if values.shape[axis] > 1:
+            first = [slice(None)] * 3
+            second = [slice(None)] * 3
+            first[axis], second[axis] = slice(None, -1), slice(1, None)
+            low = np.fmin(low[tuple(first)], low[tuple(second)])
+            high = np.fmax(high[tuple(first)], high[tuple(second)])
+    return np.where(np.isnan(low), np.inf, low), np.where(np.isnan(high), -np.inf, high)
+
+
+def _cell_corners(active_cells, shape):
+    """Voxels of a grid of ``shape`` that are a corner of an active cell (undoes _cell_ranges' shrinking)."""
+    voxels = active_cells
+    for axis in range(3):
+        if shape[axis] > 1:
+            pad = [(0, 0)] * 3
+            pad[axis] = (1, 1)
+            padded = np.pad(voxels, pad)
+            first = [slice(None)] * 3
+            second = [slice(None)] * 3
+            first[axis], second[axis] = slice(None, -1), slice(1, None)
+            voxels = padded[tuple(first)] | padded[tuple(second)]
+    return voxels
+
+
+def _cumulative_trapezoid(values, grid):
+    return np.concatenate(([0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(grid))))
+
+
+# -- render -----------------------------------------------------------------------------------------
+
+
+def _field_of(volume_data):
+    if isinstance(volume_data, np.ndarray):
+        if volume_data.ndim != 3:
+            raise ValueError(f"volume_data must be 3D (nx, ny, nz), found shape {volume_data.shape}; "
+                             "render one frame of a 4D series at a time")
+        return march.GridField(volume_data)
+    if all(hasattr(volume_data, name) for name in ("shape", "sample", "gradient")):
+        return volume_data
+    raise TypeError("volume_data must be a 3D numpy array or a field with shape, sample() and gradient() "
+                    f"(core.march.AnalyticField); found {type(volume_data).__name__}")
+
+
+def _termination_depth(early_termination):
+    """Optical depth at which a ray stops (None: never)."""
+    if early_termination is None or early_termination is False:
+        return None
+    threshold = DEFAULT_TERMINATION_OPACITY if early_termination is True else float(early_termination)
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(f"early_termination must be an opacity in (0, 1) or True, found {early_termination}")
+    return -np.log1p(-threshold)
+
+
+class _Renderer:
+    """One render's prepared state: field, classifier, gradients, macrocells, light volume."""
+
+    def __init__(self, volume_data, index_to_world, tf, mode, step_voxels, planes, classification,
+                 shading, light_direction, iso_value, voxel_size, empty_space_skipping, macrocell,
+                 early_termination, preintegration_table_size):
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}: expected one of {MODES} ('LIT' is Blender-only)")
+        if classification not in CLASSIFICATIONS:
+            raise ValueError(f"unknown classification {classification!r}: expected one of {CLASSIFICATIONS}")
+        if mode == "ISOSURFACE" and iso_value is None:
+            raise ValueError("mode 'ISOSURFACE' needs iso_value (a data value)")
+        if not step_voxels > 0:
+            raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
+        self.mode, self.tf, self.shading, self.iso_value = mode, tf, shading, iso_value
+        self.index_to_world = np.asarray(index_to_world, dtype=np.float64)
+        self.voxel_size = voxel_size_of(self.index_to_world) if voxel_size is None else float(voxel_size)
+        self.step = float(step_voxels) * self.voxel_size
+        self.planes = planes
+        self.value_field = _field_of(volume_data)
+        self.shape = self.value_field.shape
+        self.gradient_to_world = np.linalg.inv(self.index_to_world[:3, :3])
+        span = tf.value_range[1] - tf.value_range[0]
+        self.gradient_epsilon = shading.gradient_epsilon * (span if span > 0 else 1.0) / self.voxel_size
+        self.light_travel = None if light_direction is None else _unit(light_direction, "light_direction")
+        self.light_samples = 0
+
+        grid = volume_data if isinstance(volume_data, np.ndarray) else None
+        self.grid = grid
+        if mode in OPTICAL_MODES:
+            if classification == "pre":
+                self.classifier = _PreClassifier(tf, self.voxel_size, self._need_grid(grid, "pre-classification"))
+            elif classification == "preintegrated":
+                value_range = _finite_range(grid) if grid is not None else tf.value_range
+                self.classifier = _PreintegratedClassifier(tf, self.voxel_size, self.value_field, self.step,
+                                                           value_range, preintegration_table_size)
+            else:
+                self.classifier = _PostClassifier(tf, self.voxel_size, self.value_field)
+        else:
+            self.classifier = None
+        self.termination_depth = _termination_depth(early_termination) if mode in TERMINATING_MODES else None
+
+        self.macrocells = self.empty = None
+        self.use_skipping = bool(empty_space_skipping) and mode not in ("AVERAGE", "ISOSURFACE")
+        if self.use_skipping:
+            grid = self._need_grid(grid, "empty-space skipping")
+            if self.classifier is not None:
+                self.macrocells, self.empty = self.classifier.empty_macrocells(grid, macrocell)
+            else:
+                self.macrocells = march.Macrocells(grid, macrocell)
+        self.light_volume = None
+
+    @staticmethod
+    def _need_grid(grid, what):
+        if grid is None:
+            raise ValueError(f"{what} needs the volume as a numpy array, not an analytic field")
+        return grid
+
+    # -- light pass
+
+    def prepare_light(self, camera_forward):
+        """SHADOWS' first pass: T_light at every voxel centre (a GridField)."""
+        travel = camera_forward if self.light_travel is None else self.light_travel
+        to_light = -travel
+        # with skipping on, only voxels a visible sample reads (T_light elsewhere never counts: C_k = 0 there)
+        lit = np.ones(self.shape, dtype=bool)
+        if self.use_skipping:
+            lit = self.classifier.lit_voxels(self.grid)
+        index = np.argwhere(lit).astype(np.float64)
+        centres = index @ self.index_to_world[:3, :3].T + self.index_to_world[:3, 3]
+        depth = np.zeros(len(centres))
+        for start in range(0, len(centres), CHUNK_RAYS):
+            chunk = slice(start, start + CHUNK_RAYS)
+            origins = centres[chunk]
+            directions = np.broadcast_to(to_light, origins.shape)
+            rays = march.clip_rays(origins, directions, np.inf, self.index_to_world, self.shape, self.planes)
+            absorption = composite.Absorption(len(rays))
+
+            def visit(batch, absorption=absorption):
+                absorption.add(batch.rows, self.classifier.light_depth(batch))
+
+            self.light_samples += march.walk(rays, self.classifier.light_field, self.step, visit,
+                                             placement=self.classifier.placement,
+                                             macrocells=self.macrocells, skip=self._opacity_skip())
+            depth[start + rays.ids] = absorption.depth
+        transmittance = np.ones(self.shape)
+        transmittance[lit] = np.exp(-depth)
+        self.light_volume = march.GridField(transmittance)
+
+    # -- skipping policies
+
+    def _opacity_skip(self):
+        if not self.use_skipping:
+            return None
+        return lambda rows, ids: self.empty[ids]
+
+    # -- shading helpers
+
+    def normals(self, points):
+        gradient = self.value_field.gradient(points) @ self.gradient_to_world
+        return composite.unit_normals(gradient, self.gradient_epsilon)
+
+    def to_light(self, view_directions):
+        if self.light_travel is None:
+            return -view_directions
+        return np.broadcast_to(-self.light_travel, view_directions.shape)
+
+    # -- one chunk of rays
+
+    def render_rays(self, rays, phase, background):
+        """(rgb (n, 3), alpha (n,), samples) of the clipped ``rays``."""
+        mode, count = self.mode, len(rays)
+        placement = self.classifier.placement if self.classifier is not None else march.MIDPOINT
+        skip = self._opacity_skip()
+        if mode in ("EMISSION_ABSORPTION", "SHADED", "SHADOWS"):
+            accumulator = composite.Over(count)
+
+            def visit(batch):
+                color, depth, opacity = self.classifier.segment(batch)
+                if mode != "EMISSION_ABSORPTION":
+                    mid = rays.points(batch.rows, 0.5 * (batch.t_front + batch.t_back))
+                    if mode == "SHADED":
+                        view = rays.directions_world[batch.rows]
+                        factor, highlight = composite.lighting(self.normals(mid), self.to_light(view), -view,
+                                                               self.shading)
+                        color = composite.shade_premultiplied(color, opacity, factor, highlight)
+                    else:
+                        color = color * self.light_volume.sample(mid)[:, None]
+                accumulator.add(batch.rows, color, depth)
+                return self._terminated(accumulator.depth, batch.rows)
+        elif mode == "XRAY":
+            accumulator = composite.Absorption(count)
+
+            def visit(batch):
+                accumulator.add(batch.rows, self.classifier.segment(batch)[1])
+                return self._terminated(accumulator.depth, batch.rows)
+        elif mode == "EMISSION":
+            accumulator = composite.Emission(count)
+
+            def visit(batch):
+                accumulator.add(batch.rows, *self.classifier.emission(batch))
+        elif mode in ("MIP", "MINIP"):
+            accumulator = composite.Extremum(count, largest=mode == "MIP")
+
+            def visit(batch):
+                accumulator.add(batch.rows, batch.values)
+
+            if self.use_skipping:
+                if mode == "MIP":
+                    def skip(rows, ids):
+                        return self.macrocells.maximum[ids] <= accumulator.value[rows]
+                else:
+                    def skip(rows, ids):
+                        return self.macrocells.minimum[ids] >= accumulator.value[rows]
+        elif mode == "AVERAGE":
+            accumulator = composite.Average(count)
+
+            def visit(batch):
+                accumulator.add(batch.rows, batch.values, batch.lengths)
+        else:
+            return self._render_isosurface(rays, phase, background)
+
+        samples = march.walk(rays, self.classifier.field if self.classifier is not None else self.value_field,
+                             self.step, visit, placement=placement, phase=phase,
+                             macrocells=self.macrocells, skip=skip)
+        if mode in ("MIP", "MINIP", "AVERAGE"):
+            rgb, alpha = accumulator.finish(background, self.tf.color)
+        else:
+            rgb, alpha = accumulator.finish(background)
+        return rgb, alpha, samples
+
+    def _terminated(self, depth, rows):
+        if self.termination_depth is None:
+            return None
+        return depth[rows] >= self.termination_depth
+
+    def _render_isosurface(self, rays, phase, background):
+        iso = float(self.iso_value)
+        count = len(rays)
+        t_hit = np.full(count, np.nan)
+        refine_samples = [0]
+
+        def visit(batch):
+            front, back = batch.values_front, batch.values
+            crossing = np.isfinite(front) & np.isfinite(back) & ((front < iso) != (back < iso))
+            if not np.any(crossing):
+                return crossing
+            rows = batch.rows[crossing]
+            t_lo, t_hi = batch.t_front[crossing], batch.t_back[crossing]
+            v_lo, v_hi = front[crossing], back[crossing]
+            below_at_lo = v_lo < iso
+            for _ in range(ISO_BISECTIONS):
+                t_mid = 0.5 * (t_lo + t_hi)
+                v_mid = self.value_field.sample(rays.points(rows, t_mid))
+                refine_samples[0] += len(rows)
+                # keep the half whose ends still straddle iso (a void midpoint keeps the front half)
+                go_back = np.isfinite(v_mid) & ((v_mid < iso) == below_at_lo)
+                t_lo, v_lo = np.where(go_back, t_mid, t_lo), np.where(go_back, v_mid, v_lo)
+                t_hi, v_hi = np.where(go_back, t_hi, t_mid), np.where(go_back, v_hi, v_mid)
+            span = v_hi - v_lo
+            with np.errstate(invalid="ignore", divide="ignore"):
+                fraction = np.where(np.isfinite(span) & (span != 0), (iso - v_lo) / span, 0.5)
+            t_hit[rows] = t_lo + np.clip(fraction, 0.0, 1.0) * (t_hi - t_lo)
+            return crossing
+
+        samples = march.walk(rays, self.value_field, self.step, visit, placement=march.ENDS, phase=phase)
+        hit = np.isfinite(t_hit)
+        rgb = np.broadcast_to(background, (count, 3)).copy()
+        if np.any(hit):
+            rows = np.nonzero(hit)[0]
+            normals = self.normals(rays.points(rows, t_hit[rows]))
+            view = rays.directions_world[rows]
+            facing = np.sum(normals * -view, axis=-1) < 0
+            normals = np.where(facing[:, None], -normals, normals)
+            factor, highlight = composite.lighting(normals, self.to_light(view), -view, self.shading)
+            color = np.broadcast_to(self.tf.color(np.array([iso]))[0], (len(rows), 3))
+            rgb[rows] = color * factor[:, None] + highlight[:, None]
+        return rgb, hit.astype(np.float64), samples + refine_samples[0]
+
+
+def _unit(vector, what):
+    vector = np.asarray(vector, dtype=np.float64)
+    length = np.linalg.norm(vector)
+    if not length > 0:
+        raise ValueError(f"{what} must be a non-zero vector, found {vector.tolist()}")
+    return vector / length
+
+
+def _finite_range(data):
+    values = np.asarray(data)
+    if values.dtype.kind == "f":
+        values = values[np.isfinite(values)]
+    if values.size == 0:
+        return (0.0, 0.0)
+    return float(values.min()), float(values.max())
+
+
+def render(volume_data, index_to_world, tf, camera, mode, step_voxels=0.5, cutting_planes=(),
+           background=(0.0, 0.0, 0.0), jitter=False, seed=0, early_termination=None,
+           empty_space_skipping=False, macrocell=8, classification="post", shading=ShadingParams(),
+           light_direction=None, iso_value=None, voxel_size=None, preintegration_table_size=256):
+    """Render ``volume_data`` as ``camera`` sees it in ``mode``; returns a :class:`RenderResult`.
+
+    volume_data     (nx, ny, nz) array (any numeric dtype; int16 HU is fine), or a field with
+                    shape/sample()/gradient() in index space (core.march.AnalyticField).
+    index_to_world  4×4 index → scene matrix (Blender's object matrix: diag(s, s, s, 1) @ affine).
+    tf              core.transfer.TransferFunction.
+    camera          core.camera.Camera (its resolution is the image size).
+    mode            one of MODES.
+    step_voxels     step Δ in voxels (× voxel_size scene units).
+    cutting_planes  (point, normal[, inverted]) tuples, dicts or objects with .point/.normal[/.inverted],
+                    in scene space; the side the normal points to is kept.
+    background      RGB behind the volume (XRAY always has a white back-light).
+    jitter, seed    random per-ray phase of the step grid (first segment u·Δ, u ∈ (0, 1]).
+    early_termination  None, True (0.99) or an opacity threshold.
+    empty_space_skipping, macrocell  skip macrocells of ``macrocell`` voxels (see the module docstring).
+    classification  'post', 'pre' or 'preintegrated'.
+    shading         ShadingParams for SHADED and ISOSURFACE.
+    light_direction direction the light travels, scene space; None: headlight.
+    iso_value       ISOSURFACE's value, in data units.
+    voxel_size      scene units per voxel for steps and the TF's reference length (default: mean spacing).
+    preintegration_table_size  n of the n × n full pre-integration table.
+
+    stats: samples (field evaluations of the view pass, bisections included), light_samples
+    (SHADOWS' light pass), rays (rays that reach the volume), rays_total, seconds, step (scene
+    units), step_voxels, voxel_size.
+    """
+    started = time.perf_counter()
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a core.camera.Camera, found {type(camera).__name__}")
+    planes = [_plane_tuple(plane) for plane in cutting_planes]
+    renderer = _Renderer(volume_data, index_to_world, tf, mode, step_voxels, planes, classification,
+                         shading, light_direction, iso_value, voxel_size, empty_space_skipping, macrocell,
+                         early_termination, preintegration_table_size)
+    if mode == "SHADOWS":
+        renderer.prepare_light(camera.forward)
+    background = np.asarray(background, dtype=np.float64).reshape(3)
+    origins, directions = camera.rays()
+    height, width = origins.shape[:2]
+    origins, directions = origins.reshape(-1, 3), directions.reshape(-1, 3)
+    t_max = camera.clip_lengths().reshape(-1)
+    phase = 1.0 - np.random.default_rng(seed).random(len(origins)) if jitter else None
+
+    rgb = np.empty((len(origins), 3))
+    alpha = np.empty(len(origins))
+    samples = rays_hit = 0
+    miss_rgb, miss_alpha = _miss_pixel(mode, background)
+    for start in range(0, len(origins), CHUNK_RAYS):
+        chunk = slice(start, start + CHUNK_RAYS)
+        rays = march.clip_rays(origins[chunk], directions[chunk], t_max[chunk], renderer.index_to_world,
+                               renderer.shape, planes)
+        rgb[chunk], alpha[chunk] = miss_rgb, miss_alpha
+        if len(rays):
+            chunk_phase = None if phase is None else phase[chunk][rays.ids]
+            hit_rgb, hit_alpha, chunk_samples = renderer.render_rays(rays, chunk_phase, background)
+            rgb[start + rays.ids], alpha[start + rays.ids] = hit_rgb, hit_alpha
+            samples += chunk_samples
+            rays_hit += len(rays)
+    stats = {
+        "samples": int(samples), "light_samples": int(renderer.light_samples), "rays": int(rays_hit),
+        "rays_total": int(len(origins)), "seconds": time.perf_counter() - started,
+        "step": renderer.step, "step_voxels": float(step_voxels), "voxel_size": renderer.voxel_size,
+        "mode": mode, "classification": classification,
+    }
+    return RenderResult(rgb.reshape(height, width, 3), alpha.reshape(height, width), stats)
+
+
+def _miss_pixel(mode, background):
+    """Colour and alpha of a ray that never reaches the volume."""
+    if mode == "XRAY":
+        return np.ones(3), 0.0
+    return background, 0.0
+
+
+# -- converged ground truth -------------------------------------------------------------------------
+
+
+def rmse(image_a, image_b):
+    """Root-mean-square difference of two images (all pixels and channels)."""
+    return float(np.sqrt(np.mean((np.asarray(image_a) - np.asarray(image_b)) ** 2)))
+
+
+def converged(volume_data, index_to_world, tf, camera, mode, tol=1e-4, step_voxels=1.0,
+              min_step_voxels=1.0 / 64.0, **render_options):
+    """A ground-truth image: halve the step from ``step_voxels`` until successive images differ by RMSE < ``tol``.
+
+    Returns (RenderResult of the finest render, the step_voxels it used). The result's stats add
+    ``rmse_change`` (the last RMSE between successive steps) and ``converged`` (False when
+    ``min_step_voxels`` was reached first). ``render_options`` are passed on to :func:`render`.
+    """
+    previous = render(volume_data, index_to_world, tf, camera, mode, step_voxels=step_voxels, **render_options)
+    step = float(step_voxels)
+    while True:
+        step *= 0.5
+        current = render(volume_data, index_to_world, tf, camera, mode, step_voxels=step, **render_options)
+        change = rmse(current.image, previous.image)
+        if change < tol or step <= min_step_voxels:
+            break
+        previous = current
+    current.stats["rmse_change"] = change
+    current.stats["converged"] = bool(change < tol)
+    return current, step
+
+
+# -- shear-warp preview -----------------------------------------------------------------------------
+
+SHEAR_WARP_MODES = ("XRAY", "EMISSION_ABSORPTION", "MIP")
+
+
+def _bilinear(plane, a, b):
+    """Bilinear interpolation of a 2D (or 2D × C) array at (a, b), clamp-to-edge."""
+    na, nb = plane.shape[:2]
+    a, b = np.clip(a, 0.0, na - 1), np.clip(b, 0.0, nb - 1)
+    a0 = np.minimum(np.floor(a).astype(np.intp), max(na - 2, 0))
+    b0 = np.minimum(np.floor(b).astype(np.intp), max(nb - 2, 0))
+    a1, b1 = np.minimum(a0 + 1, na - 1), np.minimum(b0 + 1, nb - 1)
+    fa, fb = a - a0, b - b0
+    if plane.ndim == 3:
+        fa, fb = fa[..., None], fb[..., None]
+    low = plane[a0, b0] + fb * (plane[a0, b1] - plane[a0, b0])
+    high = plane[a1, b0] + fb * (plane[a1, b1] - plane[a1, b0])
+    return low + fa * (high - low)
+
+
+def render_shear_warp(volume_data, index_to_world, tf, camera, mode="EMISSION_ABSORPTION",
+                      background=(0.0, 0.0, 0.0), voxel_size=None):
+    """A fast approximate preview for an orthographic camera: shear-warp slice compositing.
+
+    The slices are the voxel planes across the index axis most aligned with the view (the
+    principal axis). Every slice is post-classified and composited front to back into an
+    intermediate image on the sheared voxel lattice (sample positions translate by a constant
+    per slice, so each slice is resampled with one bilinear stencil), one step per slice of
+    length 1/|d_principal| scene units; samples outside the slice's cell rectangle are empty.
+    The intermediate image (premultiplied colour and transmittance, or the MIP value weighted
+    by coverage) is then warped to the camera's pixels by bilinear interpolation. Camera clipping and cutting planes
+    are not applied (a preview from outside the volume). Modes: SHEAR_WARP_MODES.
+    Returns a RenderResult (stats: samples, seconds, principal_axis, slices).
+    """
+    started = time.perf_counter()
+    if camera.type != "ORTHO":
+        raise ValueError("shear-warp needs an orthographic camera (type 'ORTHO'); use render() for perspective")
+    if mode not in SHEAR_WARP_MODES:
+        raise ValueError(f"shear-warp renders {SHEAR_WARP_MODES}, not {mode!r}")
+    data = np.asarray(volume_data)
+    index_to_world = np.asarray(index_to_world, dtype=np.float64)
+    voxel_size = voxel_size_of(index_to_world) if voxel_size is None else float(voxel_size)
+    background = np.asarray(background, dtype=np.float64).reshape(3)
+    world_to_index = np.linalg.inv(index_to_world)
+    direction = world_to_index[:3, :3] @ camera.forward
+    axis = int(np.argmax(np.abs(direction)))
+    order = [a for a in range(3) if a != axis] + [axis]
+    volume = np.transpose(march.finite_or_nan(data), order)
+    d = direction[order]
+    shear_a, shear_b = d[0] / d[2], d[1] / d[2]
+    slice_step = 1.0 / abs(d[2])
+    na, nb, nc = volume.shape
+
+    ends = np.array([0.0, nc - 1.0])
+    u = np.arange(np.floor(np.min(-0.5 - ends * shear_a)), np.ceil(np.max(na - 0.5 - ends * shear_a)) + 1)
+    v = np.arange(np.floor(np.min(-0.5 - ends * shear_b)), np.ceil(np.max(nb - 0.5 - ends * shear_b)) + 1)
+    color = np.zeros((len(u), len(v), 3))
+    depth = np.zeros((len(u), len(v)))
+    largest = np.full((len(u), len(v)), -np.inf)
+    samples = 0
+    for k in (range(nc) if d[2] > 0 else range(nc - 1, -1, -1)):
+        a, b = np.broadcast_arrays(u[:, None] + k * shear_a, v[None, :] + k * shear_b)
+        inside = (a >= -0.5) & (a <= na - 0.5) & (b >= -0.5) & (b <= nb - 0.5)
+        values = np.where(inside, _bilinear(volume[:, :, k], a, b), np.nan)
+        samples += int(inside.sum())
+        if mode == "MIP":
+            largest = np.fmax(largest, values)
+            continue
+        sigma_step = tf.extinction(values, voxel_size) * slice_step
+        if mode == "EMISSION_ABSORPTION":
+            color += np.exp(-depth)[..., None] * tf.color(values) * composite.opacity_of_depth(sigma_step)[..., None]
+        depth += sigma_step
+
+    origins = camera.rays()[0].reshape(-1, 3) @ world_to_index[:3, :3].T + world_to_index[:3, 3]
+    o = origins[:, order]
+    pu = o[:, 0] - o[:, 2] * shear_a - u[0]
+    pv = o[:, 1] - o[:, 2] * shear_b - v[0]
+    on_lattice = (pu >= 0) & (pu <= len(u) - 1) & (pv >= 0) & (pv <= len(v) - 1)
+    count = len(o)
+    if mode == "MIP":
+        # coverage-weighted: lattice points no slice sample reached do not count
+        covered = np.isfinite(largest)
+        weight = _bilinear(covered.astype(np.float64), pu, pv)
+        hit = on_lattice & (weight >= 0.5)
+        value = _bilinear(np.where(covered, largest, 0.0), pu, pv) / np.where(hit, weight, 1.0)
+        rgb = np.broadcast_to(background, (count, 3)).copy()
+        rgb[hit] = tf.color(value[hit])
+        alpha = hit.astype(np.float64)
+    else:
+        transmittance = np.where(on_lattice, _bilinear(np.exp(-depth), pu, pv), 1.0)
+        if mode == "XRAY":
+            rgb = np.repeat(transmittance[:, None], 3, axis=1)
+        else:
+            premultiplied = np.where(on_lattice[:, None], _bilinear(color, pu, pv), 0.0)
+            rgb = premultiplied + transmittance[:, None] * background
+        alpha = 1.0 - transmittance
+    shape = (camera.resolution_y, camera.resolution_x)
+    stats = {"samples": samples, "seconds": time.perf_counter() - started, "principal_axis": axis,
+             "slices": nc, "slice_step": slice_step, "mode": mode}
+    return RenderResult(rgb.reshape(shape + (3,)), alpha.reshape(shape), stats)
