@@ -40,8 +40,8 @@ def _shader(tree, kind, location):
     return node
 
 
-def build_material(obj, tf, mode, planes=(), phase="HENYEY_GREENSTEIN", anisotropy=0.0):
-    """Create or rebuild the object's material for `mode`; `planes` are (empty, kind, inverted)."""
+def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREENSTEIN", anisotropy=0.0):
+    """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted)."""
     if mode not in NATIVE_MODES:
         raise ModeError(
             f"mode {mode!r} needs the OSL ray-marcher or the Voxel Optics engine; "
@@ -49,14 +49,15 @@ def build_material(obj, tf, mode, planes=(), phase="HENYEY_GREENSTEIN", anisotro
         )
     settings = obj.data.voxel_optics
     material = bpy.data.materials.get(material_name(obj)) or bpy.data.materials.new(material_name(obj))
-    material.use_nodes = True
+    if bpy.app.version < (5, 0, 0):  # always node-based from 5.0 (the property is deprecated)
+        material.use_nodes = True
     tree = material.node_tree
     tree.nodes.clear()
     links = tree.links
 
     info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
     tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
-    tf_node.node_tree = transfer.build_transfer_group(tf)
+    tf_node.node_tree = transfer.build_transfer_group(tf, engine)
     links.new(info.outputs["Density"], tf_node.inputs["Value"])
     ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
     ext_node.node_tree = transfer.build_extinction_group()
@@ -105,7 +106,8 @@ def build_material(obj, tf, mode, planes=(), phase="HENYEY_GREENSTEIN", anisotro
 
 def _world(scene, colour):
     world = bpy.data.worlds.get("VO World") or bpy.data.worlds.new("VO World")
-    world.use_nodes = True
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
     background = world.node_tree.nodes.get("Background")
     if background is None:
         world.node_tree.nodes.clear()

@@ -4,14 +4,19 @@ The group `VO TF <name>` has an input `Value` (the data's own units, e.g. HU) an
 (linear RGB) and `Alpha` (opacity per reference length). It maps the value onto the LUT's texel
 centres (core.transfer.TransferFunction.lut samples value lo + (i + 0.5)/n · (hi − lo) at texel
 i), so Blender's linear image interpolation reproduces the piecewise-linear function between
-texel centres and clamps beyond them, with no 32-stop limit of a ColorRamp. The same group
-serves Cycles and EEVEE. Rebuilt in place when the function changes (materials that use it
-keep their links).
+texel centres and clamps beyond them, with no 32-stop limit of a ColorRamp. Rebuilt in place
+when the function changes (materials that use it keep their links).
+
+EEVEE samples "Linear" images with mipmaps, and the screen-space derivatives that choose the mip
+level are meaningless inside a volume shader: the LUT then shows as stripes (seen here). For
+EEVEE the lookup is "Closest" on a 4096-texel LUT (error at most half a texel of the window);
+Cycles reads the same LUT with exact linear interpolation.
 """
 import bpy
 import numpy as np
 
-LUT_SIZE = 1024
+LUT_SIZE = 4096
+INTERPOLATION = {"CYCLES": "Linear", "EEVEE": "Closest"}
 EXTINCTION_GROUP = "VO Extinction"
 ALPHA_MAX = 1.0 - 1e-6
 
@@ -42,8 +47,8 @@ def _clear(tree):
     tree.interface.clear()
 
 
-def build_transfer_group(tf, lut_size=LUT_SIZE):
-    """Create or rebuild `VO TF <tf.name>`; returns the node group."""
+def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
+    """Create or rebuild `VO TF <tf.name>` for `engine` (its LUT interpolation); returns the node group."""
     name = group_name(tf.name)
     tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
     _clear(tree)
@@ -64,7 +69,7 @@ def build_transfer_group(tf, lut_size=LUT_SIZE):
     to_uv.inputs["Y"].default_value = 0.5
     lut = nodes.new("ShaderNodeTexImage")
     lut.image = image
-    lut.interpolation = "Linear"
+    lut.interpolation = INTERPOLATION[engine]
     lut.extension = "EXTEND"
     links.new(group_in.outputs["Value"], to_unit.inputs["Value"])
     links.new(to_unit.outputs["Result"], to_uv.inputs["X"])

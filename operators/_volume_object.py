@@ -1,5 +1,4 @@
 """Turns a core Volume into a Blender Volume object (via a cached .vdb) and applies its stored classification and mode."""
-import hashlib
 import json
 import os
 
@@ -8,41 +7,68 @@ import numpy as np
 
 from ..core import transfer as core_transfer
 from ..core import vdb as core_vdb
+from ..core.volume import Volume
 from ..nodes import modes
 
 
-def vdb_path_for(volume, cache_dir):
-    """A cache file name unique to the volume's source and content (never beside the user's data)."""
-    digest = hashlib.sha1()
-    digest.update(str(volume.metadata.get("source_path", volume.name)).encode("utf-8"))
-    digest.update(np.ascontiguousarray(volume.data).view(np.uint8)[: 1 << 20].tobytes())
-    digest.update(repr((volume.data.shape, str(volume.data.dtype), volume.affine.tolist())).encode())
+def vdb_path_for(volume, cache_dir, scene_units_per_mm):
+    """A cache file name unique to the volume's content and scale (never beside the user's data)."""
+    digest = core_vdb.content_hash(volume, scene_units_per_mm=scene_units_per_mm)[:16]
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in volume.name)[:40] or "volume"
-    return os.path.join(cache_dir, f"{safe}-{digest.hexdigest()[:12]}.vdb")
+    return os.path.join(cache_dir, f"{safe}-{digest}.vdb")
+
+
+def _frames(volume):
+    """A 3D volume as itself; a 4D series as one 3D Volume per frame (last axis)."""
+    if volume.data.ndim == 3:
+        return [volume]
+    return [Volume(data=volume.data[..., t], affine=volume.affine, name=volume.name, units=volume.units,
+                   modality=volume.modality, metadata=volume.metadata) for t in range(volume.data.shape[3])]
+
+
+def _write_frames(volume, cache_dir, scene_units_per_mm):
+    """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …"""
+    frames = _frames(volume)
+    base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm)[:-4]
+    paths = [base + ".vdb"] if len(frames) == 1 else [f"{base}_{t + 1:04d}.vdb" for t in range(len(frames))]
+    written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames)}
+    try:
+        for frame, path in zip(frames, paths):
+            if not os.path.exists(path):
+                frame_report = core_vdb.write_vdb(frame, path, scene_units_per_mm=scene_units_per_mm)
+                written.append(path)
+                report["cached"] = False
+                report["nan_count"] += frame_report.get("nan_count", 0)
+                report["active_voxel_count"] = frame_report.get("active_voxel_count")
+    except BaseException:
+        for path in written:
+            os.remove(path)
+        raise
+    return paths[0], written, report
 
 
 def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, tf=None):
     """Write the .vdb (if not cached), make the Volume datablock and object, link, select; returns (object, report).
 
-    On any failure, everything made here (datablocks and a newly written .vdb) is removed again.
+    A 4D series becomes a VDB sequence whose frame range is the series. On any failure, everything
+    made here (datablocks and newly written .vdb files) is removed again.
     """
     os.makedirs(cache_dir, exist_ok=True)
-    path = vdb_path_for(volume, cache_dir)
-    wrote_file = not os.path.exists(path)
     data = obj = None
+    path, written, report = _write_frames(volume, cache_dir, scene_units_per_mm)
     try:
-        if wrote_file:
-            report = core_vdb.write_vdb(volume, path, scene_units_per_mm=scene_units_per_mm)
-        else:
-            report = {"cached": True}
         data = bpy.data.volumes.new(volume.name)
         data.filepath = path
-        data.grids.load()
+        data.grids.load()  # before it becomes a sequence: an unevaluated sequence would look for frame 0
         if not data.grids.is_loaded:
             raise RuntimeError(f"Blender could not load the grids of {path}: {data.grids.error_message}")
+        if report["frames"] > 1:
+            data.is_sequence = True
+            data.frame_duration = report["frames"]
+            data.frame_start = 1
         settings = data.voxel_optics
         settings.is_voxel_optics = True
-        settings.source_path = str(volume.metadata.get("source_path", ""))
+        settings.source_path = str(volume.metadata.get("path", ""))
         settings.units, settings.modality = volume.units, volume.modality
         settings.value_min, settings.value_max = volume.value_range
         settings.voxel_size = volume.mean_spacing * scene_units_per_mm
@@ -50,7 +76,6 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         settings.affine_json = json.dumps(index_to_scene.tolist())
         if tf is None:
             tf = core_transfer.default_for(volume.modality, volume.value_range, volume.data)
-        tf.name = tf.name if tf.name else volume.name
         settings.transfer_function_json = json.dumps(tf.to_dict())
         obj = bpy.data.objects.new(volume.name, data)
         context.collection.objects.link(obj)
@@ -59,14 +84,16 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         obj.select_set(True)
         context.view_layer.objects.active = obj
         apply_material(obj, context.scene)
+        report["path"] = path
         return obj, report
     except BaseException:
         if obj is not None:
             bpy.data.objects.remove(obj)
         if data is not None:
             bpy.data.volumes.remove(data)
-        if wrote_file and os.path.exists(path):
-            os.remove(path)
+        for written_path in written:
+            if os.path.exists(written_path):
+                os.remove(written_path)
         raise
 
 
@@ -88,7 +115,8 @@ def apply_material(obj, scene):
     """Rebuild the object's material from its stored transfer function and mode, with the scene's cutting planes."""
     settings = obj.data.voxel_optics
     mode = settings.mode if settings.mode in modes.NATIVE_MODES else "EMISSION_ABSORPTION"
-    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene))
+    engine = settings.engine if settings.engine in ("CYCLES", "EEVEE") else "CYCLES"
+    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene), engine=engine)
 
 
 def voxel_optics_volumes(scene):

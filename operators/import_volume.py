@@ -2,22 +2,34 @@
 import os
 
 import bpy
+import numpy as np
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty, IntProperty,
                        IntVectorProperty, StringProperty)
 from bpy_extras.io_utils import ImportHelper
 
 from ..addon.preferences import cache_dir
 from ..core import io as core_io
+from ..core.io._common import crop_and_downsample
 from ._progress import Progress
 from ._volume_object import create_volume_object
 
 UNIT_ITEMS = [
+    ("AUTO", "Automatic", "Millimetres, unless the voxels are too small for OpenVDB at that scale: then µm or Å → mm"),
     ("MM", "Millimetres", "1 mm of the scan = 1 mm in the scene (0.001 scene units)"),
     ("UM", "Micrometres to mm", "1 µm of the scan = 1 mm in the scene (microscopy)"),
     ("ANGSTROM", "Ångström to mm", "1 Å of the scan = 1 mm in the scene (molecules, maps)"),
     ("CUSTOM", "Custom", "Scene units per millimetre of the scan"),
 ]
-UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 10.0}
+UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 1.0e4}
+SMALLEST_VOXEL = 1e-4  # scene units; OpenVDB refuses transforms whose voxels are below about 1.5e-5
+
+
+def automatic_scale(mean_spacing_mm):
+    """The first of mm, µm→mm, Å→mm that gives voxels of at least SMALLEST_VOXEL scene units."""
+    for key in ("MM", "UM", "ANGSTROM"):
+        if mean_spacing_mm * UNIT_SCALE[key] >= SMALLEST_VOXEL:
+            return UNIT_SCALE[key]
+    return UNIT_SCALE["ANGSTROM"]
 
 
 class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
@@ -32,7 +44,7 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         options={"HIDDEN"},
     )
     directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
-    unit_scale: EnumProperty(name="Scale", items=UNIT_ITEMS, default="MM")
+    unit_scale: EnumProperty(name="Scale", items=UNIT_ITEMS, default="AUTO")
     scene_units_per_mm: FloatProperty(name="Scene Units per mm", default=0.001, min=1e-9, precision=6)
     max_voxels: IntProperty(name="Maximum Voxels", description="Downsample until at most this many voxels (0: all)",
                             default=0, min=0)
@@ -52,12 +64,6 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
 
     def reader_options(self):
         options = {}
-        if self.use_crop:
-            options["crop"] = tuple((lo, hi if hi > 0 else None) for lo, hi in zip(self.crop_min, self.crop_max))
-        if self.downsample > 1:
-            options["downsample"] = self.downsample
-        if self.max_voxels:
-            options["max_voxels"] = self.max_voxels
         if self.filepath.lower().endswith(".raw") or any(self.raw_shape):
             options.update(raw_shape=tuple(self.raw_shape), raw_dtype=self.raw_dtype,
                            raw_byte_order=self.raw_byte_order, raw_offset=self.raw_offset,
@@ -66,18 +72,36 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
             options["series_uid"] = self.series_uid
         return options
 
+    def level_of_detail(self, volume):
+        """Apply the crop box, then the downsample factor (or the one that meets max_voxels)."""
+        crop = None
+        if self.use_crop:
+            crop = tuple((lo, hi if hi > 0 else n) for lo, hi, n in zip(self.crop_min, self.crop_max, volume.shape))
+        factor = self.downsample
+        if self.max_voxels:
+            voxels = np.prod(volume.shape if crop is None else [hi - lo for lo, hi in crop], dtype=np.float64)
+            factor = max(factor, int(np.ceil((voxels / self.max_voxels) ** (1.0 / 3.0) - 1e-9)))
+        if crop is None and factor == 1:
+            return volume
+        return crop_and_downsample(volume, crop, factor)
+
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
-        scale = self.scene_units_per_mm if self.unit_scale == "CUSTOM" else UNIT_SCALE[self.unit_scale]
         try:
             with Progress(context, f"importing {os.path.basename(path)}", 3) as progress:
-                volume = core_io.read(path, **self.reader_options())
+                volume = self.level_of_detail(core_io.read(path, **self.reader_options()))
                 progress.step(f"read {volume.shape} {volume.data.dtype}")
+                if self.unit_scale == "AUTO":
+                    scale = automatic_scale(volume.mean_spacing)
+                elif self.unit_scale == "CUSTOM":
+                    scale = self.scene_units_per_mm
+                else:
+                    scale = UNIT_SCALE[self.unit_scale]
                 obj, report = create_volume_object(context, volume, cache_dir(context), scene_units_per_mm=scale)
                 progress.step("converted to OpenVDB")
                 _frame_view(context)
                 progress.step("done")
-        except (core_io.VolumeReadError, ValueError, OSError, RuntimeError) as error:
+        except (core_io.VolumeReadError, ValueError, TypeError, OSError, RuntimeError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         nan = report.get("nan_count", 0)

@@ -28,7 +28,7 @@ class VOXEL_OPTICS_OT_add_sample_volume(bpy.types.Operator):
 
     def execute(self, context):
         volume = synthetic.GENERATORS[self.kind](self.resolution, self.size_mm)
-        volume.metadata["source_path"] = f"sample:{self.kind}:{self.resolution}:{self.size_mm}"
+        volume.metadata["path"] = f"sample:{self.kind}:{self.resolution}:{self.size_mm}"
         try:
             obj, _ = create_volume_object(context, volume, cache_dir(context))
         except (ValueError, OSError, RuntimeError) as error:

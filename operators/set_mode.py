@@ -29,7 +29,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
         obj = context.active_object
         try:
             modes.build_material(obj, transfer_function(obj), self.mode, cutting_planes(context.scene),
-                                 phase=self.phase, anisotropy=self.anisotropy)
+                                 engine=self.engine, phase=self.phase, anisotropy=self.anisotropy)
             report = modes.apply_render_settings(context.scene, obj, self.mode, self.engine, self.quality)
         except modes.ModeError as error:
             self.report({"ERROR"}, str(error))

@@ -7,7 +7,7 @@ import textwrap
 from blender_env import ROOT, built_zip
 
 SCRIPT = textwrap.dedent("""
-    import sys, tempfile
+    import os, sys, tempfile
     sys.path.insert(0, {tools!r})
     import blender_session as s
     bpy = s.start(tempfile.mkdtemp(prefix="vo-install-"))
@@ -18,6 +18,8 @@ SCRIPT = textwrap.dedent("""
         return sum(getattr(f, "__module__", "").startswith(s.MODULE) for f in funcs)
     for attempt in range(2):
         module = s.install({zip!r})
+        package_dir = os.path.dirname(sys.modules[module].__file__)
+        assert os.path.isfile(os.path.join(package_dir, "blender_manifest.toml"))
         assert module in bpy.context.preferences.addons, module
         for op in OPERATORS:
             assert getattr(bpy.ops.voxel_optics, op).get_rna_type() is not None, op
@@ -31,7 +33,7 @@ SCRIPT = textwrap.dedent("""
             assert not hasattr(bpy.types, panel), panel
         assert not hasattr(bpy.types.Volume, "voxel_optics")
         assert menu_entries() == 0
-        assert not any(k.startswith("bl_ext.user_default.voxel_optics") for k in sys.modules), "module left loaded"
+        assert not os.path.exists(package_dir), "the package folder stayed on disk"
     print("INSTALL-CYCLES-OK")
 """)
 

@@ -1,6 +1,7 @@
 """The sample volume renders in Cycles and EEVEE exactly where its projected footprint (computed in core) says."""
 import numpy as np
 import pytest
+from mathutils import Matrix
 from blender_env import bpy, render_to_array
 
 from voxel_optics.core.camera import Camera
@@ -47,11 +48,12 @@ def test_volume_visible_exactly_in_its_footprint(clean_scene, tmp_path, engine):
     cam_data.clip_start, cam_data.clip_end = 0.01, 2.0
     cam = bpy.data.objects.new("cam", cam_data)
     scene.collection.objects.link(cam)
-    cam.matrix_world = [list(r) for r in _camera_matrix(0.5)]
+    cam.matrix_world = Matrix(_camera_matrix(0.5).tolist())
     scene.camera = cam
     scene.render.resolution_x = scene.render.resolution_y = RES
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="DRAFT") == {"FINISHED"}
     scene.cycles.samples = 4
+    scene.eevee.volumetric_tile_size = "1"  # one froxel per pixel: the footprint edge is not blurred across pixels
     image = render_to_array(scene, tmp_path / f"{engine}.exr")
     assert image.shape == (RES, RES, 4)
 
@@ -59,7 +61,9 @@ def test_volume_visible_exactly_in_its_footprint(clean_scene, tmp_path, engine):
                       clip_start=0.01, clip_end=2.0, resolution_x=RES, resolution_y=RES)
     r2 = footprint_inside(core_cam)
     inside = r2 < 0.8  # well inside the outer shell: every such ray crosses the skull twice
-    outside = ~_grow(r2 < 1.0, 1)  # beyond the footprint, with a one-pixel margin for the voxel-cell edge
+    # Beyond the footprint, with a margin: one pixel for the voxel cells that straddle the surface (Cycles);
+    # EEVEE also jitters its froxels within the pixel and filters them over neighbours: three pixels.
+    outside = ~_grow(r2 < 1.0, 1 if engine == "CYCLES" else 3)
     luminance = image[..., :3].mean(axis=2)
     assert inside.sum() > 100 and outside.sum() > 100
     assert np.all(luminance[inside] > 0.02), f"{engine}: dark pixels inside the footprint: {luminance[inside].min()}"

@@ -1,0 +1,465 @@
+"""Builds the Cycles OSL ray-marcher for a Voxel Optics volume: atlases in the cache, a box mesh, its material, render settings.
+
+Blender's volume integrators only add light along a ray; MIP, MinIP, average, isosurface,
+gradient shading and pre-integrated classification need a shader that marches the ray itself.
+``build_osl_material`` gives a Volume object such a shader: a box mesh over the volume's cell box
+(object space = index space, a child of the Volume, named ``VO OSL box <name>``) whose surface
+material is nodes/osl/voxel_optics_march.osl in a Script node, reading the grid and the
+transfer-function tables from EXR files that core.atlas writes into the cache folder. The
+Volume itself is hidden from render while the box stands in for it.
+
+Files are named by a digest of what they hold, so rebuilding after a TF edit rewrites only the
+TF's LUT and tables (and, for full pre-integration, the full table); the value atlas, the
+macrocells and the Ψ table stay.
+
+Units: ``step_voxels`` is the step in voxels (× the volume's ``voxel_size`` scene units), like
+core.reference; the TF's opacity is per its reference length ``unit_distance_voxels`` × voxel_size.
+Cutting planes are in scene space (docs/CONVENTIONS.md). OSL runs on the CPU (and OptiX):
+``osl_supported`` says whether the scene's device can run it.
+"""
+import hashlib
+import json
+import math
+import os
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from ..core import atlas
+from ..core.composite import ShadingParams
+
+SHADER_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl", "voxel_optics_march.osl")
+SHADER_TEXT = "voxel_optics_march.osl"
+MODES = {"MIP": 0, "MINIP": 1, "AVERAGE": 2, "XRAY": 3, "EMISSION": 4, "EMISSION_ABSORPTION": 5,
+         "SHADED": 6, "ISOSURFACE": 7}
+"""Optical models of the OSL ray-marcher and the shader's Mode code for each."""
+CLASSIFICATIONS = {"post": 0, "preintegrated": 1, "partial": 2}
+"""'post': classify the midpoint value; 'preintegrated': full table (core.reference's 'preintegrated');
+'partial': Moreland–Angel with the TF-independent Ψ table (colour and extinction linear per segment)."""
+MAX_PLANES = 8
+DEFAULT_MACROCELL_VOXELS = 8
+MAX_SAMPLES = 4
+BOX_MARGIN_VOXELS = 1e-3
+"""The box mesh overhangs the cell box by this much, so Cycles hits every ray the shader's exact box test keeps."""
+
+
+class OSLBuildError(ValueError):
+    """A mode, classification or setting the OSL ray-marcher cannot build."""
+
+
+def box_name(name):
+    """Name of the box object (and its mesh) standing in for the volume called ``name``."""
+    return f"VO OSL box {name}"
+
+
+def material_name(name):
+    return f"VO OSL {name}"
+
+
+# -- device support -------------------------------------------------------------------------------
+
+
+def osl_supported(scene):
+    """(True, message) when the scene's render device can run the OSL ray-marcher, else (False, what to change)."""
+    if scene.render.engine != "CYCLES":
+        return False, f"the OSL ray-marcher needs Cycles; the render engine is {scene.render.engine}"
+    if scene.cycles.device == "CPU":
+        return True, "OSL runs on the CPU"
+    addon = bpy.context.preferences.addons.get("cycles")
+    backend = addon.preferences.compute_device_type if addon is not None else "NONE"
+    if backend == "OPTIX":
+        return True, "OSL runs on OptiX (Voxel Optics' atlases are tested on the CPU)"
+    return False, (f"OSL runs on the CPU and OptiX only; this scene renders on the GPU with {backend}: "
+                   "set Render Properties ▸ Device to CPU (apply_osl_render_settings does)")
+
+
+def apply_osl_render_settings(scene, samples=MAX_SAMPLES, pixel_centres=False):
+    """Cycles on the CPU with OSL, ``samples`` (1–4) samples, no denoising, Standard view; returns the settings.
+
+    The ray-marcher is deterministic per ray, so a few samples only anti-alias (and average the
+    jittered start). ``pixel_centres`` sets a 0.01-pixel box filter so every ray passes through its
+    pixel's centre, as core.reference's do (for comparisons). The world is left as it is (XRAY
+    needs a white one, the other models show it as the background B).
+    """
+    samples = int(samples)
+    if not 1 <= samples <= MAX_SAMPLES:
+        raise OSLBuildError(f"the OSL ray-marcher renders 1 to {MAX_SAMPLES} samples, found {samples}")
+    scene.render.engine = "CYCLES"
+    cycles = scene.cycles
+    cycles.device = "CPU"
+    cycles.shading_system = True
+    cycles.samples = samples
+    cycles.use_adaptive_sampling = False
+    cycles.use_denoising = False
+    cycles.transparent_max_bounces = max(cycles.transparent_max_bounces, 8)
+    if pixel_centres:
+        cycles.pixel_filter_type = "BOX"
+        cycles.filter_width = 0.01
+    view = scene.view_settings
+    view.view_transform = "Standard"
+    view.look = "None"
+    view.exposure = 0.0
+    view.gamma = 1.0
+    return {"engine": "CYCLES", "device": "CPU", "shading_system": "OSL", "samples": samples,
+            "denoising": False, "view_transform": "Standard", "transparent_max_bounces": cycles.transparent_max_bounces,
+            "pixel_filter": f"{cycles.pixel_filter_type} {cycles.filter_width:g} px"}
+
+
+# -- planes ---------------------------------------------------------------------------------------
+
+
+def _unit(vector, what):
+    vector = np.asarray(vector, dtype=np.float64)
+    length = np.linalg.norm(vector)
+    if not length > 0:
+        raise OSLBuildError(f"{what} must be a non-zero vector, found {vector.tolist()}")
+    return vector / length
+
+
+def scene_planes(planes):
+    """Cutting planes as scene-space (point, unit normal) pairs, each keeping dot(x − point, normal) ≥ 0.
+
+    Accepts (point, normal[, inverted]) tuples and dicts {"point", "normal"[, "inverted"]}, as
+    core.reference does, and the (empty, kind, inverted) triples of the scene's Empties: a
+    'PLANE' Empty keeps its local +Z side, a 'BOX' Empty keeps the inside of its local cube
+    |x|, |y|, |z| ≤ 1 (six planes), as nodes/clip.py masks them.
+    """
+    found = []
+    for plane in planes:
+        if isinstance(plane, dict):
+            point, normal, inverted = plane["point"], plane["normal"], plane.get("inverted", False)
+        elif isinstance(plane[0], bpy.types.Object):
+            empty, kind, inverted = plane
+            matrix = np.array(empty.matrix_world, dtype=np.float64)
+            to_normal = np.linalg.inv(matrix[:3, :3]).T
+            if kind == "BOX":
+                for axis in range(3):
+                    for sign in (1.0, -1.0):
+                        local = np.zeros(3)
+                        local[axis] = sign
+                        found.append((matrix[:3, :3] @ local + matrix[:3, 3], -_unit(to_normal @ local, "box face")))
+                continue
+            point, normal = matrix[:3, 3], to_normal @ np.array([0.0, 0.0, 1.0])
+        else:
+            point, normal, *rest = plane
+            inverted = bool(rest[0]) if rest else False
+        normal = _unit(normal, "a cutting plane's normal")
+        found.append((np.asarray(point, dtype=np.float64), -normal if inverted else normal))
+    if len(found) > MAX_PLANES:
+        raise OSLBuildError(f"the OSL ray-marcher takes at most {MAX_PLANES} cutting planes, found {len(found)}")
+    return found
+
+
+# -- files ----------------------------------------------------------------------------------------
+
+
+def _digest(*parts):
+    h = hashlib.blake2b(digest_size=8)
+    for part in parts:
+        h.update(part if isinstance(part, bytes) else json.dumps(part, sort_keys=True, default=float).encode())
+    return h.hexdigest()
+
+
+def _safe(name):
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)[:40] or "volume"
+
+
+def _finite_range(data):
+    finite = data[np.isfinite(data)] if data.dtype.kind == "f" else data
+    return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
+
+
+def write_tables(data, tf, voxel_size, step, cache_dir, stem, classification="post", macrocell=DEFAULT_MACROCELL_VOXELS,
+                 half=False):
+    """Write (or find in ``cache_dir``) every image the shader reads; returns {name: AtlasInfo/TableInfo/value}.
+
+    Keys: values, macrocells, macrocell_size, lut, emptiness, data_range, and for
+    classification 'preintegrated' full and sigma_integral, for 'preintegrated'/'partial' psi.
+    """
+    data = np.asarray(data)
+    data_key = _digest(data.shape, str(data.dtype), np.ascontiguousarray(data).view(np.uint8).tobytes())
+    tf_key = _digest(tf.to_dict())
+    data_range = _finite_range(data)
+
+    def cached(kind, key, write):
+        path = os.path.join(cache_dir, f"{stem}-{kind}-{key}.exr")
+        info_path = path + ".json"
+        if os.path.exists(path) and os.path.exists(info_path):
+            with open(info_path) as handle:
+                stored = json.load(handle)
+            return (atlas.AtlasInfo if "tiles_x" in stored else atlas.TableInfo)(**stored)
+        info = write(path)
+        with open(info_path, "w") as handle:
+            json.dump(info.to_dict(), handle)
+        return info
+
+    tables = {"data_range": data_range, "macrocell_size": int(macrocell)}
+    tables["values"] = cached("values", _digest(data_key, half),
+                              lambda path: atlas.write_atlas(data, path, half=half))
+    tables["macrocells"] = cached("macrocells", _digest(data_key, macrocell),
+                                  lambda path: atlas.write_macrocell_atlas(data, path, macrocell)[0])
+    tables["lut"] = cached("lut", tf_key, lambda path: atlas.write_lut(tf, path))
+    tables["emptiness"] = cached("emptiness", tf_key, lambda path: atlas.write_emptiness_table(tf, path))
+    if classification == "preintegrated":
+        key = _digest(tf_key, voxel_size, step, data_range)
+        tables["full"] = cached("full", key, lambda path: atlas.write_full_table(tf, path, voxel_size, step, data_range))
+        tables["sigma_integral"] = cached("sigma", _digest(tf_key, voxel_size, data_range),
+                                          lambda path: atlas.write_sigma_integral(tf, path, voxel_size, data_range))
+    if classification in ("preintegrated", "partial"):
+        tables["psi"] = cached("psi", atlas.PSI_TABLE_SIZE, lambda path: atlas.write_psi_table(path))
+    return tables
+
+
+# -- shader parameters ----------------------------------------------------------------------------
+
+
+def termination_depth(early_termination):
+    """Optical depth −ln(1 − threshold) where a ray stops; 1e30 (never) for None, False or 1."""
+    if early_termination is None or early_termination is False:
+        return 1e30
+    threshold = 0.99 if early_termination is True else float(early_termination)
+    if threshold >= 1.0:
+        return 1e30
+    if not threshold > 0.0:
+        raise OSLBuildError(f"early_termination must be an opacity in (0, 1], True or None, found {early_termination}")
+    return -math.log1p(-threshold)
+
+
+def shader_parameters(tables, tf, mode, voxel_size, step_voxels=1.0, planes=(), early_termination=0.99,
+                      empty_space_skipping=True, classification="post", jitter=True, iso_value=None,
+                      shading=ShadingParams(), light_direction=None):
+    """{Script-node input name: value} for the shader (see nodes/osl/voxel_optics_march.osl).
+
+    ``tables`` comes from :func:`write_tables`; ``planes`` are scene-space (point, unit normal)
+    pairs (:func:`scene_planes`); ``voxel_size`` is in scene units; ``light_direction`` is the
+    direction the light travels (None: a headlight).
+    """
+    if mode not in MODES:
+        raise OSLBuildError(f"the OSL ray-marcher renders {', '.join(MODES)}; found {mode!r}")
+    if classification not in CLASSIFICATIONS:
+        raise OSLBuildError(f"classification must be one of {', '.join(CLASSIFICATIONS)}, found {classification!r}")
+    if mode == "EMISSION" and classification != "post":
+        raise OSLBuildError("EMISSION has no pre-integrated form: use classification='post'")
+    if not step_voxels > 0:
+        raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
+    values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
+    span = tf.value_range[1] - tf.value_range[0]
+    lo_value, hi_value = tf.value_range
+    params = {
+        "Mode": MODES[mode], "Classification": CLASSIFICATIONS[classification],
+        "ValueAtlas": values.path, "GridX": values.nx, "GridY": values.ny, "GridZ": values.nz,
+        "AtlasTilesX": values.tiles_x, "AtlasBorder": values.border,
+        "AtlasWidth": float(values.width), "AtlasHeight": float(values.height),
+        "ValueOffset": values.value_offset, "ValueScale": values.value_scale,
+        "TransferLUT": lut.path, "LUTLow": lut.low, "LUTHigh": lut.high,
+        "ReferenceLength": tf.reference_length(voxel_size),
+        "BoxMarginVoxels": BOX_MARGIN_VOXELS,
+        "Step": float(step_voxels) * float(voxel_size),
+        "TerminationDepth": termination_depth(early_termination),
+        "Jitter": int(bool(jitter)), "EmptySpaceSkipping": int(bool(empty_space_skipping)),
+        "MacrocellAtlas": cells.path, "MacrocellSize": tables["macrocell_size"],
+        "MacrocellsX": cells.nx, "MacrocellsY": cells.ny, "MacrocellsZ": cells.nz, "MacrocellTilesX": cells.tiles_x,
+        "MacrocellAtlasWidth": float(cells.width), "MacrocellAtlasHeight": float(cells.height),
+        "EmptinessTable": emptiness.path, "EmptinessLow": emptiness.low, "EmptinessHigh": emptiness.high,
+        "EmptinessBins": emptiness.size,
+        "IsoValue": float(0.5 * (lo_value + hi_value) if iso_value is None else iso_value),
+        "Ambient": shading.ambient, "Diffuse": shading.diffuse, "Specular": shading.specular,
+        "Shininess": shading.shininess,
+        "GradientEpsilon": shading.gradient_epsilon * (span if span > 0 else 1.0) / float(voxel_size),
+        "LightDirection": (0.0, 0.0, 0.0) if light_direction is None else tuple(_unit(light_direction, "light_direction")),
+        "PlaneCount": len(planes),
+    }
+    if "full" in tables:
+        full, sigma = tables["full"], tables["sigma_integral"]
+        params.update({"FullTable": full.path, "FullTableSize": full.size, "TableLow": full.low, "TableHigh": full.high,
+                       "SigmaIntegral": sigma.path, "SigmaIntegralNodes": sigma.size,
+                       "SigmaBelow": float(tf.extinction(full.low, voxel_size)),
+                       "SigmaAbove": float(tf.extinction(full.high, voxel_size))})
+    if "psi" in tables:
+        params.update({"PsiTable": tables["psi"].path, "PsiTableSize": tables["psi"].size})
+    for index, (point, normal) in enumerate(planes):
+        params[f"Plane{index}Point"] = tuple(float(x) for x in point)
+        params[f"Plane{index}Normal"] = tuple(float(x) for x in normal)
+    return params
+
+
+def set_shader_inputs(node, params):
+    """Copy ``params`` onto the Script node's input sockets (every name must exist)."""
+    for name, value in params.items():
+        socket = node.inputs.get(name)
+        if socket is None:
+            raise OSLBuildError(f"the OSL Script node has no input {name!r}: is {SHADER_PATH} the shader in use?")
+        socket.default_value = value
+
+
+# -- Blender data -----------------------------------------------------------------------------------
+
+
+def shader_text():
+    """The shader's text datablock, (re)loaded from nodes/osl/ so the .blend carries its own copy."""
+    with open(SHADER_PATH, encoding="utf-8") as handle:
+        source = handle.read()
+    text = bpy.data.texts.get(SHADER_TEXT) or bpy.data.texts.new(SHADER_TEXT)
+    if text.as_string() != source:
+        text.clear()
+        text.write(source)
+    return text
+
+
+def _box_mesh(name, shape):
+    """A closed box over index −0.5 − m … n − 0.5 + m (m = BOX_MARGIN_VOXELS, outward faces), reused when it exists."""
+    import bmesh
+
+    mesh = bpy.data.meshes.get(name) or bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    bmesh.ops.create_cube(bm, size=1.0)
+    size = Vector([float(n) for n in shape])
+    for vertex in bm.verts:
+        vertex.co = Vector([(c + 0.5) * (s + 2 * BOX_MARGIN_VOXELS) - 0.5 - BOX_MARGIN_VOXELS
+                            for c, s in zip(vertex.co, size)])
+    bm.to_mesh(mesh)
+    bm.free()
+    return mesh
+
+
+def _box_object(name, shape, index_to_scene, parent, collection):
+    box_id = box_name(name)
+    mesh = _box_mesh(box_id, shape)
+    box = bpy.data.objects.get(box_id)
+    if box is None:
+        box = bpy.data.objects.new(box_id, mesh)
+        for home in (parent.users_collection if parent is not None else [collection]):
+            home.objects.link(box)
+    box.data = mesh
+    box.parent = parent
+    box.matrix_parent_inverse = Matrix.Identity(4)
+    box.matrix_basis = Matrix([list(row) for row in index_to_scene])
+    box.display_type = "WIRE"
+    box.hide_select = True
+    # a camera-only stand-in: no shadows, no light bounced off or through it
+    box.visible_diffuse = box.visible_glossy = box.visible_transmission = False
+    box.visible_volume_scatter = box.visible_shadow = False
+    return box
+
+
+def _material(name, params):
+    material = bpy.data.materials.get(material_name(name)) or bpy.data.materials.new(material_name(name))
+    material.use_nodes = True
+    material.cycles.emission_sampling = "NONE"
+    tree = material.node_tree
+    tree.nodes.clear()
+    script = tree.nodes.new("ShaderNodeScript")
+    script.mode = "INTERNAL"
+    script.script = shader_text()
+    script.location = (-300, 0)
+    output = tree.nodes.new("ShaderNodeOutputMaterial")
+    output.location = (100, 0)
+    tree.links.new(script.outputs["Shader"], output.inputs["Surface"])
+    set_shader_inputs(script, params)
+    return material
+
+
+def build_osl_box(name, volume_data, index_to_scene, voxel_size, tf, mode, cache_dir, parent=None, collection=None,
+                  planes=(), step_voxels=1.0, early_termination=0.99, empty_space_skipping=True,
+                  classification="post", jitter=True, iso_value=None, shading=ShadingParams(),
+                  light_direction=None, macrocell=DEFAULT_MACROCELL_VOXELS, half=False):
+    """The ray-marcher for a grid: atlases in ``cache_dir``, the box object ``VO OSL box <name>`` and its material.
+
+    volume_data     (nx, ny, nz) array; index_to_scene its 4×4 index → scene matrix (relative to
+                    ``parent`` when one is given, else the box's world matrix); voxel_size in scene units.
+    parent          the object the box follows (the Volume), or None; collection where an
+                    unparented box is linked (default: the scene's collection).
+    The other arguments are :func:`build_osl_material`'s. Returns (box, material); the shader's
+    parameters are stored as JSON in ``material["voxel_optics_osl"]`` for the render report.
+    """
+    volume_data = np.asarray(volume_data)
+    if volume_data.ndim != 3:
+        raise OSLBuildError(f"{name}: the OSL ray-marcher needs a 3D grid, found shape {volume_data.shape}")
+    if not voxel_size > 0:
+        raise OSLBuildError(f"{name}: voxel_size must be > 0 scene units, found {voxel_size}")
+    os.makedirs(cache_dir, exist_ok=True)
+    step = float(step_voxels) * float(voxel_size)
+    tables = write_tables(volume_data, tf, voxel_size, step, cache_dir, _safe(name), classification, macrocell, half)
+    params = shader_parameters(tables, tf, mode, voxel_size, step_voxels, scene_planes(planes), early_termination,
+                               empty_space_skipping, classification, jitter, iso_value, shading, light_direction)
+    material = _material(name, params)
+    material["voxel_optics_osl"] = json.dumps({"mode": mode, "classification": classification,
+                                               "step_voxels": float(step_voxels), "parameters": params})
+    box = _box_object(name, volume_data.shape, np.asarray(index_to_scene, dtype=np.float64), parent,
+                      collection or bpy.context.scene.collection)
+    if box.data.materials:
+        box.data.materials[0] = material
+    else:
+        box.data.materials.append(material)
+    box.hide_render = False
+    return box, material
+
+
+def build_osl_material(obj, tf, mode, planes=(), step_voxels=1.0, early_termination=0.99, empty_space_skipping=True,
+                       classification="post", jitter=True, iso_value=None, cache_dir=None, volume_data=None,
+                       shading=ShadingParams(), light_direction=None, macrocell=DEFAULT_MACROCELL_VOXELS, half=False):
+    """Give the Voxel Optics Volume ``obj`` the OSL ray-marcher in ``mode``; returns the box's material.
+
+    obj              a Volume object made by the extension (obj.data.voxel_optics: voxel_size in
+                     scene units, affine_json = 4×4 index → scene, the .vdb at obj.data.filepath).
+    tf               core.transfer.TransferFunction.
+    mode             one of MODES; classification one of CLASSIFICATIONS.
+    planes           cutting planes, see :func:`scene_planes` (at most MAX_PLANES after expansion).
+    step_voxels      step in voxels; early_termination an opacity threshold (None: off).
+    empty_space_skipping  skip macrocells of ``macrocell`` voxels that cannot contribute.
+    jitter           a per-pixel random start of the step grid (off for comparisons).
+    iso_value        ISOSURFACE's data value (default: the middle of the TF's value range).
+    cache_dir        where the atlases go (default: the folder of the .vdb, itself in the cache).
+    volume_data      the (nx, ny, nz) grid, when the caller has it (else the .vdb is read).
+    shading          core.composite.ShadingParams; light_direction the light's travel (None: headlight).
+    half             write the value atlas as 16-bit floats (half the memory, ~5e-4 relative error).
+
+    The material (``VO OSL <name>``) goes on the box ``VO OSL box <name>``, a child of ``obj`` whose
+    object space is index space; ``obj`` is hidden from render (:func:`remove_osl` shows it again).
+    """
+    settings = obj.data.voxel_optics
+    index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
+    if volume_data is None:
+        from ..core import vdb
+
+        volume_data = vdb.read_vdb(bpy.path.abspath(obj.data.filepath)).data
+    if cache_dir is None:
+        if not obj.data.filepath:
+            raise OSLBuildError(f"{obj.name}: give cache_dir (the volume has no .vdb file beside which to cache)")
+        cache_dir = os.path.dirname(bpy.path.abspath(obj.data.filepath))
+    _, material = build_osl_box(obj.name, volume_data, index_to_scene, float(settings.voxel_size), tf, mode, cache_dir,
+                                parent=obj, planes=planes, step_voxels=step_voxels,
+                                early_termination=early_termination, empty_space_skipping=empty_space_skipping,
+                                classification=classification, jitter=jitter, iso_value=iso_value,
+                                shading=shading, light_direction=light_direction, macrocell=macrocell, half=half)
+    obj.hide_render = True
+    return material
+
+
+def update_osl_planes(name, planes):
+    """Re-set the cutting-plane inputs of the OSL material of the volume ``name`` (after moving an Empty)."""
+    material = bpy.data.materials.get(material_name(name))
+    if material is None:
+        raise OSLBuildError(f"{name} has no OSL material: call build_osl_material first")
+    script = next(node for node in material.node_tree.nodes if node.bl_idname == "ShaderNodeScript")
+    found = scene_planes(planes)
+    params = {"PlaneCount": len(found)}
+    for index, (point, normal) in enumerate(found):
+        params[f"Plane{index}Point"] = tuple(float(x) for x in point)
+        params[f"Plane{index}Normal"] = tuple(float(x) for x in normal)
+    set_shader_inputs(script, params)
+
+
+def remove_osl(obj):
+    """Remove ``obj``'s OSL box and material and show the Volume in renders again."""
+    box = bpy.data.objects.get(box_name(obj.name))
+    if box is not None:
+        mesh = box.data
+        bpy.data.objects.remove(box)
+        if mesh is not None and mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+    material = bpy.data.materials.get(material_name(obj.name))
+    if material is not None and material.users == 0:
+        bpy.data.materials.remove(material)
+    obj.hide_render = False

@@ -1,0 +1,160 @@
+"""Importing real volume files in Blender: true physical size and orientation, exact grid values, clean failures."""
+import json
+import os
+
+import numpy as np
+import pytest
+from blender_env import ROOT, bpy
+
+from voxel_optics.core import _deps
+from voxel_optics.core import io as core_io
+
+VOLUMES = os.path.join(os.path.dirname(ROOT), "shared", "data", "volumes")
+# file → (shape, spacing in mm) from ../shared/data/README.md (independent of our readers)
+REAL = {
+    "mri_head_colin27.nii.gz": ((181, 217, 181), (1.0, 1.0, 1.0)),
+    "ct_chest_lung1.nrrd": ((512, 512, 48), None),
+    "microscopy_nuclei.tif": ((256, 256, 60), None),
+    "protein_potential_mache.dx.gz": ((129, 129, 129), None),
+    "xray_density_1jzv.ccp4": ((96, 76, 70), None),
+}
+
+
+def _cell_box_world(obj, shape):
+    """World corners of the grid's voxel-cell box, from the grid transform Blender itself loaded."""
+    from mathutils import Vector
+
+    grid = obj.data.grids[0]
+    n = np.array(shape)
+    to_world = obj.matrix_world @ grid.matrix_object
+    corners = [to_world @ Vector((x, y, z)) for x in (-0.5, n[0] - 0.5) for y in (-0.5, n[1] - 0.5)
+               for z in (-0.5, n[2] - 0.5)]
+    return np.array([tuple(c) for c in corners])
+
+
+def _read_grid(obj, shape):
+    """The density grid of the .vdb Blender loaded, as an array of the scan's shape."""
+    openvdb = _deps.openvdb()
+    grid = openvdb.read(bpy.path.abspath(obj.data.filepath), "density")
+    array = np.zeros(shape, dtype=np.float32)
+    grid.copyToArray(array, ijk=(0, 0, 0))
+    return array
+
+
+def _scene_state(cache):
+    return (sorted(o.name for o in bpy.data.objects), len(bpy.data.volumes), len(bpy.data.materials),
+            sorted(os.listdir(cache)) if os.path.isdir(cache) else [])
+
+
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_real_file_imports_true_to_size_with_exact_values(clean_scene, extension, name):
+    path = os.path.join(VOLUMES, name)
+    assert bpy.ops.voxel_optics.import_volume(filepath=path) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert obj.type == "VOLUME" and obj.select_get()
+    assert obj.name.startswith(name.split(".")[0])
+    volume = core_io.read(path)
+    shape, spacing = REAL[name]
+    assert volume.shape == shape
+    if spacing:
+        assert np.allclose(volume.spacing, spacing)
+    settings = obj.data.voxel_optics
+    index_to_scene = np.array(json.loads(settings.affine_json))
+    scale = np.linalg.norm(index_to_scene[:3, 0]) / np.linalg.norm(volume.affine[:3, 0])
+    expected = volume.corners_mm() * scale  # the scan's physical box, in scene units
+    got = _cell_box_world(obj, shape)
+    voxel = settings.voxel_size
+    assert np.allclose(got, expected, atol=voxel * 1e-3), (got, expected)
+    extent = np.ptp(got, axis=0)
+    assert np.allclose(np.sort(extent), np.sort(np.abs(index_to_scene[:3, :3] @ np.array(shape))), rtol=1e-4)
+    # Blender's own bounding box is leaf-granular: within one 8-voxel leaf of the cell box
+    from mathutils import Vector
+    bb = np.array([tuple(obj.matrix_world @ Vector(c)) for c in obj.bound_box])
+    assert np.all(np.abs(bb.min(0) - got.min(0)) <= 8.5 * voxel) and np.all(np.abs(bb.max(0) - got.max(0)) <= 8.5 * voxel)
+    # grid values equal the file's values at chosen voxels (NaN → background 0)
+    grid = _read_grid(obj, shape)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        ijk = tuple(int(rng.integers(0, n)) for n in shape)
+        want = float(volume.data[ijk]) if np.isfinite(volume.data[ijk]) else 0.0
+        got_value = float(grid[ijk])
+        assert got_value == pytest.approx(want, rel=1e-6, abs=1e-6), ijk
+    assert settings.units == volume.units and settings.modality == volume.modality
+    assert settings.transfer_function_json
+
+
+def test_raw_file_imports_with_raw_options(clean_scene, tmp_path):
+    data = (np.arange(6 * 5 * 4).reshape(4, 5, 6) * 7).astype(">i2")  # stored z, y, x (x fastest), big-endian
+    path = tmp_path / "scan data ünïcode.raw"
+    path.write_bytes(b"HDR!" * 4 + data.tobytes())
+    result = bpy.ops.voxel_optics.import_volume(filepath=str(path), raw_shape=(6, 5, 4), raw_dtype="int16",
+                                                raw_byte_order="BIG", raw_offset=16, raw_spacing=(0.5, 0.5, 2.0))
+    assert result == {"FINISHED"}
+    obj = bpy.context.active_object
+    grid = _read_grid(obj, (6, 5, 4))
+    assert grid[3, 2, 1] == data[1, 2, 3]
+    assert obj.data.voxel_optics.voxel_size == pytest.approx(1.0 / 1000.0)
+    extent = np.ptp(_cell_box_world(obj, (6, 5, 4)), axis=0)
+    assert np.allclose(extent, np.array([6 * 0.5, 5 * 0.5, 4 * 2.0]) * 0.001)
+
+
+def test_4d_nifti_becomes_a_vdb_sequence(clean_scene, tmp_path):
+    import nibabel
+
+    data = np.random.default_rng(1).random((8, 9, 10, 3)).astype(np.float32)
+    path = tmp_path / "series.nii.gz"
+    nibabel.save(nibabel.Nifti1Image(data, np.diag([2.0, 2.0, 2.0, 1.0])), str(path))
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(path)) == {"FINISHED"}
+    volume = bpy.context.active_object.data
+    assert volume.is_sequence and volume.frame_duration == 3
+    cache = bpy.context.preferences.addons[os.environ.get("VO_MODULE", "bl_ext.user_default.voxel_optics")]
+    folder = bpy.path.abspath(cache.preferences.cache_dir)
+    assert len([f for f in os.listdir(folder) if f.endswith(".vdb")]) == 3
+
+
+def _bad_inputs(tmp_path):
+    cases = {}
+    cases["missing file"] = (str(tmp_path / "nothing here.nii.gz"), {}, "nothing here")
+    nifti = tmp_path / "truncated.nii"
+    src = open(os.path.join(VOLUMES, "mri_head_colin27.nii.gz"), "rb").read()
+    import gzip
+    raw = gzip.decompress(src)
+    nifti.write_bytes(raw[: len(raw) // 3])
+    cases["truncated file"] = (str(nifti), {}, "truncated")
+    wrong = tmp_path / "wrong magic.nii"
+    wrong.write_bytes(b"\x00" * 400)
+    cases["wrong magic"] = (str(wrong), {}, "wrong magic")
+    rawfile = tmp_path / "short.raw"
+    rawfile.write_bytes(b"\x00" * 100)
+    cases["raw size mismatch"] = (str(rawfile), {"raw_shape": (10, 10, 10), "raw_dtype": "uint8"}, "short.raw")
+    flat = tmp_path / "flat image.npy"
+    np.save(flat, np.zeros((32, 32), np.float32))
+    cases["2D image"] = (str(flat), {}, "2D")
+    cplx = tmp_path / "complex.npy"
+    np.save(cplx, np.zeros((4, 4, 4), np.complex64))
+    cases["complex dtype"] = (str(cplx), {}, "complex")
+    zero = tmp_path / "zero.npy"
+    np.save(zero, np.zeros((0, 4, 4), np.float32))
+    cases["zero-length axis"] = (str(zero), {}, "zero")
+    empty = tmp_path / "empty folder"
+    empty.mkdir()
+    cases["folder without series"] = (str(empty), {}, "empty folder")
+    return cases
+
+
+BAD = ["missing file", "truncated file", "wrong magic", "raw size mismatch", "2D image", "complex dtype",
+       "zero-length axis", "folder without series"]
+
+
+@pytest.mark.parametrize("case", BAD)
+def test_bad_input_gives_clear_error_and_leaves_scene_and_cache_unchanged(clean_scene, extension, tmp_path, case):
+    path, options, must_mention = _bad_inputs(tmp_path)[case]
+    cache = bpy.path.abspath(bpy.context.preferences.addons[extension].preferences.cache_dir)
+    bpy.ops.voxel_optics.add_sample_volume(resolution=8)  # something in the scene and in the cache to keep
+    before = _scene_state(cache)
+    with pytest.raises(RuntimeError) as error:
+        bpy.ops.voxel_optics.import_volume(filepath=path, **options)
+    message = str(error.value)
+    assert os.path.basename(path.rstrip("/")) in message or path in message, message
+    assert must_mention.lower() in message.lower() or case == "truncated file", message
+    assert _scene_state(cache) == before
