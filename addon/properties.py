@@ -1,6 +1,10 @@
 """Property groups: one per concern (a volume's classification and mode, a cutting plane, the scene's render job)."""
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+from ..core import spec as core_spec
+from ..core import transfer_presets
 
 MODE_ITEMS = [
     ("EMISSION_ABSORPTION", "Emission–Absorption", "Standard DVR: emission = colour × extinction, absorption, no scattering"),
@@ -37,6 +41,9 @@ class VolumeSettings(bpy.types.PropertyGroup):
     modality: StringProperty(name="Modality")
     value_min: FloatProperty(name="Minimum Value")
     value_max: FloatProperty(name="Maximum Value")
+    value_offset: FloatProperty(
+        name="Value Offset", description="Data value = grid value + offset (the grid stores values relative to "
+        "the scan's outside value, so that every renderer reads empty space as 0)", precision=4)
     voxel_size: FloatProperty(name="Voxel Size", description="Mean voxel spacing in scene units", min=0.0, precision=6)
     affine_json: StringProperty(name="Index to Scene Matrix", description="4×4 matrix, JSON")
     transfer_function_json: StringProperty(name="Transfer Function", description="core.transfer.TransferFunction as JSON")
@@ -56,7 +63,105 @@ class PlaneSettings(bpy.types.PropertyGroup):
     inverted: BoolProperty(name="Inverted", description="Keep the other side", default=False)
 
 
-_CLASSES = (VolumeSettings, PlaneSettings)
+# -- classification, presentation and batch (operators/classify.py, presentation.py, render.py) ------------
+
+PRESET_ITEMS = [(name, name.replace("_", " ").title(), transfer_presets.preset(name).metadata["description"])
+                for name in transfer_presets.PRESETS]
+PHASE_ITEMS = [(p, p.replace("_", " ").title(), "") for p in core_spec.PHASE_FUNCTIONS]
+LIGHT_RIG_ITEMS = [
+    ("NONE", "None", "No lights (emission–absorption, X-ray and emission need none)"),
+    ("KEY", "Key", "One area light above and to the right of the camera"),
+    ("THREE_POINT", "Key, Fill, Back", "Key, a weaker fill on the other side, and a back light behind the volume"),
+]
+ANIMATION_ITEMS = [
+    ("STILL", "Still", "One image of the current frame"),
+    ("TURNTABLE", "Turntable", "The camera turns about the volume's vertical axis, one view per frame"),
+    ("SWEEP", "Plane Sweep", "A cutting plane moves through the volume, one position per frame"),
+    ("FRAMES", "Frame Range", "The scene's frame range as it is (a 4D series, your own animation)"),
+]
+CAMERA_TYPE_ITEMS = [("PERSP", "Perspective", ""), ("ORTHO", "Orthographic", "")]
+LEGEND_POSITION_ITEMS = [(p, p.title(), "") for p in core_spec.LEGEND_POSITIONS]
+CORNER_ITEMS = [(p, p.replace("_", " ").title(), "") for p in core_spec.CORNERS]
+
+
+class ColorStop(bpy.types.PropertyGroup):
+    """One colour control point of the active volume's transfer function (linear RGB)."""
+
+    value: FloatProperty(name="Value", description="Data value, in the volume's units", precision=4)
+    color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(1.0, 1.0, 1.0))
+
+
+class OpacityStop(bpy.types.PropertyGroup):
+    """One opacity control point of the active volume's transfer function (α per reference length)."""
+
+    value: FloatProperty(name="Value", description="Data value, in the volume's units", precision=4)
+    alpha: FloatProperty(name="Opacity", min=0.0, max=1.0, default=0.5)
+
+
+class ClassifySettings(bpy.types.PropertyGroup):
+    """Editing state of a volume's transfer function: preset and window, editable stops, histogram, LIT phase."""
+
+    preset: EnumProperty(name="Preset", items=PRESET_ITEMS)
+    use_window: BoolProperty(name="Window", description="Map the preset onto Minimum…Maximum "
+                             "(off: automatic, as a spec with no window)", default=False)
+    window_min: FloatProperty(name="Minimum", precision=4)
+    window_max: FloatProperty(name="Maximum", default=1.0, precision=4)
+    color_stops: CollectionProperty(type=ColorStop)
+    opacity_stops: CollectionProperty(type=OpacityStop)
+    active_color_stop: IntProperty(name="Active Colour Stop", default=0)
+    active_opacity_stop: IntProperty(name="Active Opacity Stop", default=0)
+    tf_file: StringProperty(name="File", description="3D Slicer .xml/.vp, ParaView .json or .lut", subtype="FILE_PATH")
+    tf_file_name: StringProperty(name="Name", description="Preset or colour map in the file (empty: the first)")
+    histogram_json: StringProperty(name="Histogram", description="core.overlay.histogram() as JSON")
+    phase: EnumProperty(name="Phase Function", items=PHASE_ITEMS, default="HENYEY_GREENSTEIN")
+    anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
+
+
+def _is_cutting_plane(self, obj):
+    return obj.type == "EMPTY" and obj.voxel_optics_plane.is_cutting_plane
+
+
+class SceneSettings(bpy.types.PropertyGroup):
+    """The scene's render job: camera orbit, lights, background, overlays, animation and output (a RenderSpec's rest)."""
+
+    output_path: StringProperty(name="Output", subtype="FILE_PATH", default="//voxel_optics/render.png",
+                                description="Image file (.png, .exr, .tif, .jpg); '#' marks the frame number")
+    samples: IntProperty(name="Samples", description="Render samples (0: the quality's)", default=0, min=0)
+    camera_azimuth: FloatProperty(name="Azimuth", default=30.0, description="0°: from −Y (front), 90°: from +X")
+    camera_elevation: FloatProperty(name="Elevation", default=20.0, min=-90.0, max=90.0)
+    camera_distance_factor: FloatProperty(name="Distance", default=1.15, min=0.01, soft_max=5.0,
+                                          description="1: the bounding sphere just fills the view")
+    camera_type: EnumProperty(name="Projection", items=CAMERA_TYPE_ITEMS, default="PERSP")
+    camera_lens: FloatProperty(name="Focal Length", default=50.0, min=1.0, max=5000.0, subtype="DISTANCE_CAMERA")
+    camera_orbit_json: StringProperty(name="Orbit Camera Matrix", options={"HIDDEN"},
+                                      description="The camera matrix Orbit Camera made (a spec keeps the orbit "
+                                                  "while the camera has not moved since)")
+    light_rig: EnumProperty(name="Light Rig", items=LIGHT_RIG_ITEMS, default="NONE")
+    transparent: BoolProperty(name="Transparent", description="Transparent background (film alpha)", default=False)
+    use_background_color: BoolProperty(name="Background Colour", default=False,
+                                       description="Off: the mode's own (black; white behind an X-ray)")
+    background_color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0,
+                                          default=(0.0, 0.0, 0.0))
+    legend: BoolProperty(name="Legend", description="Draw a colour bar of the transfer function into the image")
+    legend_labels: IntProperty(name="Labels", default=5, min=2, max=20)
+    legend_position: EnumProperty(name="Position", items=LEGEND_POSITION_ITEMS, default="RIGHT")
+    legend_units: StringProperty(name="Units", description="Empty: the volume's units")
+    scale_bar: BoolProperty(name="Scale Bar", description="Draw a scale bar into the image")
+    scale_bar_length_mm: FloatProperty(name="Length (mm)", default=0.0, min=0.0, description="0: automatic")
+    scale_bar_position: EnumProperty(name="Corner", items=CORNER_ITEMS, default="BOTTOM_LEFT")
+    font_path: StringProperty(name="Font", subtype="FILE_PATH", description="Empty: Blender's Inter")
+    animation: EnumProperty(name="Animation", items=ANIMATION_ITEMS, default="STILL")
+    turntable_frames: IntProperty(name="Frames", default=36, min=1, max=core_spec.MAX_FRAMES)
+    turntable_degrees: FloatProperty(name="Degrees", default=360.0)
+    sweep_plane: PointerProperty(name="Plane", type=bpy.types.Object, poll=_is_cutting_plane)
+    sweep_frames: IntProperty(name="Frames", default=24, min=1, max=core_spec.MAX_FRAMES)
+    sweep_start: FloatProperty(name="From", default=0.0, min=-1.0, max=2.0,
+                               description="Fraction of the volume's extent along the plane's normal")
+    sweep_end: FloatProperty(name="To", default=1.0, min=-1.0, max=2.0)
+    spec_path: StringProperty(name="Spec", subtype="FILE_PATH", description="The last spec loaded or saved")
+
+
+_CLASSES = (VolumeSettings, PlaneSettings, ColorStop, OpacityStop, ClassifySettings, SceneSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
 
 
@@ -64,9 +169,13 @@ def register():
     _register_classes()
     bpy.types.Volume.voxel_optics = PointerProperty(type=VolumeSettings)
     bpy.types.Object.voxel_optics_plane = PointerProperty(type=PlaneSettings)
+    bpy.types.Volume.voxel_optics_classify = PointerProperty(type=ClassifySettings)
+    bpy.types.Scene.voxel_optics = PointerProperty(type=SceneSettings)
 
 
 def unregister():
+    del bpy.types.Scene.voxel_optics
+    del bpy.types.Volume.voxel_optics_classify
     del bpy.types.Object.voxel_optics_plane
     del bpy.types.Volume.voxel_optics
     _unregister_classes()

@@ -54,6 +54,17 @@ class Volume:
             return (0.0, 0.0)
         return (float(finite.min()), float(finite.max()))
 
+    def outside_value(self):
+        """The value the scan has around its content: the median of its six boundary faces (finite values).
+
+        Used as the grid's background, so that interpolation across the grid's edge blends into what
+        the scan shows there (air in a CT, 0 around a potential) rather than into an arbitrary 0.
+        """
+        d = self.data if self.data.ndim == 3 else self.data[..., 0]
+        faces = np.concatenate([f.ravel() for f in (d[0], d[-1], d[:, 0], d[:, -1], d[:, :, 0], d[:, :, -1])])
+        faces = faces[np.isfinite(faces)] if faces.dtype.kind == "f" else faces
+        return float(np.median(faces)) if faces.size else 0.0
+
     def corners_mm(self):
         """The 8 corners of the voxel-cell box (index −0.5 … n−0.5) in world millimetres, (8, 3)."""
         nx, ny, nz = self.shape

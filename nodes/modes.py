@@ -1,7 +1,7 @@
 """Builds a volume's material for one optical model and sets only the render settings that model needs.
 
-Every model starts from the same classification chain: Volume Info density (the data's own
-values) → `VO TF <name>` (colour, opacity per reference length) → `VO Extinction` (σ per scene
+Every model starts from the same classification chain: Volume Info density + the volume's value
+offset (= the data's own values) → `VO TF <name>` (colour, opacity per reference length) → `VO Extinction` (σ per scene
 unit) → cutting-plane masks. Then, per model (docs/CONVENTIONS.md):
 
   EMISSION_ABSORPTION  Volume Absorption (black, σ) + Emission (colour, strength σ)
@@ -58,7 +58,11 @@ def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREE
     info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
     tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
     tf_node.node_tree = transfer.build_transfer_group(tf, engine)
-    links.new(info.outputs["Density"], tf_node.inputs["Value"])
+    to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
+    to_data_units.operation = "ADD"
+    to_data_units.inputs[1].default_value = settings.value_offset
+    links.new(info.outputs["Density"], to_data_units.inputs[0])
+    links.new(to_data_units.outputs[0], tf_node.inputs["Value"])
     ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
     ext_node.node_tree = transfer.build_extinction_group()
     ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size

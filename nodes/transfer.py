@@ -2,9 +2,10 @@
 
 The group `VO TF <name>` has an input `Value` (the data's own units, e.g. HU) and outputs `Color`
 (linear RGB) and `Alpha` (opacity per reference length). It maps the value onto the LUT's texel
-centres (core.transfer.TransferFunction.lut samples value lo + (i + 0.5)/n · (hi − lo) at texel
-i), so Blender's linear image interpolation reproduces the piecewise-linear function between
-texel centres and clamps beyond them, with no 32-stop limit of a ColorRamp. Rebuilt in place
+centres, which sit on the TF's first and last control points and evenly between
+(texel_centred_range), so Blender's linear image interpolation reproduces the piecewise-linear
+function between texel centres and clamps beyond its ends as the TF does, with no 32-stop limit
+of a ColorRamp. Rebuilt in place
 when the function changes (materials that use it keep their links).
 
 EEVEE samples "Linear" images with mipmaps, and the screen-space derivatives that choose the mip
@@ -47,6 +48,20 @@ def _clear(tree):
     tree.interface.clear()
 
 
+def texel_centred_range(value_range, n):
+    """The LUT range whose n texel centres fall on lo, lo + h, …, hi exactly (h = (hi − lo)/(n − 1)).
+
+    With it, texel 0 is the TF at its first control point and clamping beyond the ends reproduces
+    the TF's own clamping; a LUT over [lo, hi] itself would put texel 0 half a texel inside, and a
+    TF that rises steeply at lo would leak that texel's opacity into all values below lo.
+    """
+    lo, hi = value_range
+    if hi <= lo:
+        hi = lo + 1.0
+    half = 0.5 * (hi - lo) / (n - 1)
+    return lo - half, hi + half
+
+
 def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
     """Create or rebuild `VO TF <tf.name>` for `engine` (its LUT interpolation); returns the node group."""
     name = group_name(tf.name)
@@ -55,7 +70,7 @@ def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
     tree.interface.new_socket("Value", in_out="INPUT", socket_type="NodeSocketFloat")
     tree.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
     tree.interface.new_socket("Alpha", in_out="OUTPUT", socket_type="NodeSocketFloat")
-    lo, hi, rgba = tf.lut(lut_size)
+    lo, hi, rgba = tf.lut(lut_size, value_range=texel_centred_range(tf.value_range, lut_size))
     image = _lut_image(f"VO LUT {tf.name}", rgba)
 
     nodes, links = tree.nodes, tree.links

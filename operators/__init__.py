@@ -1,7 +1,7 @@
 """Operators: one module per user action, registered together."""
-from . import cutting_plane, import_volume, sample, set_mode
+from . import classify, cutting_plane, import_volume, presentation, render, sample, set_mode
 
-_MODULES = (import_volume, sample, set_mode, cutting_plane)
+_MODULES = (import_volume, sample, set_mode, cutting_plane, classify, presentation, render)
 
 
 def register():

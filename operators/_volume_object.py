@@ -13,7 +13,8 @@ from ..nodes import modes
 
 def vdb_path_for(volume, cache_dir, scene_units_per_mm):
     """A cache file name unique to the volume's content and scale (never beside the user's data)."""
-    digest = core_vdb.content_hash(volume, scene_units_per_mm=scene_units_per_mm)[:16]
+    digest = core_vdb.content_hash(volume, scene_units_per_mm=scene_units_per_mm,
+                                   background=volume.outside_value())[:16]
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in volume.name)[:40] or "volume"
     return os.path.join(cache_dir, f"{safe}-{digest}.vdb")
 
@@ -26,16 +27,31 @@ def _frames(volume):
                    modality=volume.modality, metadata=volume.metadata) for t in range(volume.data.shape[3])]
 
 
+def _relative_to(frame, offset):
+    """The frame's values minus `offset`, as float32 (NaN/Inf kept for write_vdb to count and replace)."""
+    data = np.asarray(frame.data, dtype=np.float32) - np.float32(offset)
+    return Volume(data=data, affine=frame.affine, name=frame.name, units=frame.units, modality=frame.modality,
+                  metadata=frame.metadata)
+
+
 def _write_frames(volume, cache_dir, scene_units_per_mm):
-    """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …"""
+    """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …
+
+    Grids store value − offset, the offset being the scan's outside value (core.volume.Volume.outside_value):
+    empty space is then exactly 0, which is what every renderer reads where a grid has no active voxels
+    (EEVEE ignores a grid's background value: seen here), and pruning removes it.
+    """
     frames = _frames(volume)
+    offset = frames[0].outside_value()
     base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm)[:-4]
     paths = [base + ".vdb"] if len(frames) == 1 else [f"{base}_{t + 1:04d}.vdb" for t in range(len(frames))]
-    written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames)}
+    written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames), "value_offset": offset}
     try:
         for frame, path in zip(frames, paths):
             if not os.path.exists(path):
-                frame_report = core_vdb.write_vdb(frame, path, scene_units_per_mm=scene_units_per_mm)
+                frame_report = core_vdb.write_vdb(_relative_to(frame, offset), path,
+                                                  scene_units_per_mm=scene_units_per_mm,
+                                                  metadata={"value_offset": offset, "value_units": frame.units})
                 written.append(path)
                 report["cached"] = False
                 report["nan_count"] += frame_report.get("nan_count", 0)
@@ -59,6 +75,8 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
     try:
         data = bpy.data.volumes.new(volume.name)
         data.filepath = path
+        data.render.precision = "FULL"  # the default HALF quantises values (at 1000, to steps of 0.5)
+        data.render.clipping = 0.0  # the default 0.001 would empty every voxel below it (negative potentials)
         data.grids.load()  # before it becomes a sequence: an unevaluated sequence would look for frame 0
         if not data.grids.is_loaded:
             raise RuntimeError(f"Blender could not load the grids of {path}: {data.grids.error_message}")
@@ -71,6 +89,7 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         settings.source_path = str(volume.metadata.get("path", ""))
         settings.units, settings.modality = volume.units, volume.modality
         settings.value_min, settings.value_max = volume.value_range
+        settings.value_offset = report["value_offset"]
         settings.voxel_size = volume.mean_spacing * scene_units_per_mm
         index_to_scene = np.diag([scene_units_per_mm] * 3 + [1.0]) @ volume.affine
         settings.affine_json = json.dumps(index_to_scene.tolist())

@@ -38,7 +38,7 @@ class VOXEL_OPTICS_OT_add_sample_volume(bpy.types.Operator):
         return {"FINISHED"}
 
 
-def frame_camera(scene, obj, azimuth_deg=30.0, elevation_deg=20.0, margin=1.15, orthographic=False):
+def frame_camera(scene, obj, azimuth_deg=30.0, elevation_deg=20.0, margin=0.9, orthographic=False):
     """Point the scene camera (made if missing) at `obj`'s bounds from the given orbit angles."""
     corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
     centre = sum(corners, Vector()) / 8.0

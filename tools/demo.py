@@ -41,6 +41,42 @@ def render(name, mode, engine, resolution=384, samples=None):
     return scene.render.filepath
 
 
+def top_cut(obj, fraction):
+    """A cutting plane that removes the top of `obj` above `fraction` of its height (keeps the side below)."""
+    import math
+
+    from mathutils import Vector
+
+    bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE")
+    plane = [o for o in bpy.data.objects if o.voxel_optics_plane.is_cutting_plane][-1]
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    low, high = min(c.z for c in corners), max(c.z for c in corners)
+    plane.location.z = low + fraction * (high - low)
+    plane.rotation_euler = (math.pi, 0.0, 0.0)  # local +Z points down: the part below is kept
+
+
+def use_preset(obj, name):
+    """Classify `obj` with one of core.transfer's presets, windowed to the data's 1–99.5 percentile range."""
+    import importlib
+    import json
+
+    transfer = importlib.import_module(blender_session.MODULE + ".core.transfer")
+    settings = obj.data.voxel_optics
+    current = transfer.TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+    tf = transfer.preset(name).windowed(*current.value_range)
+    settings.transfer_function_json = json.dumps(tf.to_dict())
+
+
+def use_slicer_preset(obj, name):
+    """Classify `obj` with a preset from 3D Slicer's presets.xml (the real file in ../shared/data/presets)."""
+    import importlib
+    import json
+
+    transfer = importlib.import_module(blender_session.MODULE + ".core.transfer")
+    presets = transfer.load_slicer_presets(os.path.join(os.path.dirname(SHARED), "presets", "slicer_presets.xml"))
+    obj.data.voxel_optics.transfer_function_json = json.dumps(presets[name].to_dict())
+
+
 def main():
     os.makedirs(OUT, exist_ok=True)
     for old in glob.glob(os.path.join(OUT, "*.png")):
@@ -53,8 +89,27 @@ def main():
     reset_scene()
     bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=96, size_mm=200.0)
     bpy.ops.voxel_optics.frame_camera(azimuth=30.0, elevation=25.0)
-    written.append(render("head_phantom_cycles", "EMISSION_ABSORPTION", "CYCLES", samples=32))
-    written.append(render("head_phantom_eevee", "EMISSION_ABSORPTION", "EEVEE"))
+    written.append(render("head_phantom_cycles", "EMISSION_ABSORPTION", "CYCLES", samples=16))
+
+    reset_scene()
+    bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "mri_head_colin27.nii.gz"))
+    head = bpy.context.active_object
+    bpy.ops.voxel_optics.frame_camera(azimuth=35.0, elevation=20.0)
+    tf_json = head.data.voxel_optics.transfer_function_json
+    use_preset(head, "xray")
+    written.append(render("mri_head_cycles_xray", "XRAY", "CYCLES", samples=16))
+    head.data.voxel_optics.transfer_function_json = tf_json
+    top_cut(head, fraction=0.72)
+    bpy.context.view_layer.objects.active = head
+    written.append(render("mri_head_cycles_cut", "EMISSION_ABSORPTION", "CYCLES", samples=32))
+    written.append(render("mri_head_eevee_cut", "EMISSION_ABSORPTION", "EEVEE"))
+
+    reset_scene()
+    bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "ct_chest_lung1.nrrd"), max_voxels=4_000_000)
+    chest = bpy.context.active_object
+    use_slicer_preset(chest, "CT-Bone")
+    bpy.ops.voxel_optics.frame_camera(azimuth=0.0, elevation=10.0)
+    written.append(render("ct_chest_slicer_bone_cycles", "EMISSION_ABSORPTION", "CYCLES", samples=16))
 
     print("\nWrote:")
     for path in written:

@@ -76,8 +76,9 @@ def test_real_file_imports_true_to_size_with_exact_values(clean_scene, extension
     rng = np.random.default_rng(0)
     for _ in range(50):
         ijk = tuple(int(rng.integers(0, n)) for n in shape)
-        want = float(volume.data[ijk]) if np.isfinite(volume.data[ijk]) else 0.0
-        got_value = float(grid[ijk])
+        offset = settings.value_offset  # grids store value − the scan's outside value
+        want = float(volume.data[ijk]) if np.isfinite(volume.data[ijk]) else offset
+        got_value = float(grid[ijk]) + offset
         assert got_value == pytest.approx(want, rel=1e-6, abs=1e-6), ijk
     assert settings.units == volume.units and settings.modality == volume.modality
     assert settings.transfer_function_json
@@ -92,7 +93,7 @@ def test_raw_file_imports_with_raw_options(clean_scene, tmp_path):
     assert result == {"FINISHED"}
     obj = bpy.context.active_object
     grid = _read_grid(obj, (6, 5, 4))
-    assert grid[3, 2, 1] == data[1, 2, 3]
+    assert grid[3, 2, 1] + obj.data.voxel_optics.value_offset == data[1, 2, 3]
     assert obj.data.voxel_optics.voxel_size == pytest.approx(1.0 / 1000.0)
     extent = np.ptp(_cell_box_world(obj, (6, 5, 4)), axis=0)
     assert np.allclose(extent, np.array([6 * 0.5, 5 * 0.5, 4 * 2.0]) * 0.001)

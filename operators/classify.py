@@ -1,0 +1,336 @@
+"""Operators: classify the active volume — transfer-function preset and window, a TF file, editable stops, histogram."""
+import json
+import os
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
+
+from ..addon.properties import PRESET_ITEMS
+from ..core import overlay as core_overlay
+from ..core import spec as core_spec
+from ..core import transfer as core_transfer
+from ..core import vdb as core_vdb
+from ..nodes import modes
+from ._volume_object import cutting_planes, transfer_function
+
+HISTOGRAM_BINS = 128
+
+
+def active_volume(context):
+    """The active object when it is a Voxel Optics volume, else None."""
+    obj = context.active_object
+    if obj is not None and obj.type == "VOLUME" and obj.data.voxel_optics.is_voxel_optics:
+        return obj
+    return None
+
+
+def grid_path(obj):
+    return bpy.path.abspath(obj.data.filepath)
+
+
+def grid_values(obj):
+    """The voxel values Blender renders (the density grid of the object's .vdb), as a numpy array."""
+    return core_vdb.read_vdb(grid_path(obj), grid_name="density").data
+
+
+def grid_facts(obj):
+    """What the .vdb's stamp says: shape (nx, ny, nz), scene_units_per_mm, voxel counts (no voxel data read)."""
+    from ..core import _deps
+
+    openvdb = _deps.openvdb()
+    grids = openvdb.readAllGridMetadata(grid_path(obj))
+    grid = next((g for g in grids if g.name == "density"), grids[0])
+    meta = dict(grid.metadata)
+    low, high = meta.get("file_bbox_min", (0, 0, 0)), meta.get("file_bbox_max", (-1, -1, -1))
+    shape = tuple(int(n) for n in meta.get("shape", [h - lo + 1 for lo, h in zip(low, high)]))
+    scale = float(f"{float(meta.get('scene_units_per_mm', 0.001)):.7g}")  # stamped in single precision
+    return {"shape": shape, "voxel_count": int(np.prod(shape)),
+            "active_voxel_count": int(meta.get("file_voxel_count", 0)), "scene_units_per_mm": scale}
+
+
+def index_to_world(obj):
+    """4×4: voxel index (i, j, k, 1) → world (the volume's index→scene matrix, then the object's transform)."""
+    index_to_scene = np.array(json.loads(obj.data.voxel_optics.affine_json), dtype=np.float64)
+    return np.array(obj.matrix_world, dtype=np.float64) @ index_to_scene
+
+
+def rebuild_material(obj, scene):
+    """The object's material from its stored TF, mode, engine, phase and the scene's cutting planes."""
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    mode = settings.mode if settings.mode in modes.NATIVE_MODES else "EMISSION_ABSORPTION"
+    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene), engine=settings.engine,
+                                phase=classify.phase, anisotropy=classify.anisotropy)
+
+
+def sync_stops(obj):
+    """Fill the volume's editable colour and opacity stops from its transfer function."""
+    tf, classify = transfer_function(obj), obj.data.voxel_optics_classify
+    classify.color_stops.clear()
+    for value, r, g, b in tf.color_points:
+        stop = classify.color_stops.add()
+        stop.value, stop.color = value, (r, g, b)
+    classify.opacity_stops.clear()
+    for value, alpha in tf.opacity_points:
+        stop = classify.opacity_stops.add()
+        stop.value, stop.alpha = value, alpha
+    classify.active_color_stop = min(classify.active_color_stop, len(classify.color_stops) - 1)
+    classify.active_opacity_stop = min(classify.active_opacity_stop, len(classify.opacity_stops) - 1)
+
+
+def tf_from_stops(obj):
+    """The volume's transfer function with its control points replaced by the edited stops."""
+    old, classify = transfer_function(obj), obj.data.voxel_optics_classify
+    if not classify.color_stops or not classify.opacity_stops:
+        raise ValueError("a transfer function needs at least one colour stop and one opacity stop")
+    colors = [(s.value, *s.color) for s in classify.color_stops]
+    opacities = [(s.value, s.alpha) for s in classify.opacity_stops]
+    metadata = dict(old.metadata, edited=True)
+    return core_transfer.TransferFunction(old.name, colors, opacities, old.unit_distance_voxels, old.units,
+                                          old.gradient_opacity_points, metadata)
+
+
+def store_transfer_function(obj, tf, scene, opacity_scale=None):
+    """Make ``tf`` the volume's transfer function: stored JSON, stops, material (rebuilt in place)."""
+    settings = obj.data.voxel_optics
+    settings.transfer_function_json = json.dumps(tf.to_dict())
+    if opacity_scale is not None:
+        settings.density_scale = opacity_scale
+    sync_stops(obj)
+    rebuild_material(obj, scene)
+
+
+def store_histogram(obj, data=None):
+    """Count the volume's values (128 bins over its range) into its classify settings; returns the histogram."""
+    data = grid_values(obj) if data is None else data
+    settings = obj.data.voxel_optics
+    value_range = (settings.value_min, settings.value_max) if settings.value_max > settings.value_min else None
+    hist = core_overlay.histogram(data, HISTOGRAM_BINS, value_range)
+    obj.data.voxel_optics_classify.histogram_json = json.dumps(hist)
+    return hist
+
+
+def histogram(obj):
+    text = obj.data.voxel_optics_classify.histogram_json
+    return json.loads(text) if text else None
+
+
+def transfer_spec_tf(obj, tf_spec, base_dir="."):
+    """The TF a core.spec.TransferSpec gives for this volume (reads the voxel values only if a window needs them)."""
+    data = grid_values(obj) if tf_spec.needs_data() else None
+    return tf_spec.transfer_function(base_dir, data)
+
+
+class _OnVolume:
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+
+class VOXEL_OPTICS_OT_apply_preset(_OnVolume, bpy.types.Operator):
+    """Give the active volume a transfer-function preset, over a value window or the automatic one"""
+
+    bl_idname = "voxel_optics.apply_preset"
+    bl_label = "Apply Preset"
+
+    preset: EnumProperty(name="Preset", items=PRESET_ITEMS)
+    use_window: BoolProperty(name="Window", default=False,
+                             description="Map the preset onto Minimum…Maximum (off: automatic)")
+    window_min: FloatProperty(name="Minimum")
+    window_max: FloatProperty(name="Maximum", default=1.0)
+
+    def execute(self, context):
+        obj = active_volume(context)
+        if self.use_window and self.window_min == self.window_max:
+            self.report({"ERROR"}, f"The window is empty ({self.window_min} … {self.window_max}): "
+                                   "give Minimum and Maximum different values")
+            return {"CANCELLED"}
+        window = (self.window_min, self.window_max) if self.use_window else None
+        try:
+            tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=self.preset, window=window))
+            store_transfer_function(obj, tf, context.scene)
+        except (ValueError, OSError, modes.ModeError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        classify = obj.data.voxel_optics_classify
+        classify.preset, classify.use_window = self.preset, self.use_window
+        if self.use_window:
+            classify.window_min, classify.window_max = window
+        else:
+            classify.window_min, classify.window_max = tf.value_range if tf.value_range[1] > tf.value_range[0] else (0, 1)
+        self.report({"INFO"}, f"{obj.name}: transfer function {tf.name} over {tf.value_range[0]:.4g} … "
+                              f"{tf.value_range[1]:.4g} {tf.units}")
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_window_from_data(_OnVolume, bpy.types.Operator):
+    """Set the window to percentiles of the volume's values and re-apply the preset over it"""
+
+    bl_idname = "voxel_optics.window_from_data"
+    bl_label = "Window from Data"
+
+    low_percentile: FloatProperty(name="Low Percentile", default=1.0, min=0.0, max=100.0)
+    high_percentile: FloatProperty(name="High Percentile", default=99.5, min=0.0, max=100.0)
+
+    def execute(self, context):
+        obj = active_volume(context)
+        if not self.low_percentile < self.high_percentile:
+            self.report({"ERROR"}, f"Low percentile {self.low_percentile} must be below high {self.high_percentile}")
+            return {"CANCELLED"}
+        lo, hi = core_transfer.percentile_window(grid_values(obj), self.low_percentile, self.high_percentile)
+        classify = obj.data.voxel_optics_classify
+        return bpy.ops.voxel_optics.apply_preset(preset=classify.preset, use_window=True, window_min=lo, window_max=hi)
+
+
+class VOXEL_OPTICS_OT_load_transfer_function(_OnVolume, bpy.types.Operator):
+    """Give the active volume a transfer function from a 3D Slicer, ParaView or LUT file"""
+
+    bl_idname = "voxel_optics.load_transfer_function"
+    bl_label = "Load Transfer Function"
+
+    filepath: StringProperty(name="File", subtype="FILE_PATH")
+    name: StringProperty(name="Name", description="Preset or colour map in the file (empty: the first)")
+    use_window: BoolProperty(name="Window", default=False)
+    window_min: FloatProperty(name="Minimum")
+    window_max: FloatProperty(name="Maximum", default=1.0)
+
+    def execute(self, context):
+        obj = active_volume(context)
+        path = bpy.path.abspath(self.filepath)
+        window = (self.window_min, self.window_max) if self.use_window else None
+        try:
+            if os.path.splitext(path)[1].lower() not in core_spec.TF_FILE_KINDS:
+                raise ValueError(f"{path!r}: expected a transfer-function file ending in "
+                                 f"{', '.join(core_spec.TF_FILE_KINDS)}")
+            if self.use_window and self.window_min == self.window_max:
+                raise ValueError("the window is empty: give Minimum and Maximum different values")
+            tf_spec = core_spec.TransferSpec(file=path, name=self.name or None, window=window)
+            tf = transfer_spec_tf(obj, tf_spec)
+            store_transfer_function(obj, tf, context.scene)
+        except (ValueError, OSError, modes.ModeError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        classify = obj.data.voxel_optics_classify
+        classify.tf_file, classify.tf_file_name = self.filepath, self.name
+        self.report({"INFO"}, f"{obj.name}: transfer function {tf.name} from {os.path.basename(path)}")
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_load_stops(_OnVolume, bpy.types.Operator):
+    """Fill the editable stops from the volume's transfer function (discarding unapplied edits)"""
+
+    bl_idname = "voxel_optics.load_stops"
+    bl_label = "Reset Stops"
+
+    def execute(self, context):
+        sync_stops(active_volume(context))
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_apply_stops(_OnVolume, bpy.types.Operator):
+    """Make the edited stops the volume's transfer function and rebuild its material"""
+
+    bl_idname = "voxel_optics.apply_stops"
+    bl_label = "Apply Stops"
+
+    def execute(self, context):
+        obj = active_volume(context)
+        try:
+            store_transfer_function(obj, tf_from_stops(obj), context.scene)
+        except (ValueError, modes.ModeError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+STOP_KINDS = [("COLOR", "Colour", ""), ("OPACITY", "Opacity", "")]
+
+
+def _stops(classify, kind):
+    if kind == "COLOR":
+        return classify.color_stops, "active_color_stop"
+    return classify.opacity_stops, "active_opacity_stop"
+
+
+class VOXEL_OPTICS_OT_add_stop(_OnVolume, bpy.types.Operator):
+    """Add a stop halfway between the active stop and the next (or after the last)"""
+
+    bl_idname = "voxel_optics.add_stop"
+    bl_label = "Add Stop"
+
+    kind: EnumProperty(name="Kind", items=STOP_KINDS)
+
+    def execute(self, context):
+        classify = active_volume(context).data.voxel_optics_classify
+        stops, active_name = _stops(classify, self.kind)
+        if not stops:
+            new = stops.add()
+            setattr(classify, active_name, 0)
+            return {"FINISHED"}
+        i = min(max(getattr(classify, active_name), 0), len(stops) - 1)
+        here = stops[i]
+        after = stops[i + 1] if i + 1 < len(stops) else None
+        span = (after.value - here.value) if after else max(abs(here.value) * 0.1, 1.0)
+        value = here.value + 0.5 * span if after else here.value + span
+        new = stops.add()
+        new.value = value
+        if self.kind == "COLOR":
+            new.color = tuple(0.5 * (a + b) for a, b in zip(here.color, after.color)) if after else tuple(here.color)
+        else:
+            new.alpha = 0.5 * (here.alpha + after.alpha) if after else here.alpha
+        stops.move(len(stops) - 1, i + 1)
+        setattr(classify, active_name, i + 1)
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_remove_stop(_OnVolume, bpy.types.Operator):
+    """Remove the active stop (one of each kind always stays)"""
+
+    bl_idname = "voxel_optics.remove_stop"
+    bl_label = "Remove Stop"
+
+    kind: EnumProperty(name="Kind", items=STOP_KINDS)
+
+    def execute(self, context):
+        classify = active_volume(context).data.voxel_optics_classify
+        stops, active_name = _stops(classify, self.kind)
+        if len(stops) <= 1:
+            self.report({"ERROR"}, "A transfer function keeps at least one stop of each kind")
+            return {"CANCELLED"}
+        i = min(max(getattr(classify, active_name), 0), len(stops) - 1)
+        stops.remove(i)
+        setattr(classify, active_name, min(i, len(stops) - 1))
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_compute_histogram(_OnVolume, bpy.types.Operator):
+    """Count the active volume's values for the histogram under its transfer function"""
+
+    bl_idname = "voxel_optics.compute_histogram"
+    bl_label = "Compute Histogram"
+
+    def execute(self, context):
+        obj = active_volume(context)
+        try:
+            hist = store_histogram(obj)
+        except (OSError, ValueError, RuntimeError) as error:
+            self.report({"ERROR"}, f"{obj.name}: cannot read the voxel values of {grid_path(obj)}: {error}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"{obj.name}: {sum(hist['counts'])} voxels in {len(hist['counts'])} bins")
+        return {"FINISHED"}
+
+
+_CLASSES = (VOXEL_OPTICS_OT_apply_preset, VOXEL_OPTICS_OT_window_from_data, VOXEL_OPTICS_OT_load_transfer_function,
+            VOXEL_OPTICS_OT_load_stops, VOXEL_OPTICS_OT_apply_stops, VOXEL_OPTICS_OT_add_stop,
+            VOXEL_OPTICS_OT_remove_stop, VOXEL_OPTICS_OT_compute_histogram)
+_register, _unregister = bpy.utils.register_classes_factory(_CLASSES)
+
+
+def register():
+    _register()
+
+
+def unregister():
+    _unregister()

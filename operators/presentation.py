@@ -1,0 +1,474 @@
+"""Presentation: camera orbit, light-rig presets, turntable and plane-sweep keyframes, and overlays on written images.
+
+The functions here are what operators/render.py builds a spec's scene with; the operators give the
+same actions to the UI (each records its settings in Scene.voxel_optics, so "Save Spec" writes them).
+"""
+import json
+import math
+import os
+import tempfile
+
+import bpy
+import numpy as np
+from bpy.props import EnumProperty, FloatProperty, IntProperty
+from mathutils import Matrix, Vector
+
+from ..addon.properties import LIGHT_RIG_ITEMS
+from ..core import _deps
+from ..core import overlay as core_overlay
+from ..core import spec as core_spec
+from .classify import active_volume, grid_facts, index_to_world
+from .sample import frame_camera
+
+ROLE = "voxel_optics_role"  # custom property marking the objects a spec made: "camera", "light"
+CAMERA_NAME = "VO Camera"
+DEFAULT_FONT = "Inter.woff2"
+LIGHT_IRRADIANCE = 6.0  # W/m² of the key light at the volume's centre (Cycles: area light power = E·π·d²)
+LIGHT_DISTANCE_RADII = 3.0
+RIGS = {
+    # name: [(light name, right, up, toward camera (−: behind the volume), share of the key's irradiance)]
+    "NONE": [],
+    "KEY": [("VO Key", 1.0, 0.8, 1.0, 1.0)],
+    "THREE_POINT": [("VO Key", 1.0, 0.8, 1.0, 1.0), ("VO Fill", -1.0, 0.2, 1.0, 0.35),
+                    ("VO Back", 0.3, 0.9, -1.0, 0.6)],
+}
+
+
+# -- geometry of the volume ---------------------------------------------------------------------
+
+def cell_box_corners(obj):
+    """(8, 3) world corners of the volume's voxel-cell box (index −0.5 … n − 0.5), from its .vdb stamp."""
+    n = np.array(grid_facts(obj)["shape"], dtype=np.float64)
+    index = np.array([[x, y, z, 1.0] for x in (-0.5, n[0] - 0.5) for y in (-0.5, n[1] - 0.5)
+                      for z in (-0.5, n[2] - 0.5)])
+    return (index @ index_to_world(obj).T)[:, :3]
+
+
+def bounds_centre_radius(obj):
+    """Centre and radius of the object's bounding box as "Camera to Volume" uses them (world)."""
+    corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    centre = sum(corners, Vector()) / 8.0
+    return centre, max((c - centre).length for c in corners)
+
+
+def world_units_per_mm(obj):
+    """Scene units per millimetre of the scan, object scale included."""
+    facts = grid_facts(obj)
+    index_to_scene = np.array(json.loads(obj.data.voxel_optics.affine_json), dtype=np.float64)
+    stretch = np.linalg.norm(index_to_world(obj)[:3, :3], axis=0).mean() / np.linalg.norm(
+        index_to_scene[:3, :3], axis=0).mean()
+    return facts["scene_units_per_mm"] * stretch
+
+
+# -- camera -----------------------------------------------------------------------------------------
+
+def spec_camera(scene):
+    """The camera a spec drives: the one it made before (marked), else a new "VO Camera"; made the scene camera."""
+    camera = next((ob for ob in scene.objects if ob.get(ROLE) == "camera" and ob.type == "CAMERA"), None)
+    if camera is None:
+        camera = bpy.data.objects.new(CAMERA_NAME, bpy.data.cameras.new(CAMERA_NAME))
+        camera[ROLE] = "camera"
+        scene.collection.objects.link(camera)
+    camera.animation_data_clear()
+    scene.camera = camera
+    return camera
+
+
+def place_camera(scene, obj, camera_spec, camera=None):
+    """Set the scene camera from a core.spec.CameraSpec (orbit about ``obj`` or an explicit matrix)."""
+    camera = camera or spec_camera(scene)
+    scene.camera = camera
+    lens = camera.data
+    lens.type = camera_spec.type
+    lens.lens = camera_spec.lens_mm
+    lens.sensor_width, lens.sensor_height, lens.sensor_fit = 36.0, 24.0, "AUTO"
+    lens.shift_x = lens.shift_y = 0.0
+    if camera_spec.kind == "ORBIT":
+        frame_camera(scene, obj, camera_spec.azimuth_deg, camera_spec.elevation_deg,
+                     margin=camera_spec.distance_factor, orthographic=camera_spec.type == "ORTHO")
+    else:
+        camera.matrix_world = Matrix([list(row) for row in camera_spec.matrix_world])
+        if camera_spec.type == "ORTHO":
+            lens.ortho_scale = camera_spec.ortho_scale
+        lens.clip_start, lens.clip_end = camera_spec.clip_start, camera_spec.clip_end
+    return camera
+
+
+def camera_matrix_json(camera):
+    return json.dumps([list(row) for row in camera.matrix_world])
+
+
+# -- lights -----------------------------------------------------------------------------------------
+
+def remove_light_rig(scene):
+    for ob in list(scene.objects):
+        if ob.get(ROLE) == "light":
+            data = ob.data
+            bpy.data.objects.remove(ob)
+            if data is not None and data.users == 0:
+                bpy.data.lights.remove(data)
+
+
+def build_light_rig(scene, obj, rig, camera=None):
+    """Replace the rig's area lights with preset ``rig`` (core.spec.LIGHT_RIGS), placed from the camera's view."""
+    remove_light_rig(scene)
+    if rig == "NONE":
+        return []
+    camera = camera or scene.camera
+    if camera is None:
+        raise ValueError("a light rig is placed from the camera's view: add a camera first (Orbit Camera)")
+    centre, radius = bounds_centre_radius(obj)
+    basis = camera.matrix_world.to_3x3().normalized()
+    right, up, back = basis.col[0], basis.col[1], basis.col[2]
+    distance = LIGHT_DISTANCE_RADII * radius
+    made = []
+    for name, r, u, b, share in RIGS[rig]:
+        direction = (right * r + up * u + back * b).normalized()
+        light = bpy.data.lights.new(name, "AREA")
+        light.shape, light.size = "SQUARE", radius
+        light.energy = LIGHT_IRRADIANCE * share * math.pi * distance ** 2
+        ob = bpy.data.objects.new(name, light)
+        ob[ROLE] = "light"
+        location = centre + direction * distance
+        ob.matrix_world = Matrix.Translation(location) @ (centre - location).to_track_quat("-Z", "Y").to_matrix().to_4x4()
+        ob.visible_camera = False
+        scene.collection.objects.link(ob)
+        made.append(ob)
+    return made
+
+
+# -- animation --------------------------------------------------------------------------------------
+
+def keyframe_turntable(scene, camera, obj, frames, degrees, first_frame=1):
+    """Keyframe ``camera`` turning about the vertical (scene Z) axis through the volume's centre, one view a frame."""
+    centre, _ = bounds_centre_radius(obj)
+    camera.animation_data_clear()
+    base = camera.matrix_world.copy()
+    previous = None
+    for i, angle in enumerate(core_spec.turntable_angles_deg(frames, degrees)):
+        turn = Matrix.Translation(centre) @ Matrix.Rotation(math.radians(angle), 4, "Z") @ Matrix.Translation(-centre)
+        camera.matrix_world = turn @ base
+        if previous is not None:
+            euler = camera.rotation_euler.copy()
+            euler.make_compatible(previous)
+            camera.rotation_euler = euler
+        previous = camera.rotation_euler.copy()
+        camera.keyframe_insert("location", frame=first_frame + i)
+        camera.keyframe_insert("rotation_euler", frame=first_frame + i)
+    scene.frame_start, scene.frame_end = first_frame, first_frame + frames - 1
+    scene.frame_set(first_frame)
+
+
+def keyframe_sweep(scene, plane, obj, frames, start, end, first_frame=1):
+    """Keyframe cutting-plane Empty ``plane`` moving along its normal from fraction ``start`` to ``end`` of the
+    volume's extent along that normal (0: touching the box's first corner, 1: its last), one step a frame."""
+    plane.animation_data_clear()
+    normal = np.array(plane.matrix_world.to_3x3().col[2].normalized())
+    distances = cell_box_corners(obj) @ normal
+    low, high = float(distances.min()), float(distances.max())
+    base = np.array(plane.matrix_world.translation)
+    for i, t in enumerate(core_spec.sweep_fractions(frames, start, end)):
+        target = low + t * (high - low)
+        location = base + (target - float(base @ normal)) * normal
+        plane.matrix_world.translation = Vector(location)
+        plane.keyframe_insert("location", frame=first_frame + i)
+    scene.frame_start, scene.frame_end = first_frame, first_frame + frames - 1
+    scene.frame_set(first_frame)
+
+
+# -- text and overlays --------------------------------------------------------------------------------
+
+def default_font():
+    """Blender's own UI font file (Inter), or None where the install has none."""
+    folder = bpy.utils.system_resource("DATAFILES", path="fonts")
+    path = os.path.join(folder, DEFAULT_FONT) if folder else ""
+    return path if os.path.isfile(path) else None
+
+
+class BlfText:
+    """Text coverage drawn by Blender's font engine (blf) into an off-screen ImBuf: works in background mode."""
+
+    def __init__(self, font_path):
+        import blf
+        import imbuf
+
+        self.blf, self.imbuf, self.font_path = blf, imbuf, font_path
+        self.font_id = blf.load(font_path)
+        if self.font_id < 0:
+            raise RuntimeError(f"Blender cannot load the font {font_path!r}")
+        self.name, self.cache = f"blf {os.path.basename(font_path)}", {}
+
+    def mask(self, text, size_px):
+        size = max(4, int(round(size_px)))
+        key = (str(text), size)
+        if key not in self.cache:
+            self.cache[key] = self._draw(str(text), size)
+        return self.cache[key]
+
+    def _draw(self, text, size):
+        blf, oiio = self.blf, _deps.oiio()
+        blf.size(self.font_id, size)
+        width = int(math.ceil(blf.dimensions(self.font_id, text)[0])) + 4 if text.strip() else 1
+        height, baseline = int(math.ceil(size * 1.25)), int(math.ceil(size * 0.25))
+        buffer = self.imbuf.new((max(1, width), height))
+        with blf.bind_imbuf(self.font_id, buffer):
+            blf.color(self.font_id, 1.0, 1.0, 1.0, 1.0)
+            blf.position(self.font_id, 1, baseline, 0)
+            blf.draw_buffer(self.font_id, text)
+        handle, path = tempfile.mkstemp(suffix=".png", prefix="vo-text-")
+        os.close(handle)
+        try:
+            self.imbuf.write(buffer, filepath=path)
+            mask = _read_pixels(path)[..., 3].astype(np.float32)
+        finally:
+            os.remove(path)
+        return mask
+
+
+def text_renderer(font_path=None):
+    """Blender's blf with ``font_path`` (default: Blender's Inter); where that fails, core.overlay's choice."""
+    font_path = font_path or default_font()
+    if font_path:
+        try:
+            return BlfText(font_path)
+        except (ImportError, AttributeError, RuntimeError, OSError):
+            pass
+    return core_overlay.text_renderer(font_path)
+
+
+def _read_pixels(path):
+    """(H, W, C) float pixels of an image file, row 0 at the top (no image cache: always what is on disk)."""
+    oiio = _deps.oiio()
+    image = oiio.ImageInput.open(path)
+    if image is None:
+        raise RuntimeError(f"cannot read {path}: {oiio.geterror()}")
+    try:
+        pixels = image.read_image(0, 0, 0, image.spec().nchannels, oiio.FLOAT)
+    finally:
+        image.close()
+    if pixels is None:
+        raise RuntimeError(f"cannot read the pixels of {path}: {oiio.geterror()}")
+    return np.asarray(pixels, dtype=np.float32)
+
+
+def read_image(path):
+    """(pixels (H, W, C) float32, ImageSpec) of an image file."""
+    oiio = _deps.oiio()
+    image = oiio.ImageInput.open(path)
+    if image is None:
+        raise RuntimeError(f"cannot read {path}: {oiio.geterror()}")
+    spec = oiio.ImageSpec(image.spec())
+    image.close()
+    return _read_pixels(path), spec
+
+
+def write_image(path, pixels, spec):
+    """Write float ``pixels`` (H, W, C) to ``path`` with the format, channels and attributes of ``spec``."""
+    oiio = _deps.oiio()
+    out = oiio.ImageOutput.create(path)
+    if out is None or not out.open(path, spec):
+        raise RuntimeError(f"cannot write {path}: {oiio.geterror()}")
+    try:
+        if not out.write_image(np.ascontiguousarray(pixels, dtype=np.float32)):
+            raise RuntimeError(f"cannot write the pixels of {path}: {out.geterror()}")
+    finally:
+        out.close()
+    try:
+        oiio.ImageCache(True).invalidate(path)
+    except (AttributeError, TypeError, RuntimeError):
+        pass
+
+
+def legend_range(obj, tf, explicit=None):
+    """The legend's values: ``explicit``, else the TF's control-point span clipped to the data's range."""
+    if explicit is not None:
+        return tuple(explicit)
+    settings = obj.data.voxel_optics
+    lo, hi = tf.value_range
+    a, b = max(lo, settings.value_min), min(hi, settings.value_max)
+    if b > a:
+        return a, b
+    return (lo, hi) if hi > lo else (settings.value_min, settings.value_max or settings.value_min + 1.0)
+
+
+def mm_per_pixel(scene, obj):
+    """Millimetres of the scan per image pixel at the volume's centre (exact for an orthographic camera)."""
+    from ..addon.scene_camera import core_camera
+
+    camera = core_camera(scene)
+    size = camera.pixel_size()
+    if camera.type == "PERSP":
+        centre = cell_box_corners(obj).mean(axis=0)
+        size *= float((centre - camera.location) @ camera.forward)
+    return size / world_units_per_mm(obj)
+
+
+def draw_overlays(path, image_format, overlays, obj, tf, scene, text=None):
+    """Draw the spec's legend and scale bar into the image file at ``path`` (rewritten in place); returns what
+    was drawn, for the report."""
+    if not (overlays.legend or overlays.scale_bar):
+        return {}
+    pixels, spec = read_image(path)
+    encoding = "linear" if image_format == "OPEN_EXR" else "srgb"
+    straight = pixels.shape[2] == 4 and image_format != "OPEN_EXR"  # PNG/TIFF alpha is not premultiplied
+    if straight:
+        pixels[..., :3] *= pixels[..., 3:]
+    text = text or text_renderer(overlays.font)
+    drawn = {"font": getattr(text, "name", type(text).__name__)}
+    if overlays.legend:
+        value_range = legend_range(obj, tf, overlays.legend_range)
+        units = overlays.legend_units if overlays.legend_units is not None else (tf.units or obj.data.voxel_optics.units)
+        layout = core_overlay.draw_legend(pixels, tf, value_range, units, overlays.legend_labels,
+                                          overlays.legend_position, text, encoding)
+        drawn["legend"] = {"box": list(layout["box"]), "bar": list(layout["bar"]), "value_range": list(value_range),
+                           "units": units, "ticks": [[v, r] for v, r in layout["ticks"]]}
+    if overlays.scale_bar:
+        per_pixel = mm_per_pixel(scene, obj)
+        layout = core_overlay.draw_scale_bar(pixels, per_pixel, overlays.scale_bar_length_mm,
+                                             overlays.scale_bar_position, text)
+        drawn["scale_bar"] = {"bar": list(layout["bar"]), "length_mm": layout["length_mm"],
+                              "length_px": layout["length_px"], "label": layout["label"], "mm_per_pixel": per_pixel,
+                              "exact": scene.camera.data.type == "ORTHO"}
+    if straight:
+        alpha = pixels[..., 3:]
+        np.divide(pixels[..., :3], alpha, out=pixels[..., :3], where=alpha > 0)
+    write_image(path, pixels, spec)
+    return drawn
+
+
+# -- operators ----------------------------------------------------------------------------------------
+
+class _OnVolume:
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return active_volume(context) is not None
+
+
+class VOXEL_OPTICS_OT_orbit_camera(_OnVolume, bpy.types.Operator):
+    """Place the scene camera on an orbit around the active volume (adds a camera if the scene has none)"""
+
+    bl_idname = "voxel_optics.orbit_camera"
+    bl_label = "Orbit Camera"
+
+    azimuth: FloatProperty(name="Azimuth", default=30.0, description="0°: from −Y (front), 90°: from +X")
+    elevation: FloatProperty(name="Elevation", default=20.0, min=-90.0, max=90.0)
+    distance_factor: FloatProperty(name="Distance", default=1.15, min=0.01, soft_max=5.0)
+    camera_type: EnumProperty(name="Projection", items=[("PERSP", "Perspective", ""), ("ORTHO", "Orthographic", "")])
+    lens: FloatProperty(name="Focal Length", default=50.0, min=1.0, max=5000.0)
+
+    def execute(self, context):
+        scene, obj = context.scene, active_volume(context)
+        camera_spec = core_spec.CameraSpec("ORBIT", self.azimuth, self.elevation, self.distance_factor,
+                                           type=self.camera_type, lens_mm=self.lens)
+        camera = scene.camera if scene.camera is not None and scene.camera.type == "CAMERA" else None
+        if camera is not None:
+            camera.animation_data_clear()
+        camera = place_camera(scene, obj, camera_spec, camera)
+        settings = scene.voxel_optics
+        settings.camera_azimuth, settings.camera_elevation = self.azimuth, self.elevation
+        settings.camera_distance_factor, settings.camera_type, settings.camera_lens = (
+            self.distance_factor, self.camera_type, self.lens)
+        settings.camera_orbit_json = camera_matrix_json(camera)
+        if settings.animation == "TURNTABLE":
+            settings.animation = "STILL"
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_add_light_rig(_OnVolume, bpy.types.Operator):
+    """Replace the Voxel Optics lights with a preset rig of area lights, placed from the camera's view"""
+
+    bl_idname = "voxel_optics.add_light_rig"
+    bl_label = "Set Light Rig"
+
+    rig: EnumProperty(name="Rig", items=LIGHT_RIG_ITEMS, default="THREE_POINT")
+
+    def execute(self, context):
+        try:
+            lights = build_light_rig(context.scene, active_volume(context), self.rig)
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        context.scene.voxel_optics.light_rig = self.rig
+        self.report({"INFO"}, f"{len(lights)} light(s): {', '.join(ob.name for ob in lights) or 'none'}")
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_add_turntable(_OnVolume, bpy.types.Operator):
+    """Keyframe the scene camera turning about the active volume, one view per frame from frame 1"""
+
+    bl_idname = "voxel_optics.add_turntable"
+    bl_label = "Add Turntable"
+
+    frames: IntProperty(name="Frames", default=36, min=1, max=core_spec.MAX_FRAMES)
+    degrees: FloatProperty(name="Degrees", default=360.0)
+
+    def execute(self, context):
+        scene = context.scene
+        if scene.camera is None:
+            self.report({"ERROR"}, "The scene has no camera to turn: use Orbit Camera first")
+            return {"CANCELLED"}
+        scene.frame_set(scene.frame_start)
+        keyframe_turntable(scene, scene.camera, active_volume(context), self.frames, self.degrees)
+        settings = scene.voxel_optics
+        settings.animation, settings.turntable_frames, settings.turntable_degrees = "TURNTABLE", self.frames, self.degrees
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_add_sweep(_OnVolume, bpy.types.Operator):
+    """Keyframe the chosen cutting plane moving through the active volume along its normal, one step per frame"""
+
+    bl_idname = "voxel_optics.add_sweep"
+    bl_label = "Add Plane Sweep"
+
+    frames: IntProperty(name="Frames", default=24, min=1, max=core_spec.MAX_FRAMES)
+    start: FloatProperty(name="From", default=0.0, min=-1.0, max=2.0)
+    end: FloatProperty(name="To", default=1.0, min=-1.0, max=2.0)
+
+    def execute(self, context):
+        scene = context.scene
+        settings = scene.voxel_optics
+        plane = settings.sweep_plane
+        if plane is None:
+            plane = next((ob for ob in scene.objects if ob.type == "EMPTY" and ob.voxel_optics_plane.is_cutting_plane
+                          and ob.empty_display_type != "CUBE"), None)
+        if plane is None:
+            self.report({"ERROR"}, "No cutting plane to sweep: add one (Cut › Plane) first")
+            return {"CANCELLED"}
+        scene.frame_set(scene.frame_start)
+        keyframe_sweep(scene, plane, active_volume(context), self.frames, self.start, self.end)
+        settings.animation, settings.sweep_plane = "SWEEP", plane
+        settings.sweep_frames, settings.sweep_start, settings.sweep_end = self.frames, self.start, self.end
+        return {"FINISHED"}
+
+
+class VOXEL_OPTICS_OT_clear_animation(bpy.types.Operator):
+    """Remove the turntable and sweep keyframes and go back to still images"""
+
+    bl_idname = "voxel_optics.clear_animation"
+    bl_label = "Clear Animation"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        scene = context.scene
+        if scene.camera is not None:
+            scene.camera.animation_data_clear()
+        for ob in scene.objects:
+            if ob.type == "EMPTY" and ob.voxel_optics_plane.is_cutting_plane:
+                ob.animation_data_clear()
+        scene.voxel_optics.animation = "STILL"
+        return {"FINISHED"}
+
+
+_CLASSES = (VOXEL_OPTICS_OT_orbit_camera, VOXEL_OPTICS_OT_add_light_rig, VOXEL_OPTICS_OT_add_turntable,
+            VOXEL_OPTICS_OT_add_sweep, VOXEL_OPTICS_OT_clear_animation)
+_register, _unregister = bpy.utils.register_classes_factory(_CLASSES)
+
+
+def register():
+    _register()
+
+
+def unregister():
+    _unregister()

@@ -1,0 +1,186 @@
+"""Each optical model in Cycles and EEVEE against closed forms (orthographic views of homogeneous boxes, spheres, ramps).
+
+Tolerances, and why:
+  Cycles  RMSE 2 % of the mean (+0.004): biased ray marching with a jittered start averages the step
+          function of the box edge over the samples; the residual is the Jensen gap of exp() over
+          the ±1-step count of samples inside, plus the noise of 16 samples (single pixels: 3×).
+  EEVEE   RMSE 8 % of the mean (+0.01): froxel slicing integrates σ piecewise-constant over a fixed
+          number of view-aligned slices between volumetric start and end, so the box's near and far
+          faces are quantised to a slice.
+"""
+import json
+import math
+
+import numpy as np
+import pytest
+from blender_env import bpy, render_to_array
+from mathutils import Matrix
+
+from voxel_optics.core import analytic, reference
+from voxel_optics.core.camera import Camera
+from voxel_optics.core.transfer import TransferFunction
+
+TOLERANCE = {"CYCLES": (0.02, 0.004), "EEVEE": (0.08, 0.01)}
+N, LO, HI = 24, 4, 20  # the box: voxels LO..HI-1 of an N³ grid of 1 mm voxels
+MM = 0.001  # scene units per mm
+RES = 24
+ALPHA = 0.08  # opacity per voxel inside
+
+
+def step_tf(alpha=ALPHA, colour=(1.0, 1.0, 1.0)):
+    """Opacity α for values ≥ 0.5, 0 below: σ is constant inside the box's cell boundary."""
+    return TransferFunction(name="step", color_points=np.array([[0.0, *colour], [1.0, *colour]]),
+                            opacity_points=np.array([[0.0, 0.0], [0.499, 0.0], [0.501, alpha], [1.0, alpha]]))
+
+
+def import_array(tmp_path, data, name, spacing=(1.0, 1.0, 1.0), tf=None):
+    affine = np.diag([*spacing, 1.0])
+    affine[:3, 3] = -(np.array(data.shape) - 1) / 2 * np.array(spacing)  # centred on the origin
+    path = tmp_path / f"{name}.npz"
+    np.savez(path, volume=data.astype(np.float32), affine=affine)
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(path), unit_scale="MM") == {"FINISHED"}
+    obj = bpy.context.active_object
+    if tf is not None:
+        obj.data.voxel_optics.transfer_function_json = json.dumps(tf.to_dict())
+    return obj
+
+
+def ortho_camera(scene, scale=0.03, res=RES):
+    data = bpy.data.cameras.new("ortho")
+    data.type, data.ortho_scale, data.clip_start, data.clip_end = "ORTHO", scale, 0.001, 1.0
+    camera = bpy.data.objects.new("ortho", data)
+    scene.collection.objects.link(camera)
+    camera.matrix_world = Matrix.Translation((0.0, 0.0, 0.1))  # looking down −Z
+    scene.camera = camera
+    scene.render.resolution_x = scene.render.resolution_y = res
+    return camera
+
+
+def pixel_centres(scale=0.03, res=RES):
+    """World x, y of each pixel centre of the orthographic camera above (row 0 at the top)."""
+    c = ((np.arange(res) + 0.5) / res - 0.5) * scale
+    return np.meshgrid(c, -c, indexing="xy")
+
+
+def render(scene, tmp_path, mode, engine, obj):
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality="STANDARD") == {"FINISHED"}
+    scene.cycles.samples = 16
+    scene.cycles.filter_width = 0.01  # point-sample each pixel's centre, as the closed forms do
+    scene.render.filter_size = 0.0  # EEVEE's pixel filter, likewise
+    scene.eevee.volumetric_tile_size = "1"
+    return render_to_array(scene, tmp_path / f"{mode}_{engine}.exr")[..., :3]
+
+
+def box(scene, tmp_path):
+    data = np.zeros((N, N, N), np.float32)
+    data[LO:HI, LO:HI, LO:HI] = 1.0
+    obj = import_array(tmp_path, data, "box", tf=step_tf())
+    ortho_camera(scene)
+    x, y = pixel_centres()
+    half = (HI - LO) / 2 * MM
+    inside = (np.abs(x) < half - 1.5 * MM) & (np.abs(y) < half - 1.5 * MM)
+    outside = (np.abs(x) > half + 1.5 * MM) | (np.abs(y) > half + 1.5 * MM)
+    sigma = -math.log1p(-ALPHA) / MM  # per scene unit: reference length one voxel
+    return obj, inside, outside, sigma, (HI - LO) * MM
+
+
+def check(engine, got, want, mask, what):
+    """RMSE over the mask within abs + rel·mean|want|, and no pixel beyond three times that (noise)."""
+    rel, absolute = TOLERANCE[engine]
+    want = np.broadcast_to(want, got.shape)[mask]
+    err = got[mask] - want
+    bound = absolute + rel * float(np.mean(np.abs(want)))
+    rmse = float(np.sqrt(np.mean(err ** 2)))
+    print(f"{engine} {what}: rmse {rmse:.5f}, max {np.abs(err).max():.5f}, bound {bound:.5f}")
+    assert rmse <= bound, f"{engine} {what}: RMSE {rmse:.4f} > {bound:.4f}"
+    assert np.abs(err).max() <= 3 * bound, f"{engine} {what}: max error {np.abs(err).max():.4f} > {3 * bound:.4f}"
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_xray_of_a_box_is_exp_minus_sigma_L(clean_scene, tmp_path, engine):
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+    image = render(clean_scene, tmp_path, "XRAY", engine, obj)
+    want = float(analytic.slab_transmittance(sigma, length))
+    check(engine, image.mean(axis=2), want, inside, "X-ray inside")
+    check(engine, image.mean(axis=2), 1.0, outside, "X-ray outside (white back-light)")
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_emission_absorption_of_a_box_is_c_times_one_minus_exp(clean_scene, tmp_path, engine):
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+    colour = np.array([0.9, 0.5, 0.2])
+    obj.data.voxel_optics.transfer_function_json = json.dumps(step_tf(colour=tuple(colour)).to_dict())
+    image = render(clean_scene, tmp_path, "EMISSION_ABSORPTION", engine, obj)
+    want = analytic.emission_absorption_constant(colour, sigma, length)
+    for channel in range(3):
+        check(engine, image[..., channel], float(want[channel]), inside, f"EA channel {channel}")
+        check(engine, image[..., channel], 0.0, outside, "EA outside")
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_emission_only_is_linear_in_length(clean_scene, tmp_path, engine):
+    """A sphere seen emission-only: each pixel is c·σ·chord(b), linear in the chord length."""
+    radius_vox = 8.0
+    c = np.arange(N) - (N - 1) / 2
+    x, y, z = np.meshgrid(c, c, c, indexing="ij")
+    data = np.clip(radius_vox - np.sqrt(x * x + y * y + z * z) + 0.5, 0.0, 1.0)  # 0.5 iso at r = R exactly
+    obj = import_array(tmp_path, data, "sphere", tf=step_tf(alpha=0.02))
+    ortho_camera(clean_scene)
+    image = render(clean_scene, tmp_path, "EMISSION", engine, obj).mean(axis=2)
+    px, py = pixel_centres()
+    b = np.hypot(px, py)
+    radius = radius_vox * MM
+    sigma = -math.log1p(-0.02) / MM
+    want = sigma * analytic.sphere_chord_length(radius, b)
+    interior = b < radius - 1.5 * MM
+    check(engine, image, want, interior, "emission = cσL")
+    check(engine, image, 0.0, b > radius + 1.5 * MM, "emission outside")
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_ramp_shows_the_transfer_functions_colours_in_order(clean_scene, tmp_path, engine):
+    """Values rise linearly along x; emission-only, each column shows the TF colour at its value, in order.
+
+    The expected image is core.reference's float64 ray cast of the same grid, TF and camera (fine
+    step): it includes the trilinear blend at the box faces, which no closed form does. (EEVEE reads
+    grids as half floats: the outside value is kept near the ramp so they stay exact enough.)
+    """
+    data = np.full((N, N, N), -1.0, np.float32)  # outside: −1, which the TF makes invisible
+    ramp = np.linspace(0.0, 1.0, HI - LO)
+    data[LO:HI, LO:HI, LO:HI] = ramp[:, None, None]
+    colours = np.array([[0.0, 1.0, 0.0, 0.0], [0.5, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 1.0]])  # red → green → blue
+    opacity = np.array([[-0.001, 0.0], [0.0, 0.05], [1.0, 0.05]])
+    tf = TransferFunction(name="rgb", color_points=colours, opacity_points=opacity)
+    obj = import_array(tmp_path, data, "ramp", tf=tf)
+    ortho_camera(clean_scene)
+    image = render(clean_scene, tmp_path, "EMISSION", engine, obj)
+    affine = np.diag([MM, MM, MM, 1.0])
+    affine[:3, 3] = -(N - 1) / 2 * MM
+    camera = Camera(matrix_world=np.array(clean_scene.camera.matrix_world), type="ORTHO", ortho_scale=0.03,
+                    clip_start=0.001, clip_end=1.0, resolution_x=RES, resolution_y=RES)
+    want = reference.render(data, affine, tf, camera, "EMISSION", step_voxels=0.05).image
+    px, py = pixel_centres()
+    value = (px / MM + (N - 1) / 2 - LO) / (HI - 1 - LO)  # the ramp's value at each pixel's x
+    inside = (np.abs(py) < (HI - LO) / 2 * MM - 1.5 * MM) & (value > 0.0) & (value < 1.0)
+    for channel in range(3):
+        check(engine, image[..., channel], want[..., channel], inside, f"ramp channel {channel}")
+    middle = RES // 2
+    hue = np.argmax(image[middle], axis=1)[inside[middle] & (image[middle].max(axis=1) > 0.05)]
+    assert list(dict.fromkeys(hue)) == [0, 1, 2], f"colours out of order: {hue}"
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_cutting_plane_removes_exactly_its_half_space(clean_scene, tmp_path, engine):
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+    assert bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE") == {"FINISHED"}
+    plane = next(o for o in bpy.data.objects if o.voxel_optics_plane.is_cutting_plane)
+    plane.location = (0.002, 0.0, 0.0)
+    plane.rotation_euler = (0.0, math.pi / 2, 0.0)  # local +Z → world +X: keeps x ≥ 2 mm
+    image = render(clean_scene, tmp_path, "EMISSION_ABSORPTION", engine, obj).mean(axis=2)
+    x, _ = pixel_centres()
+    removed = inside & (x < 0.002 - 1.0 * MM)
+    kept = inside & (x > 0.002 + 1.0 * MM)
+    check(engine, image, 0.0, removed, "beyond the plane")
+    want = float(np.mean(analytic.emission_absorption_constant(np.ones(3), sigma, length)))
+    check(engine, image, want, kept, "kept side")
