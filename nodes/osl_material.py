@@ -78,9 +78,10 @@ def apply_osl_render_settings(scene, samples=MAX_SAMPLES, pixel_centres=False):
     """Cycles on the CPU with OSL, ``samples`` (1–4) samples, no denoising, Standard view; returns the settings.
 
     The ray-marcher is deterministic per ray, so a few samples only anti-alias (and average the
-    jittered start). ``pixel_centres`` sets a 0.01-pixel box filter so every ray passes through its
-    pixel's centre, as core.reference's do (for comparisons). The world is left as it is (XRAY
-    needs a white one, the other models show it as the background B).
+    jittered start). ``pixel_centres`` sets Cycles' narrowest pixel filter (a 0.01-pixel box: the
+    first sample lands about 5e-4 pixel from the centre) so rays pass through pixel centres as
+    core.reference's do, for comparisons. The world is left as it is (XRAY needs a white one, the
+    other models show it as the background B).
     """
     samples = int(samples)
     if not 1 <= samples <= MAX_SAMPLES:
@@ -155,9 +156,10 @@ def scene_planes(planes):
 
 
 def _digest(*parts):
+    """16 hex digits naming a cache file: buffers are hashed as they are, anything else as JSON."""
     h = hashlib.blake2b(digest_size=8)
     for part in parts:
-        h.update(part if isinstance(part, bytes) else json.dumps(part, sort_keys=True, default=float).encode())
+        h.update(part if isinstance(part, memoryview) else json.dumps(part, sort_keys=True, default=float).encode())
     return h.hexdigest()
 
 
@@ -178,7 +180,7 @@ def write_tables(data, tf, voxel_size, step, cache_dir, stem, classification="po
     classification 'preintegrated' full and sigma_integral, for 'preintegrated'/'partial' psi.
     """
     data = np.asarray(data)
-    data_key = _digest(data.shape, str(data.dtype), np.ascontiguousarray(data).view(np.uint8).tobytes())
+    data_key = _digest(data.shape, str(data.dtype), memoryview(np.ascontiguousarray(data)).cast("B"))
     tf_key = _digest(tf.to_dict())
     data_range = _finite_range(data)
 
@@ -343,15 +345,32 @@ def _box_object(name, shape, index_to_scene, parent, collection):
     return box
 
 
+def _compile(script):
+    """Compile the Script node's shader and make its sockets (Cycles does so only while it is the render engine)."""
+    if "Shader" in script.outputs:
+        return
+    from cycles import osl as cycles_osl
+
+    problems = []
+
+    def report(kind, message):
+        if {"ERROR", "WARNING"} & set(kind):
+            problems.append(message)
+
+    cycles_osl.update_script_node(script, report)
+    if "Shader" not in script.outputs:
+        raise OSLBuildError(f"Cycles could not compile {SHADER_PATH}: {'; '.join(problems) or 'no sockets made'}")
+
+
 def _material(name, params):
     material = bpy.data.materials.get(material_name(name)) or bpy.data.materials.new(material_name(name))
-    material.use_nodes = True
     material.cycles.emission_sampling = "NONE"
     tree = material.node_tree
     tree.nodes.clear()
     script = tree.nodes.new("ShaderNodeScript")
     script.mode = "INTERNAL"
     script.script = shader_text()
+    _compile(script)
     script.location = (-300, 0)
     output = tree.nodes.new("ShaderNodeOutputMaterial")
     output.location = (100, 0)

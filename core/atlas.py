@@ -1,0 +1,334 @@
+"""2D texture atlases of 3D grids, and the lookup tables the OSL ray-marcher reads, as OpenEXR files.
+
+Blender's OpenImageIO cannot read 3D textures, so the OSL ray-marcher (nodes/osl) reads a grid
+from a 2D *atlas*: the z slices tiled left to right, then top to bottom, in one image.
+
+Layout (what the shader's ``grid_value`` assumes). A grid shaped (nx, ny, nz) or (nx, ny, nz, C)
+becomes ``tiles_x × tiles_y`` tiles of ``(nx + 2·border) × (ny + 2·border)`` texels; slice k sits in
+tile (k mod tiles_x, k div tiles_x); voxel (i, j, k) is texel column ``tx·tile_w + border + i`` and
+row ``ty·tile_h + border + j`` (row 0 is the top of the image, which is texture t = 0 in OSL).
+The border repeats the slice's edge voxels (clamp-to-edge), so a bilinear lookup of slice k at any
+index position clamped to 0 … n − 1 never reads a neighbouring slice: the shader does trilinear
+interpolation as two bilinear ``texture(…, "interp", "linear")`` reads (slices k and k + 1) and a
+lerp in z. Tiles beyond nz are zero. Grids read with "closest" (the macrocells) use border 0.
+
+Stored values. ``value = value_offset + value_scale · stored``: raw values (offset 0, scale 1)
+unless ``value_range`` (lo, hi) is given, which stores (v − lo)/(hi − lo); half-float atlases are
+always normalised that way (to the data's finite range when no range is given), so their 11-bit
+mantissa is spent on the data's own span. NaN stays NaN (a void sample), ±inf is kept.
+
+Tables (1D tables are one-row images read at t = 0.5):
+
+- ``write_lut``: the transfer function sampled at n texels, RGBA = linear colour and opacity α
+  per reference length. Texel i holds the TF at lo + i·h (h = (hi − lo)/(n − 1)): the LUT range is
+  widened by h/2 at both ends so that texel *centres* fall on lo and hi and clamp-to-edge gives the
+  TF's end values beyond its range exactly.
+- ``write_emptiness_table``: bins × bins, ``[i_lo, i_hi]`` = the largest TF opacity over the values
+  of bins i_lo … i_hi (the end bins reach to ∓∞); 0 means a macrocell with min in bin i_lo and max
+  in bin i_hi cannot contribute (empty-space skipping; cheap to rebuild when the TF changes).
+- ``write_macrocell_atlas``: per macrocell (min, max, 0) of every voxel a sample inside it can
+  read (core.march.Macrocells; +inf/−inf where it holds no finite voxel), border 0.
+- ``write_full_table``: core.preintegrate.full_table of the TF for segments of one step length,
+  RGBA = premultiplied colour and opacity, ``[i_front, i_back]`` on the value nodes
+  linspace(lo, hi, n) (row = front, column = back).
+- ``write_sigma_integral``: S(v) = ∫ σ dv on linspace(lo, hi, m) as (S_hi, S_lo, slope) texels, so a
+  segment's optical depth Δ·(S(v_b) − S(v_f))/(v_b − v_f) (as core.reference's pre-integrated
+  classifier computes it) survives float32 arithmetic.
+- ``write_psi_table``: core.preintegrate.psi_table, ``[i_front, i_back]`` on γ = τD/(1 + τD); it
+  does not depend on the TF, so partial pre-integration needs no table rebuild when the TF changes.
+
+Files are tiled 64 × 64 EXRs (zip) written to a temporary name and moved into place.
+"""
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from . import _deps, march, preintegrate
+from .reference import max_opacity_over
+
+BORDER_TEXELS = 1
+"""Texels of clamp-to-edge border around every slice of an atlas read with linear interpolation."""
+EXR_TILE_TEXELS = 64
+LUT_TEXELS = 4096
+"""Default transfer-function LUT length. Linear filtering reproduces a piecewise-linear TF exactly
+except within one texel of a control point, where the error is at most |slope change| × texel / 4."""
+EMPTINESS_BINS = 256
+FULL_TABLE_SIZE = 256
+"""n of the n × n full pre-integration table (core.reference's default)."""
+SIGMA_INTEGRAL_PER_NODE = 16
+"""Nodes of S(v) per full-table node (core.reference integrates σ on the same fine grid)."""
+PSI_TABLE_SIZE = 256
+"""n of the n × n Ψ table (core.reference's default for odd-length segments)."""
+HALF_MAX = 65504.0
+
+
+@dataclass(frozen=True)
+class AtlasInfo:
+    """Where a grid lies in its atlas image (see the module docstring); all sizes in texels.
+
+    path           absolute path of the EXR.
+    nx, ny, nz     the grid's shape; channels C (1 for a scalar grid).
+    tiles_x/_y     tiles per row and per column; border texels around each tile.
+    width, height  the image size: tiles_x·(nx + 2·border) × tiles_y·(ny + 2·border).
+    value_offset, value_scale   value = offset + scale · stored.
+    pixel_type     "float" or "half".
+    """
+
+    path: str
+    nx: int
+    ny: int
+    nz: int
+    tiles_x: int
+    tiles_y: int
+    border: int
+    width: int
+    height: int
+    channels: int
+    value_offset: float
+    value_scale: float
+    pixel_type: str
+
+    @property
+    def tile_width(self):
+        return self.nx + 2 * self.border
+
+    @property
+    def tile_height(self):
+        return self.ny + 2 * self.border
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class TableInfo:
+    """A lookup table image: its path, the value range its first axis spans and its size in texels.
+
+    For a LUT or S(v): texel centres sit on ``low`` … ``high`` (``size`` of them) — for the LUT the
+    range is the widened one, see the module docstring. For the full table both axes span low … high;
+    for the emptiness table ``size`` bins split low … high; the Ψ table spans γ ∈ [0, 1].
+    """
+
+    path: str
+    low: float
+    high: float
+    size: int
+
+    def to_dict(self):
+        return asdict(self)
+
+
+# -- files ----------------------------------------------------------------------------------------
+
+
+def _write_exr(path, pixels, half=False):
+    """Write ``pixels`` (height, width, channels) as a tiled zip EXR, atomically; returns the absolute path."""
+    oiio = _deps.oiio()
+    path = os.path.abspath(os.fspath(path))
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    height, width, channels = pixels.shape
+    spec = oiio.ImageSpec(width, height, channels, oiio.HALF if half else oiio.FLOAT)
+    spec.tile_width = spec.tile_height = EXR_TILE_TEXELS
+    spec.attribute("compression", "zip")
+    handle, temporary = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".exr", dir=folder)
+    os.close(handle)
+    try:
+        output = oiio.ImageOutput.create(temporary)
+        if output is None or not output.open(temporary, spec):
+            raise OSError(f"OpenImageIO cannot write {temporary!r}: {oiio.geterror()}")
+        ok = output.write_image(pixels)
+        error = output.geterror()
+        output.close()
+        if not ok:
+            raise OSError(f"OpenImageIO failed writing {temporary!r}: {error}")
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+        raise
+    return path
+
+
+def read_exr(path):
+    """The pixels of an EXR as float32 (height, width, channels), row 0 at the top."""
+    oiio = _deps.oiio()
+    image = oiio.ImageBuf(os.fspath(path))
+    pixels = image.get_pixels(oiio.FLOAT)
+    if pixels is None:
+        raise OSError(f"OpenImageIO cannot read {os.fspath(path)!r}: {image.geterror()}")
+    return np.asarray(pixels, dtype=np.float32).reshape(image.spec().height, image.spec().width, -1)
+
+
+# -- atlases --------------------------------------------------------------------------------------
+
+
+def atlas_tiles(nx, ny, nz, border=BORDER_TEXELS):
+    """(tiles_x, tiles_y) for nz slices of (nx + 2·border) × (ny + 2·border) texels: the most nearly square image."""
+    tile_w, tile_h = nx + 2 * border, ny + 2 * border
+    best = None
+    for tiles_x in range(1, nz + 1):
+        tiles_y = -(-nz // tiles_x)
+        if tiles_x > 1 and (tiles_y - 1) * tiles_x >= nz:
+            continue
+        side = max(tiles_x * tile_w, tiles_y * tile_h)
+        if best is None or side < best[0]:
+            best = (side, tiles_x, tiles_y)
+    return best[1], best[2]
+
+
+def atlas_pixels(data, border=BORDER_TEXELS, tiles=None):
+    """The atlas image of ``data`` (nx, ny, nz[, C]) as float32 (height, width, C), and (tiles_x, tiles_y)."""
+    data = np.asarray(data)
+    if data.ndim == 3:
+        data = data[..., None]
+    if data.ndim != 4 or min(data.shape[:3]) < 1:
+        raise ValueError(f"an atlas needs a grid shaped (nx, ny, nz) or (nx, ny, nz, C), found {data.shape}")
+    nx, ny, nz, channels = data.shape
+    tiles_x, tiles_y = atlas_tiles(nx, ny, nz, border) if tiles is None else tiles
+    padded = np.pad(data.astype(np.float32, copy=False), ((border, border), (border, border), (0, 0), (0, 0)),
+                    mode="edge")
+    spare = tiles_x * tiles_y - nz
+    if spare:
+        padded = np.concatenate([padded, np.zeros(padded.shape[:2] + (spare, channels), np.float32)], axis=2)
+    tile_w, tile_h = nx + 2 * border, ny + 2 * border
+    # (tile_w, tile_h, tiles_y, tiles_x, C) → (tiles_y, tile_h, tiles_x, tile_w, C): rows are y, columns x.
+    image = padded.reshape(tile_w, tile_h, tiles_y, tiles_x, channels).transpose(2, 1, 3, 0, 4)
+    return np.ascontiguousarray(image.reshape(tiles_y * tile_h, tiles_x * tile_w, channels)), (tiles_x, tiles_y)
+
+
+def write_atlas(data, path, value_range=None, half=False, border=BORDER_TEXELS):
+    """Write ``data`` (nx, ny, nz) or (nx, ny, nz, C) as an atlas EXR; returns its :class:`AtlasInfo`.
+
+    ``value_range`` (lo, hi) stores (v − lo)/(hi − lo) instead of raw values; ``half`` writes
+    16-bit floats (normalised to ``value_range``, or to the data's finite range when it is None).
+    """
+    data = np.asarray(data)
+    if data.dtype.kind not in "fiub":
+        raise ValueError(f"an atlas holds numbers, found dtype {data.dtype}")
+    if half and value_range is None:
+        finite = data[np.isfinite(data)] if data.dtype.kind == "f" else data
+        value_range = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    offset, scale = 0.0, 1.0
+    stored = data
+    if value_range is not None:
+        lo, hi = float(value_range[0]), float(value_range[1])
+        if not hi > lo:
+            hi = lo + 1.0
+        offset, scale = lo, hi - lo
+        stored = (np.asarray(data, dtype=np.float64) - lo) / scale
+    elif data.dtype.kind == "f" and np.any(np.abs(data[np.isfinite(data)]) > np.finfo(np.float32).max):
+        raise ValueError("values beyond float32's range: give value_range so they are stored normalised")
+    pixels, (tiles_x, tiles_y) = atlas_pixels(stored, border)
+    if half and np.any(np.abs(pixels[np.isfinite(pixels)]) > HALF_MAX):
+        raise ValueError(f"values beyond half-float's range ±{HALF_MAX} after normalising to {value_range}")
+    nx, ny, nz = data.shape[:3]
+    written = _write_exr(path, pixels, half)
+    return AtlasInfo(written, nx, ny, nz, tiles_x, tiles_y, border, pixels.shape[1], pixels.shape[0],
+                     pixels.shape[2], offset, scale, "half" if half else "float")
+
+
+def write_macrocell_atlas(data, path, size=8):
+    """Write per-macrocell (min, max, 0) of ``data`` as a border-0 atlas; returns (AtlasInfo, macrocell size)."""
+    cells = march.Macrocells(data, size)
+    low, high = np.reshape(cells.minimum, cells.counts), np.reshape(cells.maximum, cells.counts)
+    grid = np.stack([low, high, np.zeros_like(low)], axis=-1)
+    return write_atlas(grid, path, border=0), cells.size
+
+
+# -- transfer-function tables ---------------------------------------------------------------------
+
+
+def lut_range(tf, n=LUT_TEXELS):
+    """The LUT's (low, high): the TF's value range widened by half a texel each side (see the module docstring)."""
+    lo, hi = tf.value_range
+    if not hi > lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    half_texel = 0.5 * (hi - lo) / (n - 1)
+    return lo - half_texel, hi + half_texel
+
+
+def write_lut(tf, path, n=LUT_TEXELS):
+    """Write the TF as an n × 1 RGBA EXR (linear colour, opacity α per reference length); returns TableInfo."""
+    if n < 2:
+        raise ValueError(f"a LUT needs at least 2 texels, found {n}")
+    low, high = lut_range(tf, n)
+    _, _, rgba = tf.lut(n, (low, high))
+    return TableInfo(_write_exr(path, rgba[None, :, :]), low, high, n)
+
+
+def emptiness_table(tf, low, high, bins=EMPTINESS_BINS):
+    """bins × bins float32: [i_lo, i_hi] = the largest TF opacity over bins i_lo … i_hi of low … high (see above)."""
+    edges = low + (high - low) * np.arange(bins + 1) / bins
+    lower = np.concatenate(([-np.inf], edges[1:-1]))
+    upper = np.concatenate((edges[1:-1], [np.inf]))
+    i_lo, i_hi = np.meshgrid(np.arange(bins), np.arange(bins), indexing="ij")
+    finite_low = np.maximum(lower[i_lo], -np.finfo(np.float64).max)
+    finite_high = np.minimum(upper[i_hi], np.finfo(np.float64).max)
+    table = max_opacity_over(tf, finite_low, finite_high)
+    # ends at ±inf: the TF holds its end opacities there, which max_opacity_over(±max) already sees
+    return np.where(i_lo <= i_hi, table, 0.0).astype(np.float32)
+
+
+def write_emptiness_table(tf, path, bins=EMPTINESS_BINS):
+    """Write :func:`emptiness_table` over the TF's value range as a 1-channel EXR; returns TableInfo."""
+    low, high = tf.value_range
+    if not high > low:
+        low, high = low - 0.5, high + 0.5
+    table = emptiness_table(tf, low, high, bins)
+    return TableInfo(_write_exr(path, table[:, :, None]), low, high, bins)
+
+
+def preintegration_range(tf, data_range):
+    """(lo, hi) of the pre-integration tables: the TF's range joined with the data's (as core.reference)."""
+    lo, hi = min(tf.value_range[0], data_range[0]), max(tf.value_range[1], data_range[1])
+    if hi <= lo:
+        hi = lo + 1.0
+    return float(lo), float(hi)
+
+
+def write_full_table(tf, path, voxel_size, step, data_range, n=FULL_TABLE_SIZE):
+    """Write the full pre-integration table for segments of ``step`` scene units as an n × n RGBA EXR.
+
+    ``voxel_size`` (scene units) sets the TF's reference length; ``data_range`` (min, max) joins the
+    TF's range in :func:`preintegration_range`. Returns TableInfo.
+    """
+    lo, hi = preintegration_range(tf, data_range)
+    grid = np.linspace(lo, hi, n)
+    table = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, voxel_size), step, n)
+    return TableInfo(_write_exr(path, table), lo, hi, n)
+
+
+def sigma_integral(tf, voxel_size, low, high, nodes):
+    """S(v) = ∫_low^v σ dv' (trapezoid on ``nodes`` values from low to high), float64 (nodes,)."""
+    fine = np.linspace(low, high, nodes)
+    sigma = tf.extinction(fine, voxel_size)
+    return np.concatenate(([0.0], np.cumsum(0.5 * (sigma[1:] + sigma[:-1]) * np.diff(fine))))
+
+
+def write_sigma_integral(tf, path, voxel_size, data_range, n=FULL_TABLE_SIZE):
+    """Write S(v) on SIGMA_INTEGRAL_PER_NODE·n + 1 nodes over :func:`preintegration_range` as a 1-row RGB EXR.
+
+    Texel i holds (S_hi, S_lo, slope): S(v_i) split into two float32s (S_hi + S_lo carries ~48 bits)
+    and the slope (S(v_{i+1}) − S(v_i))/h of S over the cell to the next node (the last texel
+    repeats the previous slope). Read with "closest", S(v) = S_hi + S_lo + (v − v_i)·slope, so the
+    difference S(v_b) − S(v_f) keeps float32's *relative* precision even when both are large.
+    Returns TableInfo (size = number of nodes).
+    """
+    lo, hi = preintegration_range(tf, data_range)
+    nodes = SIGMA_INTEGRAL_PER_NODE * n + 1
+    values = sigma_integral(tf, voxel_size, lo, hi, nodes)
+    high_part = values.astype(np.float32)
+    low_part = (values - high_part.astype(np.float64)).astype(np.float32)
+    slope = np.diff(values) / ((hi - lo) / (nodes - 1))
+    texels = np.stack([high_part, low_part, np.append(slope, slope[-1]).astype(np.float32)], axis=-1)
+    return TableInfo(_write_exr(path, texels[None, :, :]), lo, hi, nodes)
+
+
+def write_psi_table(path, n=PSI_TABLE_SIZE):
+    """Write core.preintegrate.psi_table(n) as a 1-channel EXR (row = γ_front, column = γ_back); returns TableInfo."""
+    return TableInfo(_write_exr(path, preintegrate.psi_table(n)[:, :, None]), 0.0, 1.0, n)
+

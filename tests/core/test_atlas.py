@@ -1,0 +1,188 @@
+"""Tests of core.atlas: atlas layout, the shader's lookups emulated in numpy against core.march, and the tables."""
+import numpy as np
+import pytest
+
+from voxel_optics.core import atlas, march, preintegrate, reference
+from voxel_optics.core.transfer import TransferFunction
+
+
+def bilinear_texture(image, s, t):
+    """OpenImageIO's "linear" lookup with zero derivatives and clamp wrap: texel centres at (i + 0.5)/size."""
+    height, width = image.shape[:2]
+    x = np.clip(s * width - 0.5, 0.0, width - 1.0)
+    y = np.clip(t * height - 0.5, 0.0, height - 1.0)
+    x0 = np.minimum(np.floor(x).astype(int), width - 2)
+    y0 = np.minimum(np.floor(y).astype(int), height - 2)
+    fx, fy = (x - x0)[..., None], (y - y0)[..., None]
+    top = image[y0, x0] + fx * (image[y0, x0 + 1] - image[y0, x0])
+    bottom = image[y0 + 1, x0] + fx * (image[y0 + 1, x0 + 1] - image[y0 + 1, x0])
+    return top + fy * (bottom - top)
+
+
+def shader_grid_value(image, info, points):
+    """The shader's grid_value: clamp, two bilinear slice reads, a lerp in z (float64 here)."""
+    n = np.array([info.nx, info.ny, info.nz])
+    p = np.clip(points, 0.0, n - 1.0)
+    k = np.minimum(np.floor(p[:, 2]).astype(int), max(info.nz - 2, 0))
+    fz = (p[:, 2] - k)[:, None]
+
+    def slice_value(slice_index):
+        tx, ty = slice_index % info.tiles_x, slice_index // info.tiles_x
+        col = tx * info.tile_width + info.border + p[:, 0] + 0.5
+        row = ty * info.tile_height + info.border + p[:, 1] + 0.5
+        return bilinear_texture(image, col / info.width, row / info.height)
+
+    v = slice_value(k)
+    v = v + fz * (slice_value(np.minimum(k + 1, info.nz - 1)) - v)
+    return info.value_offset + info.value_scale * v
+
+
+@pytest.fixture
+def grid():
+    rng = np.random.default_rng(3)
+    return rng.random((7, 5, 6))
+
+
+def test_tiles_cover_every_slice_and_stay_nearly_square():
+    for shape in [(7, 5, 6), (64, 64, 64), (181, 217, 181), (4, 4, 1), (3, 50, 200)]:
+        tiles_x, tiles_y = atlas.atlas_tiles(*shape)
+        assert tiles_x * tiles_y >= shape[2] > (tiles_y - 1) * tiles_x
+        width, height = tiles_x * (shape[0] + 2), tiles_y * (shape[1] + 2)
+        assert max(width, height) <= 2 * max(shape[0] + 2, shape[1] + 2) * np.sqrt(shape[2])
+
+
+def test_voxels_sit_at_their_texels_with_clamped_borders(grid):
+    pixels, (tiles_x, tiles_y) = atlas.atlas_pixels(grid)
+    nx, ny, nz = grid.shape
+    assert pixels.shape == (tiles_y * (ny + 2), tiles_x * (nx + 2), 1)
+    for i, j, k in [(0, 0, 0), (6, 4, 5), (3, 2, 4), (6, 0, 1)]:
+        tx, ty = k % tiles_x, k // tiles_x
+        assert pixels[ty * (ny + 2) + 1 + j, tx * (nx + 2) + 1 + i, 0] == np.float32(grid[i, j, k])
+    # the border repeats the slice's own edge voxels
+    tx, ty = 2 % tiles_x, 2 // tiles_x
+    tile = pixels[ty * (ny + 2):(ty + 1) * (ny + 2), tx * (nx + 2):(tx + 1) * (nx + 2), 0]
+    np.testing.assert_array_equal(tile[0, 1:-1], grid[:, 0, 2].astype(np.float32))
+    np.testing.assert_array_equal(tile[1:-1, -1], grid[-1, :, 2].astype(np.float32))
+    assert tile[0, 0] == np.float32(grid[0, 0, 2])
+    spare = tiles_x * tiles_y - nz
+    if spare:
+        assert not pixels[-(ny + 2):, -(nx + 2):].any()
+
+
+def test_shader_lookup_is_core_trilinear_everywhere_in_the_cell_box(grid, tmp_path):
+    info = atlas.write_atlas(grid, tmp_path / "values.exr")
+    image = atlas.read_exr(info.path).astype(np.float64)
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-0.5, 1.0, (2000, 3)) * (np.array(grid.shape) + 0.0) - 0.25
+    points = np.concatenate([points, [[-0.5, -0.5, -0.5], [6.5, 4.5, 5.5], [0, 0, 0], [6, 4, 5], [3, 2, 4.999]]])
+    expected = march.trilinear(grid.astype(np.float32), points)
+    np.testing.assert_allclose(shader_grid_value(image, info, points)[:, 0], expected, atol=1e-6)
+
+
+def test_gradient_by_differences_of_the_trilinear_field_equals_core_gradient(grid):
+    """The shader differentiates the trilinear field one voxel apart at the clamped point: core's gradient."""
+    field = march.GridField(grid)
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-0.5, 1.0, (500, 3)) * np.array(grid.shape) - 0.25
+    clamped = np.clip(points, 0.0, np.array(grid.shape) - 1.0)
+    shader = np.stack([0.5 * (field.sample(clamped + e) - field.sample(clamped - e)) for e in np.eye(3)], axis=-1)
+    np.testing.assert_allclose(shader, field.gradient(points), atol=1e-12)
+
+
+def test_float_atlas_round_trips_exactly_and_half_within_its_precision(grid, tmp_path):
+    info = atlas.write_atlas(grid, tmp_path / "f.exr")
+    assert (info.value_offset, info.value_scale, info.pixel_type) == (0.0, 1.0, "float")
+    np.testing.assert_array_equal(atlas.read_exr(info.path), atlas.atlas_pixels(grid)[0])
+    data = 1000.0 + 3000.0 * grid
+    half = atlas.write_atlas(data, tmp_path / "h.exr", half=True)
+    assert half.pixel_type == "half"
+    assert half.value_offset == pytest.approx(data.min()) and half.value_scale == pytest.approx(np.ptp(data))
+    image = atlas.read_exr(half.path).astype(np.float64)
+    got = shader_grid_value(image, half, np.argwhere(np.ones(grid.shape)).astype(float))[:, 0]
+    np.testing.assert_allclose(got, data.ravel(), atol=np.ptp(data) * 2.0 ** -11)
+
+
+def test_nan_voxels_stay_void(tmp_path):
+    data = np.ones((4, 4, 4))
+    data[1, 2, 3] = np.nan
+    image = atlas.read_exr(atlas.write_atlas(data, tmp_path / "n.exr").path)
+    assert np.isnan(image).sum() == 1
+
+
+@pytest.fixture
+def tf():
+    return TransferFunction("t", [[0.0, 0.0, 0.0, 0.0], [0.4, 1.0, 0.5, 0.0], [1.0, 0.2, 1.0, 1.0]],
+                            [[0.0, 0.0], [0.3, 0.0], [0.6, 0.8], [1.0, 0.5]])
+
+
+def test_lut_texel_centres_fall_on_the_tf_range_so_clamping_gives_its_ends(tf, tmp_path):
+    info = atlas.write_lut(tf, tmp_path / "lut.exr", n=1024)
+    image = atlas.read_exr(info.path).astype(np.float64)
+    assert image.shape == (1, 1024, 4)
+    np.testing.assert_allclose(image[0, 0], [0, 0, 0, 0], atol=1e-7)
+    np.testing.assert_allclose(image[0, -1], [0.2, 1.0, 1.0, 0.5], atol=1e-7)
+    values = np.linspace(-0.5, 1.5, 3001)
+    got = bilinear_texture(image, (values - info.low) / (info.high - info.low), np.full_like(values, 0.5))
+    np.testing.assert_allclose(got[:, :3], tf.color(values), atol=2e-3)
+    np.testing.assert_allclose(got[:, 3], tf.opacity(values), atol=2e-3)
+    outside = (values < 0) | (values > 1)
+    np.testing.assert_allclose(got[outside, :3], tf.color(values[outside]), atol=1e-7)
+
+
+def test_emptiness_table_is_conservative_and_finds_the_empty_range(tf, tmp_path):
+    info = atlas.write_emptiness_table(tf, tmp_path / "empty.exr", bins=64)
+    table = atlas.read_exr(info.path)[:, :, 0]
+    rng = np.random.default_rng(6)
+    low = rng.uniform(-0.5, 1.5, 5000)
+    high = low + rng.exponential(0.1, 5000)
+    scale = info.size / (info.high - info.low)
+    i_low = np.clip(np.floor((low - info.low) * scale).astype(int), 0, info.size - 1)
+    i_high = np.clip(np.floor((high - info.low) * scale).astype(int), 0, info.size - 1)
+    said_empty = table[i_low, i_high] <= 0
+    assert np.all(reference.max_opacity_over(tf, low[said_empty], high[said_empty]) == 0)
+    assert said_empty.sum() > 100  # values below 0.3 are transparent
+    assert table[0, 0] == 0 and table[0, -1] == pytest.approx(0.8)
+
+
+def test_sigma_integral_keeps_relative_precision_of_small_differences(tf, tmp_path):
+    voxel_size = 0.01
+    info = atlas.write_sigma_integral(tf, tmp_path / "s.exr", voxel_size, (0.0, 1.0), n=64)
+    texels = atlas.read_exr(info.path)[0]
+    exact = atlas.sigma_integral(tf, voxel_size, info.low, info.high, info.size)
+    np.testing.assert_allclose(texels[:, 0].astype(np.float64) + texels[:, 1], exact, rtol=1e-12, atol=1e-12)
+
+    def shader_s(v):  # the shader's sigma_integral in float32
+        h = np.float32((info.high - info.low) / (info.size - 1))
+        i = np.minimum(np.floor(np.clip((v - info.low) / h, 0, info.size - 1)).astype(int), info.size - 1)
+        node = np.float32(info.low) + i * h
+        return (texels[i, 0] + texels[i, 1]) + (np.float32(v) - node) * texels[i, 2]
+
+    nodes = np.linspace(info.low, info.high, info.size)
+    front = np.float32(0.7)
+    for back in (np.float32(0.7003), np.float32(0.75), np.float32(0.95)):
+        mean = (shader_s(back) - shader_s(front)) / (back - front)
+        # core.reference: (S(b) − S(f))/(b − f) with S interpolated linearly in float64
+        expected = (np.interp(back, nodes, exact) - np.interp(front, nodes, exact)) / (float(back) - float(front))
+        assert mean == pytest.approx(expected, rel=1e-4)  # float32 values carry ~6e-8 each
+
+
+def test_macrocell_atlas_holds_core_macrocells(grid, tmp_path):
+    info, size = atlas.write_macrocell_atlas(grid, tmp_path / "m.exr", size=2)
+    cells = march.Macrocells(grid, 2)
+    image = atlas.read_exr(info.path)
+    assert (info.nx, info.ny, info.nz, info.border, size) == (*cells.counts, 0, 2)
+    low, high = np.reshape(cells.minimum, cells.counts), np.reshape(cells.maximum, cells.counts)
+    for cx, cy, cz in np.ndindex(*cells.counts):
+        tx, ty = cz % info.tiles_x, cz // info.tiles_x
+        texel = image[ty * info.ny + cy, tx * info.nx + cx]
+        assert texel[0] == np.float32(low[cx, cy, cz]) and texel[1] == np.float32(high[cx, cy, cz])
+
+
+def test_preintegration_tables_round_trip(tf, tmp_path):
+    full = atlas.write_full_table(tf, tmp_path / "full.exr", 0.01, 0.005, (0.1, 1.2), n=32)
+    assert (full.low, full.high, full.size) == (0.0, 1.2, 32)
+    grid = np.linspace(0.0, 1.2, 32)
+    expected = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, 0.01), 0.005, 32)
+    np.testing.assert_allclose(atlas.read_exr(full.path), expected, rtol=1e-6, atol=1e-7)
+    psi = atlas.write_psi_table(tmp_path / "psi.exr", n=16)
+    np.testing.assert_allclose(atlas.read_exr(psi.path)[:, :, 0], preintegrate.psi_table(16), atol=1e-7)
