@@ -20,6 +20,7 @@ MODE_ITEMS = [
 ENGINE_ITEMS = [
     ("CYCLES", "Cycles", "Cycles' own volume ray marching"),
     ("EEVEE", "EEVEE", "EEVEE's view-aligned volume slicing"),
+    ("OSL", "Cycles OSL Ray-Marcher", "A shader that marches the ray itself: exact MIP, pre-integration (CPU/OptiX)"),
 ]
 QUALITY_ITEMS = [
     ("DRAFT", "Draft", "Fast preview"),
@@ -29,6 +30,8 @@ QUALITY_ITEMS = [
 CLASSIFICATION_ITEMS = [
     ("POST", "Post-classification", "Interpolate the value, then classify (default)"),
     ("PRE", "Pre-classification", "Classify voxels, then interpolate colour and opacity"),
+    ("PREINTEGRATED", "Pre-integrated", "Exact segment integrals from a full table (OSL, Voxel Optics engine)"),
+    ("PARTIAL", "Partial Pre-integration", "Moreland–Angel Ψ table, independent of the TF (OSL, Voxel Optics engine)"),
 ]
 
 

@@ -90,7 +90,9 @@ def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREE
         scatter.phase = phase
         links.new(colour, scatter.inputs["Color"])
         links.new(sigma, scatter.inputs["Density"])
-        scatter.inputs["Anisotropy"].default_value = anisotropy
+        anisotropy_socket = scatter.inputs.get("Anisotropy")
+        if anisotropy_socket is not None and anisotropy_socket.enabled:  # Henyey–Greenstein and Draine have g
+            anisotropy_socket.default_value = anisotropy
         emit = scatter
     if mode == "XRAY":
         links.new(absorb.outputs[0], output.inputs["Volume"])

@@ -1,0 +1,77 @@
+"""set_mode through the operator: every engine's path, the OSL MIP against the reference, and clear refusals."""
+import json
+
+import numpy as np
+import pytest
+from blender_env import ROOT, bpy, render_to_array
+
+from voxel_optics.core import reference
+from voxel_optics.core.transfer import TransferFunction
+
+MRI = f"{ROOT}/../shared/data/volumes/mri_head_colin27.nii.gz"
+
+
+def _scene_with_mri(scene):
+    assert bpy.ops.voxel_optics.import_volume(filepath=MRI, downsample=4) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert bpy.ops.voxel_optics.frame_camera(azimuth=20.0, elevation=10.0) == {"FINISHED"}
+    scene.render.resolution_x, scene.render.resolution_y = 40, 36
+    return obj
+
+
+def _core_camera(scene, extension):
+    import importlib
+
+    from voxel_optics.core.camera import Camera
+
+    installed = importlib.import_module(extension + ".addon.scene_camera").core_camera(scene)
+    return Camera.from_dict(installed.to_dict())  # the installed package's class → this source tree's
+
+
+def test_osl_mip_of_a_real_volume_matches_the_reference(clean_scene, extension, tmp_path):
+    obj = _scene_with_mri(clean_scene)
+    grey = TransferFunction(name="grey", color_points=np.array([[0.0, 0, 0, 0], [255.0, 1, 1, 1]]),
+                            opacity_points=np.array([[0.0, 1.0], [255.0, 1.0]]))
+    obj.data.voxel_optics.transfer_function_json = json.dumps(grey.to_dict())
+    result = bpy.ops.voxel_optics.set_mode(mode="MIP", engine="OSL", quality="STANDARD", jitter=False)
+    assert result == {"FINISHED"}
+    assert obj.hide_render and bpy.data.objects.get(f"VO OSL box {obj.name}") is not None
+    clean_scene.cycles.filter_width = 0.01  # pixel centres, as the reference samples
+    image = render_to_array(clean_scene, tmp_path / "mip.exr")[..., :3]
+    import importlib
+    set_mode = importlib.import_module(extension + ".operators.set_mode")
+    data = set_mode.volume_values(obj)
+    index_to_scene = np.array(json.loads(obj.data.voxel_optics.affine_json))
+    want = reference.render(data, index_to_scene, grey, _core_camera(clean_scene, extension), "MIP",
+                            step_voxels=1.0, voxel_size=obj.data.voxel_optics.voxel_size).image
+    rmse = float(np.sqrt(np.mean((image - want) ** 2)))
+    assert want.max() > 0.5, "the reference MIP should show the head"
+    assert rmse <= 2e-3, rmse
+
+
+def test_switching_back_to_cycles_removes_the_osl_box(clean_scene):
+    obj = _scene_with_mri(clean_scene)
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="OSL") == {"FINISHED"}
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
+    assert not obj.hide_render and bpy.data.objects.get(f"VO OSL box {obj.name}") is None
+    assert clean_scene.render.engine == "CYCLES" and clean_scene.cycles.volume_bounces == 0
+
+
+def test_lit_mode_sets_scattering_settings(clean_scene):
+    _scene_with_mri(clean_scene)
+    assert bpy.ops.voxel_optics.set_mode(mode="LIT", engine="CYCLES", phase="RAYLEIGH") == {"FINISHED"}
+    assert clean_scene.cycles.volume_bounces > 0
+    material = bpy.context.active_object.data.materials[0]
+    scatter = next(n for n in material.node_tree.nodes if n.bl_idname == "ShaderNodeVolumeScatter")
+    assert scatter.phase == "RAYLEIGH"
+
+
+@pytest.mark.parametrize("mode, engine, says", [
+    ("MIP", "CYCLES", "OSL"), ("SHADED", "EEVEE", "OSL"), ("LIT", "OSL", "OSL ray-marcher renders")])
+def test_impossible_combinations_are_refused_clearly(clean_scene, mode, engine, says):
+    obj = _scene_with_mri(clean_scene)
+    before = obj.data.materials[0].name if obj.data.materials else None
+    with pytest.raises(RuntimeError, match=says):
+        bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine)
+    assert obj.data.voxel_optics.mode == "EMISSION_ABSORPTION"
+    assert (obj.data.materials[0].name if obj.data.materials else None) == before
