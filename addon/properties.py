@@ -48,6 +48,8 @@ class VolumeSettings(bpy.types.PropertyGroup):
         name="Value Offset", description="Data value = grid value + offset (the grid stores values relative to "
         "the scan's outside value, so that every renderer reads empty space as 0)", precision=4)
     voxel_size: FloatProperty(name="Voxel Size", description="Mean voxel spacing in scene units", min=0.0, precision=6)
+    values_path: StringProperty(name="Values File", subtype="FILE_PATH",
+                                description="The .vdb of the values alone, while a pre-classified one is in use")
     affine_json: StringProperty(name="Index to Scene Matrix", description="4×4 matrix, JSON")
     transfer_function_json: StringProperty(name="Transfer Function", description="core.transfer.TransferFunction as JSON")
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="EMISSION_ABSORPTION")

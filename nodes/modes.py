@@ -40,8 +40,13 @@ def _shader(tree, kind, location):
     return node
 
 
-def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREENSTEIN", anisotropy=0.0):
-    """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted)."""
+def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREENSTEIN", anisotropy=0.0,
+                   preclassified=False):
+    """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted).
+
+    preclassified: read σ and c·σ from the grids `vo_extinction` and `vo_emission` (classified per
+    voxel, then interpolated) instead of classifying the interpolated value.
+    """
     if mode not in NATIVE_MODES:
         raise ModeError(
             f"mode {mode!r} needs the OSL ray-marcher or the Voxel Optics engine; "
@@ -55,21 +60,42 @@ def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREE
     tree.nodes.clear()
     links = tree.links
 
-    info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
-    tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
-    tf_node.node_tree = transfer.build_transfer_group(tf, engine)
-    to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
-    to_data_units.operation = "ADD"
-    to_data_units.inputs[1].default_value = settings.value_offset
-    links.new(info.outputs["Density"], to_data_units.inputs[0])
-    links.new(to_data_units.outputs[0], tf_node.inputs["Value"])
-    ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
-    ext_node.node_tree = transfer.build_extinction_group()
-    ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size
-    ext_node.inputs["Scale"].default_value = settings.density_scale
-    links.new(tf_node.outputs["Alpha"], ext_node.inputs["Alpha"])
-    sigma = clip.apply_masks(tree, ext_node.outputs["Extinction"], planes)
-    colour = tf_node.outputs["Color"]
+    if preclassified:
+        sigma_attr = _shader(tree, "ShaderNodeAttribute", (-700, -150))
+        sigma_attr.attribute_name = "vo_extinction"
+        emission_attr = _shader(tree, "ShaderNodeAttribute", (-700, 100))
+        emission_attr.attribute_name = "vo_emission"
+        scale = _shader(tree, "ShaderNodeMath", (-500, -150))
+        scale.operation = "MULTIPLY"
+        scale.inputs[1].default_value = settings.density_scale
+        links.new(sigma_attr.outputs["Fac"], scale.inputs[0])
+        sigma = clip.apply_masks(tree, scale.outputs[0], planes)
+        # colour = (c·σ)/σ where σ > 0: emission strength σ then gives back c·σ, masked like σ
+        colour_node = _shader(tree, "ShaderNodeVectorMath", (-300, 100))
+        colour_node.operation = "DIVIDE"
+        links.new(emission_attr.outputs["Vector"], colour_node.inputs[0])
+        guard = _shader(tree, "ShaderNodeMath", (-500, 0))
+        guard.operation = "MAXIMUM"
+        guard.inputs[1].default_value = 1e-12
+        links.new(sigma_attr.outputs["Fac"], guard.inputs[0])
+        links.new(guard.outputs[0], colour_node.inputs[1])
+        colour = colour_node.outputs["Vector"]
+    else:
+        info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
+        tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
+        tf_node.node_tree = transfer.build_transfer_group(tf, engine)
+        to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
+        to_data_units.operation = "ADD"
+        to_data_units.inputs[1].default_value = settings.value_offset
+        links.new(info.outputs["Density"], to_data_units.inputs[0])
+        links.new(to_data_units.outputs[0], tf_node.inputs["Value"])
+        ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
+        ext_node.node_tree = transfer.build_extinction_group()
+        ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size
+        ext_node.inputs["Scale"].default_value = settings.density_scale
+        links.new(tf_node.outputs["Alpha"], ext_node.inputs["Alpha"])
+        sigma = clip.apply_masks(tree, ext_node.outputs["Extinction"], planes)
+        colour = tf_node.outputs["Color"]
 
     output = _shader(tree, "ShaderNodeOutputMaterial", (300, 0))
     if mode in ("EMISSION_ABSORPTION", "XRAY", "LIT"):

@@ -1,4 +1,5 @@
 """Turns a core Volume into a Blender Volume object (via a cached .vdb) and applies its stored classification and mode."""
+import hashlib
 import json
 import os
 
@@ -135,8 +136,50 @@ def apply_material(obj, scene):
     settings = obj.data.voxel_optics
     mode = settings.mode if settings.mode in modes.NATIVE_MODES else "EMISSION_ABSORPTION"
     engine = settings.engine if settings.engine in ("CYCLES", "EEVEE") else "CYCLES"
-    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene), engine=engine)
+    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene), engine=engine,
+                                preclassified=settings.classification == "PRE" and settings.engine == engine)
 
 
 def voxel_optics_volumes(scene):
     return [ob for ob in scene.objects if ob.type == "VOLUME" and ob.data.voxel_optics.is_voxel_optics]
+
+
+def grid_path(obj):
+    """The .vdb of the volume's values (the pre-classified file, when in use, is recorded beside it)."""
+    settings = obj.data.voxel_optics
+    return bpy.path.abspath(settings.values_path or obj.data.filepath)
+
+
+def use_preclassified(obj, tf, cache_dir):
+    """Point `obj` at a .vdb that also holds pre-classified grids for `tf` (written once per TF); returns its path.
+
+    Grids: `density` (as before), `vo_extinction` (σ per scene unit) and `vo_emission` (c·σ, the
+    opacity-weighted colour, so that interpolation does not bleed colour out of transparent voxels).
+    """
+    settings = obj.data.voxel_optics
+    source = grid_path(obj)
+    values = core_vdb.read_vdb(source, grid_name="density")
+    scale = settings.voxel_size / values.mean_spacing
+    data = values.data + np.float32(settings.value_offset)
+    rgb, extinction = core_transfer.classify_voxels(tf, data, settings.voxel_size)
+    emission = rgb * extinction[..., None]
+    del rgb, data
+    digest = hashlib.sha1(json.dumps(tf.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
+    path = os.path.join(cache_dir, f"{os.path.splitext(os.path.basename(source))[0]}-pre-{digest}.vdb")
+    if not os.path.exists(path):
+        core_vdb.write_vdb(values, path, scene_units_per_mm=scale, extra_grids={
+            "vo_extinction": extinction, "vo_emission": emission},
+            metadata={"value_offset": settings.value_offset, "value_units": settings.units})
+    settings.values_path = source
+    if bpy.path.abspath(obj.data.filepath) != path:
+        obj.data.filepath = path
+        obj.data.grids.load()
+    return path
+
+
+def use_values_only(obj):
+    """Point `obj` back at its values-only .vdb (after pre-classification)."""
+    settings = obj.data.voxel_optics
+    if settings.values_path and bpy.path.abspath(obj.data.filepath) != settings.values_path:
+        obj.data.filepath = settings.values_path
+        obj.data.grids.load()

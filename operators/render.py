@@ -42,7 +42,7 @@ CYCLES_BASELINE = {
 RENDER_BASELINE = {
     "resolution_percentage": 100, "pixel_aspect_x": 1.0, "pixel_aspect_y": 1.0, "use_border": False,
     "use_motion_blur": False, "dither_intensity": 0.0, "use_multiview": False, "use_file_extension": True,
-    "use_persistent_data": True,  # frames of a turntable reuse the volume Cycles already loaded (same pixels)
+    "use_persistent_data": False,
 }
 
 
@@ -122,20 +122,37 @@ def build_scene(context, spec, with_histogram=False, replace=True):
     them), the camera before the mode (EEVEE's volume range comes from it), lights from the camera.
     """
     spec.check_files()
+    tf_spec = spec.transfer_function
+    tf = None if tf_spec.needs_data() else _transfer_function(spec)  # a bad TF file fails before the import
     scene = context.scene
     if replace:
         remove_voxel_optics_objects(scene)
-    obj = _import(context, spec)
-    context.view_layer.objects.active = obj
-    tf_spec = spec.transfer_function
-    data = grid_values(obj) if (with_histogram or tf_spec.needs_data()) else None
+    before = set(scene.objects)
     try:
-        tf = tf_spec.transfer_function(spec.base_dir, data, spec.source)
+        return _build(context, spec, tf, with_histogram)
+    except BaseException:
+        for ob in [ob for ob in scene.objects if ob not in before]:  # no half-built scene is left behind
+            bpy.data.objects.remove(ob)
+        raise
+
+
+def _transfer_function(spec, data=None):
+    try:
+        return spec.transfer_function.transfer_function(spec.base_dir, data, spec.source)
     except SpecError:
         raise
     except ValueError as error:
         raise SpecError("transfer_function", "a transfer function that can be built", found_text=str(error),
                         source=spec.source) from None
+
+
+def _build(context, spec, tf, with_histogram):
+    scene, tf_spec = context.scene, spec.transfer_function
+    obj = _import(context, spec)
+    context.view_layer.objects.active = obj
+    data = grid_values(obj) if (with_histogram or tf is None) else None
+    if tf is None:
+        tf = _transfer_function(spec, data)
     classify = obj.data.voxel_optics_classify
     classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
     store_transfer_function(obj, tf, scene, opacity_scale=tf_spec.opacity_scale)
@@ -420,9 +437,9 @@ def spec_from_scene(context, base_dir=None, obj=None):
         for empty, kind, inverted in cutting_planes(scene):
             if kind != "PLANE":
                 continue  # crop boxes are not in RenderSpec/1
-            basis = empty.matrix_world.to_3x3()
-            normal = np.array(basis.col[2].normalized())
-            planes.append(core_spec.PlaneSpec(tuple(empty.matrix_world.translation), tuple(normal), "SCENE", inverted))
+            normal = empty.matrix_world.to_3x3().col[2].normalized()
+            planes.append(core_spec.PlaneSpec(tuple(float(v) for v in empty.matrix_world.translation),
+                                              tuple(float(v) for v in normal), "SCENE", inverted))
             plane_objects.append(empty)
     finally:
         scene.frame_set(frame)

@@ -7,7 +7,8 @@ from ..addon.preferences import cache_dir
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, QUALITY_ITEMS
 from ..core import vdb as core_vdb
 from ..nodes import modes, osl_material
-from ._volume_object import cutting_planes, transfer_function, voxel_optics_volumes
+from ._volume_object import (cutting_planes, grid_path, transfer_function, use_preclassified, use_values_only,
+                             voxel_optics_volumes)
 
 OSL_STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 OSL_CLASSIFICATION = {"POST": "post", "PREINTEGRATED": "preintegrated", "PARTIAL": "partial"}
@@ -15,7 +16,7 @@ OSL_CLASSIFICATION = {"POST": "post", "PREINTEGRATED": "preintegrated", "PARTIAL
 
 def volume_values(obj):
     """The volume's grid in the data's own units (grids store value − offset; see _volume_object)."""
-    grid = core_vdb.read_vdb(bpy.path.abspath(obj.data.filepath))
+    grid = core_vdb.read_vdb(grid_path(obj))
     return grid.data + obj.data.voxel_optics.value_offset
 
 
@@ -40,11 +41,18 @@ def apply_mode(context, obj, mode, engine, quality, classification="POST", phase
         supported, message = osl_material.osl_supported(scene)
         report["device_note"] = message
         return report
-    if classification != "POST":
-        raise modes.ModeError(f"{engine} renders post-classification here; {classification} needs engine OSL")
+    if classification not in ("POST", "PRE"):
+        raise modes.ModeError(f"{engine} classifies POST or PRE; {classification} needs engine OSL")
     osl_material.remove_osl(obj)
-    modes.build_material(obj, tf, mode, planes, engine=engine, phase=phase, anisotropy=anisotropy)
-    return modes.apply_render_settings(scene, obj, mode, engine, quality)
+    if classification == "PRE":
+        use_preclassified(obj, tf, cache_dir(context))
+    else:
+        use_values_only(obj)
+    modes.build_material(obj, tf, mode, planes, engine=engine, phase=phase, anisotropy=anisotropy,
+                         preclassified=classification == "PRE")
+    report = modes.apply_render_settings(scene, obj, mode, engine, quality)
+    report["classification"] = classification
+    return report
 
 
 class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):

@@ -28,6 +28,7 @@ def reset_scene():
 def render(name, mode, engine, resolution=384, samples=None):
     scene = bpy.context.scene
     result = bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality="STANDARD")
+    scene.render.film_transparent = False
     assert result == {"FINISHED"}, result
     if samples:
         scene.cycles.samples = samples
@@ -65,6 +66,16 @@ def use_preset(obj, name):
     current = transfer.TransferFunction.from_dict(json.loads(settings.transfer_function_json))
     tf = transfer.preset(name).windowed(*current.value_range)
     settings.transfer_function_json = json.dumps(tf.to_dict())
+
+
+def use_colormap(obj, name, value_range):
+    """Classify `obj` with a named colour map over `value_range` (data units)."""
+    import importlib
+    import json
+
+    transfer = importlib.import_module(blender_session.MODULE + ".core.transfer")
+    tf = transfer.named_colormap(name, value_range)
+    obj.data.voxel_optics.transfer_function_json = json.dumps(tf.to_dict())
 
 
 def use_slicer_preset(obj, name):
@@ -110,6 +121,8 @@ def main():
     use_slicer_preset(chest, "CT-Bone")
     bpy.ops.voxel_optics.frame_camera(azimuth=0.0, elevation=10.0)
     written.append(render("ct_chest_slicer_bone_cycles", "EMISSION_ABSORPTION", "CYCLES", samples=16))
+    use_colormap(chest, "gray", (-300.0, 1300.0))  # MIP shows c(v_max): a grey ramp over a bone window
+    written.append(render("ct_chest_mip_osl", "MIP", "OSL"))
 
     print("\nWrote:")
     for path in written:

@@ -184,3 +184,35 @@ def test_cutting_plane_removes_exactly_its_half_space(clean_scene, tmp_path, eng
     check(engine, image, 0.0, removed, "beyond the plane")
     want = float(np.mean(analytic.emission_absorption_constant(np.ones(3), sigma, length)))
     check(engine, image, want, kept, "kept side")
+
+
+@pytest.mark.parametrize("classification", ["POST", "PRE"])
+def test_pre_and_post_classification_match_the_reference(clean_scene, tmp_path, classification):
+    """A Gaussian blob under a sharp shell TF: Cycles' pre- and post-classified renders each match the
+    reference's same classification, and differ from each other (the option changes what is computed)."""
+    c = np.arange(N) - (N - 1) / 2
+    x, y, z = np.meshgrid(c, c, c, indexing="ij")
+    data = np.exp(-(x * x + y * y + z * z) / (2 * 4.0 ** 2)).astype(np.float32)
+    colours = np.array([[0.0, 0.1, 0.2, 1.0], [0.5, 1.0, 0.6, 0.1], [1.0, 1.0, 1.0, 1.0]])
+    shell = np.array([[0.0, 0.0], [0.45, 0.0], [0.5, 0.6], [0.55, 0.0], [1.0, 0.0]])
+    tf = TransferFunction(name="shell", color_points=colours, opacity_points=shell)
+    obj = import_array(tmp_path, data, "blob", tf=tf)
+    ortho_camera(clean_scene)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="FINAL",
+                                         classification=classification) == {"FINISHED"}
+    clean_scene.cycles.samples, clean_scene.cycles.filter_width = 32, 0.01
+    image = render_to_array(clean_scene, tmp_path / f"{classification}.exr")[..., :3]
+    affine = np.diag([MM, MM, MM, 1.0])
+    affine[:3, 3] = -(N - 1) / 2 * MM
+    camera = Camera(matrix_world=np.array(clean_scene.camera.matrix_world), type="ORTHO", ortho_scale=0.03,
+                    clip_start=0.001, clip_end=1.0, resolution_x=RES, resolution_y=RES)
+    want = {k: reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=0.05,
+                                classification=k).image for k in ("pre", "post")}
+    mine, other = ("pre", "post") if classification == "PRE" else ("post", "pre")
+    rmse = float(np.sqrt(np.mean((image - want[mine]) ** 2)))
+    gap = float(np.sqrt(np.mean((want["pre"] - want["post"]) ** 2)))
+    print(f"{classification}: rmse vs reference {rmse:.4f}; pre–post gap {gap:.4f}")
+    assert gap > 0.02, "the test TF must make pre- and post-classification differ"
+    assert rmse < 0.5 * gap, f"{classification}: RMSE {rmse:.4f} against the reference's {mine}"
+    assert rmse < float(np.sqrt(np.mean((image - want[other]) ** 2)))
