@@ -8,10 +8,10 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-$(STAMP): deps/requirements-dev.txt deps/wheels.txt
+$(STAMP): deps/requirements-dev.txt deps/wheels.txt deps/engine.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "bpy 5.0.1 needs Python 3.11, found " + sys.version' 
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r deps/requirements-dev.txt -r deps/wheels.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check -r deps/requirements-dev.txt -r deps/wheels.txt -r deps/engine.txt
 	touch $(STAMP)
 
 build: venv

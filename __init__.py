@@ -1,7 +1,7 @@
 """Voxel Optics: direct volume rendering for Blender. register()/unregister() only."""
-from . import addon, operators
+from . import addon, engine, operators
 
-_PARTS = (addon, operators)
+_PARTS = (addon, operators, engine)
 
 
 def register():

@@ -16,11 +16,13 @@ MODE_ITEMS = [
     ("AVERAGE", "Average Intensity", "Average intensity projection"),
     ("SHADED", "Shaded", "Emission–absorption with gradient shading"),
     ("ISOSURFACE", "Isosurface", "First hit of an iso value, gradient shaded"),
+    ("SHADOWS", "Shadows", "Emission–absorption lit through a light volume (two passes; Voxel Optics engine)"),
 ]
 ENGINE_ITEMS = [
     ("CYCLES", "Cycles", "Cycles' own volume ray marching"),
     ("EEVEE", "EEVEE", "EEVEE's view-aligned volume slicing"),
     ("OSL", "Cycles OSL Ray-Marcher", "A shader that marches the ray itself: exact MIP, pre-integration (CPU/OptiX)"),
+    ("VOXEL_OPTICS", "Voxel Optics Engine", "The extension's own compiled ray caster: every mode, fastest"),
 ]
 QUALITY_ITEMS = [
     ("DRAFT", "Draft", "Fast preview"),
@@ -56,6 +58,10 @@ class VolumeSettings(bpy.types.PropertyGroup):
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
     classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS, default="POST")
+    jitter: BoolProperty(name="Jitter", description="Random start per pixel against wood-grain (OSL, engine)",
+                         default=True)
+    use_iso_value: BoolProperty(name="Set Iso Value", description="Else the middle of the TF's range", default=False)
+    iso_value: FloatProperty(name="Iso Value", description="Data value of the isosurface")
     density_scale: FloatProperty(
         name="Opacity Scale", description="Multiplies the transfer function's extinction", default=1.0, min=0.0, soft_max=10.0
     )

@@ -41,6 +41,20 @@ def apply_mode(context, obj, mode, engine, quality, classification="POST", phase
         supported, message = osl_material.osl_supported(scene)
         report["device_note"] = message
         return report
+    if engine == "VOXEL_OPTICS":
+        from ..engine import kernel
+
+        if mode not in kernel.MODES:
+            raise modes.ModeError(f"the Voxel Optics engine renders {', '.join(kernel.MODES)}; found {mode!r}")
+        if classification not in ("POST", "PREINTEGRATED", "PARTIAL"):
+            raise modes.ModeError(f"the Voxel Optics engine classifies POST, PREINTEGRATED or PARTIAL; "
+                                  f"found {classification!r}")
+        osl_material.remove_osl(obj)
+        use_values_only(obj)
+        report = modes.apply_render_settings(scene, obj, "XRAY" if mode == "XRAY" else "EMISSION", "CYCLES", quality)
+        scene.render.engine = "VOXEL_OPTICS"
+        return {"mode": mode, "engine": engine, "quality": quality, "classification": classification,
+                "view_transform": report["view_transform"], "kernel": "numba" if kernel.available() else "missing"}
     if classification not in ("POST", "PRE"):
         raise modes.ModeError(f"{engine} classifies POST or PRE; {classification} needs engine OSL")
     osl_material.remove_osl(obj)
@@ -85,7 +99,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
             return {"CANCELLED"}
         settings = obj.data.voxel_optics
         settings.mode, settings.engine, settings.quality = self.mode, self.engine, self.quality
-        settings.classification = self.classification
+        settings.classification, settings.jitter = self.classification, self.jitter
         if "device_note" in report and not osl_material.osl_supported(context.scene)[0]:
             self.report({"WARNING"}, report["device_note"])
         self.report({"INFO"}, ", ".join(f"{k}={v}" for k, v in report.items()))

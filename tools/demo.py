@@ -92,8 +92,9 @@ def main():
     os.makedirs(OUT, exist_ok=True)
     for old in glob.glob(os.path.join(OUT, "*.png")):
         os.remove(old)
-    zips = sorted(glob.glob(os.path.join(ROOT, "dist", "voxel_optics-*.zip")), key=os.path.getmtime)
-    blender_session.install(zips[-1])
+    import build
+
+    blender_session.install(build.zip_path())
     written = []
     print("Voxel Optics demo: rendering into", OUT, flush=True)
 

@@ -1,5 +1,4 @@
 """Shared by the real-Blender tests: bpy started with an isolated user folder, the built zip, and a render reader."""
-import glob
 import os
 import subprocess
 import sys
@@ -14,11 +13,12 @@ bpy = blender_session.start(USER_DIR)
 
 
 def built_zip():
-    zips = sorted(glob.glob(os.path.join(ROOT, "dist", "voxel_optics-*.zip")), key=os.path.getmtime)
-    if not zips:
+    """This platform's extension zip from dist/ (built first if missing)."""
+    import build
+
+    if not os.path.exists(build.zip_path()):
         subprocess.run([sys.executable, os.path.join(ROOT, "tools", "build.py"), "build"], check=True)
-        return built_zip()
-    return zips[-1]
+    return build.zip_path()
 
 
 def render_to_array(scene, path):

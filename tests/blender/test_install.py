@@ -26,6 +26,7 @@ SCRIPT = textwrap.dedent("""
         for panel in PANELS:
             assert hasattr(bpy.types, panel), panel
         assert hasattr(bpy.types.Volume, "voxel_optics")
+        assert "VOXEL_OPTICS" in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
         assert menu_entries() == 1
         s.uninstall()
         assert module not in bpy.context.preferences.addons
@@ -33,6 +34,7 @@ SCRIPT = textwrap.dedent("""
             assert not hasattr(bpy.types, panel), panel
         assert not hasattr(bpy.types.Volume, "voxel_optics")
         assert menu_entries() == 0
+        assert "VOXEL_OPTICS" not in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
         assert not os.path.exists(package_dir), "the package folder stayed on disk"
     print("INSTALL-CYCLES-OK")
 """)

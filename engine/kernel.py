@@ -1,0 +1,630 @@
+"""The Voxel Optics render kernel: a compiled (numba), multi-threaded direct volume ray caster for every optical mode.
+
+It renders exactly what core.reference renders (same rays, clipping, segments, sampling,
+classification and compositing; docs/CONVENTIONS.md), in float32 data / float64 accumulation,
+with the accelerations that make it fast: per-step opacity-corrected lookup tables, empty-space
+skipping over macrocells, early ray termination and in-kernel ray generation.
+
+Use::
+
+    scene = prepare(volume_data, index_to_world, tf)                 # once per volume + TF
+    image, alpha, stats = render(scene, camera, "EMISSION_ABSORPTION")
+
+Formulas (Δ = step_voxels × voxel_size scene units; σ = −ln(1 − α)/Δ0, Δ0 = tf.unit_distance_voxels
+× voxel_size; a segment k has length Δ_k, Δ except the first (u·Δ, u the jitter phase) and the
+last (truncated at the ray's exit); core.march):
+
+- rays: pixel centres of core.camera.Camera (perspective or orthographic, shift, sensor fit,
+  clip_start/clip_end as depths), computed in the kernel; clipped to the cell box −0.5 … n − 0.5
+  in index space (inverse of ``index_to_world``), to [0, clip length] and to the cutting planes
+  (kept side dot(x − p, n) ≥ 0) analytically, so a camera inside the volume works.
+- sampling: trilinear interpolation of the float32 grid, clamp-to-edge; a NaN/inf in the stencil
+  makes the sample void (empty).
+- classification 'post': the sample's value v at the segment midpoint is looked up in the
+  transfer-function table (tf.lut, texel-centre convention, placed so that texel 0 and n − 1 sit
+  on the TF's first and last control values; linear interpolation between texels). Full segments
+  read a per-step table of α′_i = 1 − e^(−σ_i Δ) = 1 − (1 − α_i)^(Δ/Δ0) and premultiplied colour
+  c_i·α′_i (rebuilt when the step changes); first/last segments use 1 − e^(−σ(v)Δ_k).
+- 'preintegrated': values at both segment ends; colour from core.preintegrate.full_table (the
+  reference's table, same grid), optical depth Δ_k·(S(v_b) − S(v_f))/(v_b − v_f) with S the
+  integral of σ; first/last segments on 32 Moreland–Angel pieces (Ψ table).
+- 'partial': one Moreland–Angel segment: C = c_f·(1 − Ψ) + c_b·(Ψ − ζ), α = 1 − ζ,
+  ζ = e^(−(σ_f + σ_b)·Δ_k/2), Ψ = Ψ(σ_b Δ_k, σ_f Δ_k) from core.preintegrate.psi_table (kernel only;
+  not in core.reference, which it approaches as Δ → 0).
+- compositing (front to back, core.composite): over C ← C + T·C_k, T ← T·(1 − α′_k), P = C + T·B,
+  alpha = 1 − T (EMISSION_ABSORPTION, SHADED, SHADOWS); XRAY P = e^(−Στ_k); EMISSION P = Σ c·σ·Δ_k + B;
+  MIP/MINIP c(max/min v); AVERAGE c(Σ v Δ_k / Σ Δ_k); ISOSURFACE the first crossing (24 bisections,
+  final linear step), two-sided Blinn–Phong in colour c(iso).
+- shading: ∇f by interpolated central differences on the fly, scene space ∇f = A^(−T)∇_index f,
+  n = −∇f/|∇f| where |∇f| > ε (ε = gradient_epsilon × TF span / voxel_size), else 0;
+  C_k ← C_k·(k_a + k_d·max(0, n·l)) + k_s·max(0, n·h)^p·α′_k, h = normalize(l + v).
+- SHADOWS: first a compiled light pass, T_light = exp(−∫σ) from every voxel centre toward the
+  light (no termination), then C_k ← C_k·T_light(x_mid), T_light trilinear.
+
+Accelerations: ``early_termination`` (stop once alpha ≥ threshold: error ≤ (1 − threshold) × the
+brightest colour behind; XRAY, EMISSION_ABSORPTION, SHADED, SHADOWS; SHADOWS' light rays stop at
+the same threshold, so its bound is 2·(1 − threshold)); ``empty_space_skipping``
+(macrocells of 8³ voxels whose table opacity is zero over their [min, max] — checked on the table
+nodes actually interpolated, so skipping never changes a sample's classification — are crossed
+in one jump to the first segment beyond the cell; MIP/MINIP skip cells that cannot beat the
+running max/min and stop at the volume's max/min; ISOSURFACE skips cells without a crossing);
+``jitter`` (deterministic per-pixel phase u ∈ (0, 1] from a hash of the pixel index and ``seed``).
+
+JIT: the compiled functions are cached on disk (numba ``cache=True``) in ``__pycache__`` beside
+this file; when that folder is read-only (an installed Blender extension) numba falls back to its
+user-wide cache. Set the environment variable ``NUMBA_CACHE_DIR`` (or call
+:func:`configure_cache_dir` before the first render) to choose the folder. :func:`warm_up` compiles
+(or loads) everything and reports the seconds it took.
+"""
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core import preintegrate
+from ..core.camera import Camera
+from ..core.composite import ShadingParams
+from ..core.optics import extinction_from_opacity
+
+MODES = ("MIP", "MINIP", "AVERAGE", "XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "ISOSURFACE")
+CLASSIFICATIONS = ("post", "preintegrated", "partial")
+TERMINATING_MODES = ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
+DEFAULT_TERMINATION_OPACITY = 0.99
+DEFAULT_LUT_SIZE = 4096
+DEFAULT_MACROCELL = 8
+PREINTEGRATION_PIECES = 32
+PSI_TABLE_SIZE = 256
+BAND_ROWS = 32
+"""Rows per kernel call when a tile_callback is given (progress and cancellation between bands)."""
+CHUNK_PIXELS = 64
+"""Pixels per work item handed to a thread (dynamic scheduling balances the load)."""
+
+_jit_module = None
+
+
+def configure_cache_dir(path=None):
+    """Choose where numba caches the compiled kernel (before the first render in this process).
+
+    ``path`` None keeps ``NUMBA_CACHE_DIR`` from the environment if set, else numba's default
+    (``__pycache__`` beside this file, or numba's user-wide cache when that is read-only).
+    Returns the folder in force (None: numba's default).
+    """
+    if path is not None:
+        os.makedirs(path, exist_ok=True)
+        os.environ["NUMBA_CACHE_DIR"] = str(path)
+    chosen = os.environ.get("NUMBA_CACHE_DIR") or None
+    try:
+        import numba.core.config as config
+    except ImportError:
+        return chosen
+    if chosen:
+        config.CACHE_DIR = chosen
+    return chosen
+
+
+def _jit():
+    """The compiled module (imports numba on first use, with a clear message when it is missing)."""
+    global _jit_module
+    if _jit_module is None:
+        configure_cache_dir()
+        from . import _kernel_jit
+        _jit_module = _kernel_jit
+    return _jit_module
+
+
+def available():
+    """True when numba can be imported (the engine can render)."""
+    try:
+        _jit()
+    except ImportError:
+        return False
+    return True
+
+
+# -- prepared scene -----------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class KernelScene:
+    """Everything the kernel reads, prepared once per volume and transfer function.
+
+    data            float32 (nx, ny, nz) C-contiguous; non-finite values as NaN.
+    index_to_world  4×4 float64 index → scene matrix; world_to_index its inverse.
+    voxel_size      scene units per voxel (steps and the TF's reference length).
+    step_voxels     default step Δ in voxels.
+    tf              the TransferFunction; lut_* its tables (see :func:`prepare`).
+    cell_min/max    float32 macrocell min/max (core.march.Macrocells), cell_size voxels a side.
+    cell_empty      uint8 per macrocell: 1 where the table opacity is 0 over [min, max] ('post', 'partial').
+    """
+
+    data: np.ndarray
+    index_to_world: np.ndarray
+    world_to_index: np.ndarray
+    voxel_size: float
+    step_voxels: float
+    tf: object
+    lut_lo: float
+    lut_scale: float
+    lut_color: np.ndarray
+    lut_sigma: np.ndarray
+    lut_alpha: np.ndarray
+    cell_size: int
+    cell_min: np.ndarray
+    cell_max: np.ndarray
+    cell_empty: np.ndarray
+    value_range: tuple
+    preintegration_table_size: int = 256
+    _step_tables: dict = field(default_factory=dict, repr=False)
+    _preintegration: dict = field(default_factory=dict, repr=False)
+    _psi: object = field(default=None, repr=False)
+    _light: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def shape(self):
+        return self.data.shape
+
+    def step(self, step_voxels=None):
+        """Δ in scene units."""
+        return float(self.step_voxels if step_voxels is None else step_voxels) * self.voxel_size
+
+    def with_transfer_function(self, tf, lut_size=None):
+        """A scene sharing this one's grid and macrocells with another transfer function (fast TF edits)."""
+        lut_size = self.lut_color.shape[0] if lut_size is None else int(lut_size)
+        lut = _tf_tables(tf, self.voxel_size, lut_size)
+        scene = KernelScene(self.data, self.index_to_world, self.world_to_index, self.voxel_size, self.step_voxels,
+                            tf, *lut, self.cell_size, self.cell_min, self.cell_max, None, self.value_range,
+                            self.preintegration_table_size)
+        scene.cell_empty = _empty_cells(scene)
+        return scene
+
+    # -- step-dependent tables (cached)
+
+    def step_table(self, step):
+        """(n, 4) float32: premultiplied colour c_i·α′_i and α′_i = 1 − e^(−σ_i·Δ) for segments of length ``step``."""
+        key = float(step)
+        table = self._step_tables.get(key)
+        if table is None:
+            opacity = -np.expm1(-self.lut_sigma.astype(np.float64) * key)
+            table = np.empty((len(opacity), 4), dtype=np.float32)
+            table[:, :3] = self.lut_color * opacity[:, None]
+            table[:, 3] = opacity
+            if len(self._step_tables) > 8:
+                self._step_tables.clear()
+            self._step_tables[key] = table
+        return table
+
+    def psi_table(self):
+        if self._psi is None:
+            self._psi = np.ascontiguousarray(preintegrate.psi_table(PSI_TABLE_SIZE), dtype=np.float64)
+        return self._psi
+
+    def preintegration(self, step):
+        """core.reference's pre-integration tables for segments of length ``step`` (cached)."""
+        key = float(step)
+        found = self._preintegration.get(key)
+        if found is not None:
+            return found
+        tf, n = self.tf, self.preintegration_table_size
+        lo = min(tf.value_range[0], self.value_range[0])
+        hi = max(tf.value_range[1], self.value_range[1])
+        if hi <= lo:
+            hi = lo + 1.0
+        grid = np.linspace(lo, hi, n)
+        grid_sigma = tf.extinction(grid, self.voxel_size)
+        table = preintegrate.full_table(grid, tf.color(grid), grid_sigma, key, n)
+        fine = np.linspace(lo, hi, 16 * n + 1)
+        sigma = tf.extinction(fine, self.voxel_size)
+        integral = np.concatenate(([0.0], np.cumsum(0.5 * (sigma[1:] + sigma[:-1]) * np.diff(fine))))
+        found = {
+            "lo": lo, "hi": hi, "table": np.ascontiguousarray(table, dtype=np.float32),
+            "table_scale": (n - 1) / (hi - lo), "s_table": np.ascontiguousarray(integral, dtype=np.float64),
+            "s_scale": (len(fine) - 1) / (hi - lo),
+            "sigma_lo": float(tf.extinction(lo, self.voxel_size)), "sigma_hi": float(tf.extinction(hi, self.voxel_size)),
+            "empty": None,
+        }
+        # a macrocell is empty for pre-integration when σ is 0 on every node any lookup can touch
+        empty = self.cell_empty.astype(bool)
+        empty &= ~_touches_nonzero(grid_sigma > 0, lo, found["table_scale"], self.cell_min, self.cell_max)
+        empty &= ~_touches_nonzero(sigma > 0, lo, found["s_scale"], self.cell_min, self.cell_max)
+        found["empty"] = np.ascontiguousarray(empty, dtype=np.uint8)
+        if len(self._preintegration) > 4:
+            self._preintegration.clear()
+        self._preintegration[key] = found
+        return found
+
+
+def _finite_float32(volume_data):
+    data = np.asarray(volume_data)
+    if data.ndim != 3:
+        raise ValueError(f"the kernel renders 3D grids (nx, ny, nz), found shape {data.shape}")
+    if data.dtype.kind not in "fiub":
+        raise ValueError(f"the volume must hold numbers, found dtype {data.dtype}")
+    data = np.ascontiguousarray(data, dtype=np.float32)
+    if data.dtype.kind == "f" and not np.isfinite(data).all():
+        data = np.where(np.isfinite(data), data, np.float32(np.nan)).astype(np.float32)
+    return data
+
+
+def _tf_tables(tf, voxel_size, n):
+    """(lo, scale, colour (n, 3), σ (n,), α (n,)): tf.lut with texel 0 on the first and texel n − 1 on the last TF value."""
+    if n < 2:
+        raise ValueError(f"lut_size must be >= 2, found {n}")
+    lo, hi = tf.value_range
+    if not hi > lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    spacing = (hi - lo) / (n - 1)
+    _, _, rgba = tf.lut(n, value_range=(lo - 0.5 * spacing, hi + 0.5 * spacing))
+    color = np.ascontiguousarray(rgba[:, :3], dtype=np.float32)
+    alpha = rgba[:, 3].astype(np.float64)
+    sigma = np.ascontiguousarray(extinction_from_opacity(alpha, tf.reference_length(voxel_size)), dtype=np.float32)
+    return float(lo), float(1.0 / spacing), color, sigma, np.ascontiguousarray(alpha, dtype=np.float32)
+
+
+def _touches_nonzero(nonzero, lo, scale, cell_min, cell_max):
+    """Per macrocell: does a table lookup of any value in [min, max] read a node where ``nonzero``?
+
+    Nodes sit at lo + i/scale; a lookup at v reads nodes floor(u) and floor(u) + 1 (clamped).
+    """
+    n = len(nonzero)
+    prefix = np.concatenate(([0], np.cumsum(nonzero.astype(np.int64))))
+    valid = cell_min <= cell_max
+    vmin = np.where(valid, cell_min, lo).astype(np.float64)
+    vmax = np.where(valid, cell_max, lo).astype(np.float64)
+    u0 = np.clip((vmin - lo) * scale, 0.0, n - 1.0)
+    u1 = np.clip((vmax - lo) * scale, 0.0, n - 1.0)
+    i0 = np.minimum(np.floor(u0).astype(np.int64), n - 2)
+    i1 = np.minimum(np.floor(u1).astype(np.int64), n - 2) + 1
+    return valid & (prefix[i1 + 1] - prefix[i0] > 0)
+
+
+def _empty_cells(scene):
+    touched = _touches_nonzero(scene.lut_alpha > 0, scene.lut_lo, scene.lut_scale, scene.cell_min, scene.cell_max)
+    return np.ascontiguousarray(~touched, dtype=np.uint8)
+
+
+def voxel_size_of(index_to_world):
+    """Mean voxel spacing in scene units (mean length of the columns of index_to_world[:3, :3])."""
+    return float(np.mean(np.linalg.norm(np.asarray(index_to_world, dtype=np.float64)[:3, :3], axis=0)))
+
+
+def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *, macrocell=DEFAULT_MACROCELL,
+            lut_size=DEFAULT_LUT_SIZE, preintegration_table_size=256):
+    """A :class:`KernelScene` for ``volume_data`` (nx, ny, nz) seen through ``index_to_world`` with ``tf``.
+
+    volume_data     3D array of any numeric dtype (converted to float32; NaN/inf are void).
+    index_to_world  4×4 index → scene matrix (Blender's object matrix, diag(s, s, s, 1) @ affine).
+    tf              core.transfer.TransferFunction.
+    voxel_size      scene units per voxel (default: mean spacing of index_to_world).
+    step_voxels     default step in voxels (render may override it).
+    macrocell       macrocell edge in voxels for empty-space skipping.
+    lut_size        texels of the transfer-function table (4096: table error ≪ 1e-4 for usual TFs).
+    preintegration_table_size  n of the n × n full pre-integration table (core.reference's default 256).
+    """
+    data = _finite_float32(volume_data)
+    index_to_world = np.asarray(index_to_world, dtype=np.float64)
+    if index_to_world.shape != (4, 4):
+        raise ValueError(f"index_to_world must be 4×4, found {index_to_world.shape}")
+    voxel_size = voxel_size_of(index_to_world) if voxel_size is None else float(voxel_size)
+    if not step_voxels > 0:
+        raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
+    macrocell = int(macrocell)
+    if macrocell < 1:
+        raise ValueError(f"macrocell must be >= 1 voxel, found {macrocell}")
+    jit = _jit()
+    counts = tuple(-(-n // macrocell) for n in data.shape)
+    cell_min = np.empty(counts, dtype=np.float32)
+    cell_max = np.empty(counts, dtype=np.float32)
+    jit.macrocells(data, macrocell, cell_min, cell_max)
+    finite = cell_min <= cell_max
+    value_range = (float(cell_min[finite].min()), float(cell_max[finite].max())) if finite.any() else (0.0, 0.0)
+    scene = KernelScene(data, index_to_world, np.linalg.inv(index_to_world), voxel_size, float(step_voxels), tf,
+                        *_tf_tables(tf, voxel_size, int(lut_size)), macrocell, cell_min, cell_max, None,
+                        value_range, int(preintegration_table_size))
+    scene.cell_empty = _empty_cells(scene)
+    return scene
+
+
+# -- render ---------------------------------------------------------------------------------------------
+
+
+def _plane_rows(cutting_planes):
+    """(k, 6) float64 rows (point, unit normal) of cutting planes given as core.reference accepts them."""
+    rows = []
+    for plane in cutting_planes:
+        if isinstance(plane, dict):
+            point, normal, inverted = plane["point"], plane["normal"], plane.get("inverted", False)
+        elif hasattr(plane, "point") and hasattr(plane, "normal"):
+            point, normal, inverted = plane.point, plane.normal, getattr(plane, "inverted", False)
+        else:
+            point, normal, *rest = plane
+            inverted = bool(rest[0]) if rest else False
+        normal = np.asarray(normal, dtype=np.float64).reshape(3)
+        length = np.linalg.norm(normal)
+        if not length > 0:
+            raise ValueError(f"a cutting plane needs a non-zero normal, found {normal.tolist()}")
+        normal = normal / length
+        if inverted:
+            normal = -normal
+        rows.append(np.concatenate([np.asarray(point, dtype=np.float64).reshape(3), normal]))
+    if len(rows) > 8:
+        raise ValueError(f"at most 8 cutting planes, found {len(rows)}")
+    return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 6))
+
+
+def _unit(vector, what):
+    vector = np.asarray(vector, dtype=np.float64).reshape(3)
+    length = np.linalg.norm(vector)
+    if not length > 0:
+        raise ValueError(f"{what} must be a non-zero vector, found {vector.tolist()}")
+    return vector / length
+
+
+def _termination_opacity(early_termination):
+    if early_termination is None or early_termination is False:
+        return None
+    threshold = DEFAULT_TERMINATION_OPACITY if early_termination is True else float(early_termination)
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(f"early_termination must be an opacity in (0, 1), True or None, found {early_termination}")
+    return threshold
+
+
+def _camera_params(params, ints, camera):
+    jit = _jit()
+    params[jit.P_CAM_R:jit.P_CAM_R + 9] = camera.rotation.reshape(-1)
+    params[jit.P_CAM_LOC:jit.P_CAM_LOC + 3] = camera.location
+    params[jit.P_PIXEL_SIZE] = camera.pixel_size()
+    params[jit.P_FIT_PX] = camera.resolution_x if camera.fit_is_horizontal() else camera.resolution_y
+    params[jit.P_SHIFT_X] = camera.shift_x
+    params[jit.P_SHIFT_Y] = camera.shift_y
+    params[jit.P_CLIP_START] = camera.clip_start
+    params[jit.P_CLIP_END] = camera.clip_end
+    ints[jit.I_WIDTH] = camera.resolution_x
+    ints[jit.I_HEIGHT] = camera.resolution_y
+    ints[jit.I_PERSP] = 1 if camera.type == "PERSP" else 0
+
+
+def _base_arrays(scene, step):
+    """params/ints with the scene's geometry and table parameters filled in."""
+    jit = _jit()
+    params = np.zeros(jit.P_COUNT, dtype=np.float64)
+    ints = np.zeros(jit.I_COUNT, dtype=np.int64)
+    params[jit.P_STEP] = step
+    params[jit.P_T_STOP] = -1.0
+    params[jit.P_DEPTH_STOP] = math.inf
+    params[jit.P_LUT_LO] = scene.lut_lo
+    params[jit.P_LUT_SCALE] = scene.lut_scale
+    params[jit.P_W2I:jit.P_W2I + 12] = scene.world_to_index[:3, :].reshape(-1)
+    params[jit.P_I2W:jit.P_I2W + 12] = scene.index_to_world[:3, :].reshape(-1)
+    params[jit.P_G2W:jit.P_G2W + 9] = np.linalg.inv(scene.index_to_world[:3, :3]).reshape(-1)
+    params[jit.P_GMAX] = scene.value_range[1]
+    params[jit.P_GMIN] = scene.value_range[0]
+    ints[jit.I_MACRO] = scene.cell_size
+    ints[jit.I_PIECES] = PREINTEGRATION_PIECES
+    return params, ints
+
+
+_DUMMY = {}
+
+
+def _dummies():
+    if not _DUMMY:
+        _DUMMY["table"] = np.zeros((2, 2, 4), dtype=np.float32)
+        _DUMMY["s_table"] = np.zeros(2, dtype=np.float64)
+        _DUMMY["light"] = np.ones((1, 1, 1), dtype=np.float32)
+    return _DUMMY
+
+
+def _classification_arrays(scene, step, classification, params):
+    """(table, s_table, psi_table, cell_empty) for ``classification``, filling its params."""
+    jit = _jit()
+    dummies = _dummies()
+    if classification == "preintegrated":
+        pre = scene.preintegration(step)
+        params[jit.P_TAB_LO] = pre["lo"]
+        params[jit.P_TAB_SCALE] = pre["table_scale"]
+        params[jit.P_S_LO] = pre["lo"]
+        params[jit.P_S_HI] = pre["hi"]
+        params[jit.P_S_SCALE] = pre["s_scale"]
+        params[jit.P_SIG_LO] = pre["sigma_lo"]
+        params[jit.P_SIG_HI] = pre["sigma_hi"]
+        params[jit.P_CLOSE] = 1e-9 * (pre["hi"] - pre["lo"])
+        return pre["table"], pre["s_table"], scene.psi_table(), pre["empty"]
+    psi = scene.psi_table() if classification == "partial" else np.zeros((2, 2), dtype=np.float64)
+    return dummies["table"], dummies["s_table"], psi, scene.cell_empty
+
+
+def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classification="post",
+                 empty_space_skipping=True, early_termination=None):
+    """SHADOWS' light pass: (T_light float32 (nx, ny, nz), samples). ``to_light`` points toward the light.
+
+    ``early_termination`` (an opacity threshold, True for 0.99, None: off as in core.reference) stops a
+    light ray once 1 − T_light reaches it: T_light is then off by at most 1 − threshold.
+    """
+    jit = _jit()
+    step = scene.step(step_voxels)
+    params, ints = _base_arrays(scene, step)
+    threshold = _termination_opacity(early_termination)
+    if threshold is not None:
+        params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
+    params[jit.P_LX:jit.P_LZ + 1] = _unit(to_light, "to_light")
+    ints[jit.I_MODE] = jit.M_XRAY
+    ints[jit.I_CLASS] = jit.CLASSIFICATION_CODES[classification]
+    ints[jit.I_SKIP] = 1 if empty_space_skipping else 0
+    ints[jit.I_PASS] = 1
+    planes = _plane_rows(cutting_planes)
+    table, s_table, psi, empty = _classification_arrays(scene, step, classification, params)
+    nx, ny, nz = scene.shape
+    out = np.empty(scene.shape, dtype=np.float32)
+    counts = np.zeros((nx, ny * nz), dtype=np.int32)
+    image = np.empty((1, 1, 3), dtype=np.float32)
+    alpha = np.empty((1, 1), dtype=np.float32)
+    stopped = np.empty((1, 1), dtype=np.uint8)
+    with _chunks(CHUNK_PIXELS):
+        jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color, scene.lut_sigma,
+                scene.step_table(step), table, s_table, psi, out, planes, 0, nx * ny * nz, image, alpha, counts,
+                stopped)
+    return out, int(counts.sum(dtype=np.int64))
+
+
+class _chunks:
+    """Context: numba's parallel chunk size (dynamic scheduling of prange iterations)."""
+
+    def __init__(self, size):
+        self.size = size
+
+    def __enter__(self):
+        import numba
+        self.previous = numba.get_parallel_chunksize()
+        numba.set_parallel_chunksize(self.size)
+
+    def __exit__(self, *exc):
+        import numba
+        numba.set_parallel_chunksize(self.previous)
+        return False
+
+
+def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), background=(0.0, 0.0, 0.0), jitter=False,
+           seed=0, early_termination=DEFAULT_TERMINATION_OPACITY, empty_space_skipping=True, classification="post",
+           shading=ShadingParams(), light_direction=None, iso_value=None, tile_callback=None, band_rows=BAND_ROWS):
+    """Render ``scene`` as ``camera`` sees it in ``mode``: (image (H, W, 3) float32, alpha (H, W) float32, stats).
+
+    camera          core.camera.Camera (its resolution is the image size); row 0 of the image is the top.
+    mode            one of MODES.
+    step_voxels     step in voxels (default: the scene's).
+    cutting_planes  up to 8 (point, normal[, inverted]) tuples, dicts or objects, scene space; the
+                    side the normal points to is kept.
+    background      RGB behind the volume (XRAY always has a white back-light).
+    jitter, seed    deterministic per-pixel phase of the step grid (off for comparisons).
+    early_termination  opacity threshold (default 0.99), True (0.99) or None/False (off).
+    empty_space_skipping  macrocell skipping (and MIP/MINIP's stop at the volume max/min).
+    classification  'post', 'preintegrated' or 'partial' (optical modes; others classify one value).
+    shading         core.composite.ShadingParams (SHADED, ISOSURFACE).
+    light_direction direction the light travels (scene space); None: headlight (SHADOWS: along the view axis).
+    iso_value       ISOSURFACE's data value.
+    tile_callback   called as tile_callback(row_start, row_stop, image, alpha) after each band of
+                    ``band_rows`` rows; a True return cancels the render (stats['cancelled']).
+
+    stats: samples, light_samples, rays (that reach the volume), rays_total, rays_stopped
+    (terminated early / hit), seconds, light_seconds, step, step_voxels, voxel_size, mode,
+    classification, threads, cancelled.
+    """
+    started = time.perf_counter()
+    jit = _jit()
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: expected one of {MODES}")
+    if classification not in CLASSIFICATIONS:
+        raise ValueError(f"unknown classification {classification!r}: expected one of {CLASSIFICATIONS}")
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera must be a core.camera.Camera, found {type(camera).__name__}")
+    if mode == "ISOSURFACE" and iso_value is None:
+        raise ValueError("mode 'ISOSURFACE' needs iso_value (a data value)")
+    optical = mode in ("XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
+    if mode == "EMISSION" and classification == "preintegrated":
+        raise ValueError("EMISSION has no pre-integrated form: use classification='post' or 'partial'")
+    if not optical:
+        classification_used = "post"
+    else:
+        classification_used = classification
+    step_voxels = scene.step_voxels if step_voxels is None else float(step_voxels)
+    if not step_voxels > 0:
+        raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
+    step = scene.step(step_voxels)
+    params, ints = _base_arrays(scene, step)
+    _camera_params(params, ints, camera)
+    ints[jit.I_MODE] = jit.MODE_CODES[mode]
+    ints[jit.I_CLASS] = jit.CLASSIFICATION_CODES[classification_used]
+    ints[jit.I_SKIP] = 1 if empty_space_skipping else 0
+    ints[jit.I_USE_GMAX] = 1 if empty_space_skipping else 0
+    ints[jit.I_JITTER] = 1 if jitter else 0
+    ints[jit.I_SEED] = int(seed) & 0x7FFFFFFF
+    background = np.asarray(background, dtype=np.float64).reshape(3)
+    params[jit.P_BG_R:jit.P_BG_B + 1] = background
+    threshold = _termination_opacity(early_termination) if mode in TERMINATING_MODES else None
+    if threshold is not None:
+        params[jit.P_T_STOP] = 1.0 - threshold
+        params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
+    span = scene.tf.value_range[1] - scene.tf.value_range[0]
+    params[jit.P_EPS] = shading.gradient_epsilon * (span if span > 0 else 1.0) / scene.voxel_size
+    params[jit.P_KA], params[jit.P_KD] = shading.ambient, shading.diffuse
+    params[jit.P_KS], params[jit.P_SHINE] = shading.specular, shading.shininess
+    shininess = float(shading.shininess)
+    ints[jit.I_SHINE_INT] = int(shininess) if shininess.is_integer() and 0 <= shininess <= 4096 else -1
+    travel = None if light_direction is None else _unit(light_direction, "light_direction")
+    ints[jit.I_HEADLIGHT] = 1 if travel is None else 0
+    if travel is not None:
+        params[jit.P_LX:jit.P_LZ + 1] = -travel
+    if mode == "ISOSURFACE":
+        params[jit.P_ISO] = float(iso_value)
+        params[jit.P_ISO_R:jit.P_ISO_B + 1] = scene.tf.color(np.array([float(iso_value)]))[0]
+    planes = _plane_rows(cutting_planes)
+    table, s_table, psi, empty = _classification_arrays(scene, step, classification_used, params)
+
+    light = _dummies()["light"]
+    light_samples, light_seconds = 0, 0.0
+    if mode == "SHADOWS":
+        light_started = time.perf_counter()
+        to_light = -(camera.forward if travel is None else travel)
+        light, light_samples = light_volume(scene, to_light, step_voxels=step_voxels, cutting_planes=cutting_planes,
+                                            classification=classification_used,
+                                            empty_space_skipping=empty_space_skipping, early_termination=threshold)
+        light_seconds = time.perf_counter() - light_started
+
+    height, width = camera.resolution_y, camera.resolution_x
+    image = np.empty((height, width, 3), dtype=np.float32)
+    alpha = np.empty((height, width), dtype=np.float32)
+    samples = np.zeros((height, width), dtype=np.int32)
+    stopped = np.zeros((height, width), dtype=np.uint8)
+    step_table = scene.step_table(step)
+    bands = [(0, height)] if tile_callback is None else [
+        (r, min(r + max(1, int(band_rows)), height)) for r in range(0, height, max(1, int(band_rows)))]
+    cancelled = False
+    with _chunks(CHUNK_PIXELS):
+        for row_start, row_stop in bands:
+            jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color,
+                    scene.lut_sigma, step_table, table, s_table, psi, light, planes, row_start * width,
+                    row_stop * width, image, alpha, samples, stopped)
+            if tile_callback is not None and tile_callback(row_start, row_stop, image, alpha):
+                cancelled = True
+                break
+    import numba
+    stats = {
+        "samples": int(samples.sum(dtype=np.int64)), "light_samples": int(light_samples),
+        "rays": int(np.count_nonzero(stopped)), "rays_total": int(height * width),
+        "rays_stopped": int(np.count_nonzero(stopped == 1)), "seconds": time.perf_counter() - started,
+        "light_seconds": light_seconds, "step": step, "step_voxels": step_voxels, "voxel_size": scene.voxel_size,
+        "mode": mode, "classification": classification_used, "threads": int(numba.get_num_threads()),
+        "cancelled": cancelled, "empty_space_skipping": bool(empty_space_skipping),
+        "early_termination": threshold, "jitter": bool(jitter),
+    }
+    return image, alpha, stats
+
+
+def kernel_rays(camera):
+    """The kernel's (origins, directions, clip lengths) for every pixel of ``camera`` (tests: equal to Camera.rays())."""
+    jit = _jit()
+    params = np.zeros(jit.P_COUNT, dtype=np.float64)
+    ints = np.zeros(jit.I_COUNT, dtype=np.int64)
+    _camera_params(params, ints, camera)
+    shape = (camera.resolution_y, camera.resolution_x)
+    origins, directions = np.empty(shape + (3,)), np.empty(shape + (3,))
+    t_max = np.empty(shape)
+    jit.camera_rays(params, ints, origins, directions, t_max)
+    return origins, directions, t_max
+
+
+def warm_up():
+    """Compile (or load from the disk cache) every kernel function once on a tiny volume; returns seconds."""
+    started = time.perf_counter()
+    from ..core.transfer import TransferFunction
+    data = np.zeros((6, 5, 4), dtype=np.float32)
+    data[2:4, 1:4, 1:3] = 1.0
+    tf = TransferFunction("warm_up", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [1.0, 0.5]])
+    scene = prepare(data, np.eye(4), tf, preintegration_table_size=8)
+    camera = Camera.look_at((10.0, 8.0, 6.0), (2.5, 2.0, 1.5), resolution_x=4, resolution_y=4)
+    for mode in MODES:
+        render(scene, camera, mode, iso_value=0.5)
+    render(scene, camera, "EMISSION_ABSORPTION", classification="preintegrated")
+    kernel_rays(camera)
+    return time.perf_counter() - started

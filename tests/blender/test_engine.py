@@ -1,0 +1,86 @@
+"""The Voxel Optics render engine in Blender: F12 through bpy, a saved .blend rendered in a fresh process, and its
+images against the reference."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from blender_env import ROOT, USER_DIR, bpy, built_zip, render_to_array
+
+from voxel_optics.core import reference
+from voxel_optics.core.camera import Camera
+from voxel_optics.core.transfer import TransferFunction
+
+MRI = f"{ROOT}/../shared/data/volumes/mri_head_colin27.nii.gz"
+GREY = TransferFunction(name="grey", color_points=np.array([[0.0, 0, 0, 0], [255.0, 1, 1, 1]]),
+                        opacity_points=np.array([[0.0, 0.0], [40.0, 0.0], [120.0, 0.2], [255.0, 0.4]]))
+
+
+def _mri_scene(scene, extension):
+    assert bpy.ops.voxel_optics.import_volume(filepath=MRI, downsample=4) == {"FINISHED"}
+    obj = bpy.context.active_object
+    obj.data.voxel_optics.transfer_function_json = json.dumps(GREY.to_dict())
+    assert bpy.ops.voxel_optics.frame_camera(azimuth=30.0, elevation=15.0) == {"FINISHED"}
+    scene.render.resolution_x, scene.render.resolution_y = 48, 40
+    return obj
+
+
+def _reference(scene, extension, obj, mode, step_voxels=1.0):
+    import importlib
+
+    set_mode = importlib.import_module(extension + ".operators.set_mode")
+    camera = importlib.import_module(extension + ".addon.scene_camera").core_camera(scene)
+    index_to_scene = np.array(json.loads(obj.data.voxel_optics.affine_json))
+    return reference.render(set_mode.volume_values(obj), index_to_scene, GREY, Camera.from_dict(camera.to_dict()),
+                            mode, step_voxels=step_voxels, voxel_size=obj.data.voxel_optics.voxel_size,
+                            early_termination=0.99, iso_value=0.5 * sum(GREY.value_range)).image
+
+
+@pytest.mark.parametrize("mode", ["MIP", "EMISSION_ABSORPTION", "SHADED", "XRAY"])
+def test_f12_render_matches_the_reference(clean_scene, extension, tmp_path, mode):
+    obj = _mri_scene(clean_scene, extension)
+    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine="VOXEL_OPTICS", jitter=False) == {"FINISHED"}
+    assert clean_scene.render.engine == "VOXEL_OPTICS"
+    image = render_to_array(clean_scene, tmp_path / f"{mode}.exr")[..., :3]
+    want = _reference(clean_scene, extension, obj, mode)
+    assert want.max() > 0.2
+    rmse = float(np.sqrt(np.mean((image - want) ** 2)))
+    assert rmse <= 1e-3, f"{mode}: RMSE {rmse}"
+    report = json.loads(clean_scene["voxel_optics_last_render"])
+    assert report["engine"] == "VOXEL_OPTICS" and report["mode"] == mode
+
+
+def test_saved_blend_renders_in_a_fresh_background_process(clean_scene, extension, tmp_path):
+    """The equivalent of `blender --background scene.blend -f 1` with the bpy module."""
+    _mri_scene(clean_scene, extension)
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    out = tmp_path / "frame.png"
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {os.path.join(ROOT, 'tools')!r})
+        import blender_session as s
+        bpy = s.start({USER_DIR!r})
+        s.install({built_zip()!r})
+        bpy.ops.wm.open_mainfile(filepath={str(blend)!r})
+        scene = bpy.context.scene
+        scene.render.filepath = {str(out)!r}
+        scene.render.image_settings.file_format = "PNG"
+        bpy.ops.render.render(write_still=True)
+        print("ENGINE", scene.render.engine)
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "ENGINE VOXEL_OPTICS" in result.stdout
+    import OpenImageIO as oiio
+    pixels = oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT)
+    assert pixels.shape[:2] == (40, 48) and pixels[..., :3].max() > 0.2
+
+
+def test_engine_refuses_lit_clearly(clean_scene, extension):
+    _mri_scene(clean_scene, extension)
+    with pytest.raises(RuntimeError, match="Voxel Optics engine renders"):
+        bpy.ops.voxel_optics.set_mode(mode="LIT", engine="VOXEL_OPTICS")

@@ -1,0 +1,406 @@
+"""Tests of engine.kernel, the compiled ray caster: every mode against core.reference (float64) on the same scene.
+
+Images are small (≤ 32²) so that the reference stays fast; the kernel is compiled once per
+install (numba cache) — the first run of this file pays the JIT (~10–20 s on 2 cores).
+"""
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from voxel_optics.core import analytic, march, reference  # noqa: E402
+from voxel_optics.core.camera import Camera  # noqa: E402
+from voxel_optics.core.composite import ShadingParams  # noqa: E402
+from voxel_optics.core.transfer import TransferFunction  # noqa: E402
+from voxel_optics.engine import kernel  # noqa: E402
+
+HEAD = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))),
+                    "shared", "data", "volumes", "mri_head_colin27.nii.gz")
+OPTICAL = ("XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
+TOLERANCE = 1e-3
+
+
+def rmse(a, b):
+    return float(np.sqrt(np.mean((np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)) ** 2)))
+
+
+def colour_tf(lo=0.0, hi=1.0, peak=0.6):
+    """Colours varying over [lo, hi], opacity clear at lo, a ramp with a kink (TF nodes off the table grid)."""
+    span = hi - lo
+    return TransferFunction(
+        "kernel-test",
+        [[lo, 0.1, 0.2, 0.9], [lo + 0.45 * span, 1.0, 0.5, 0.1], [hi, 1.0, 1.0, 1.0]],
+        [[lo + 0.05 * span, 0.0], [lo + 0.4 * span, 0.3], [hi, peak]])
+
+
+def centre_of(shape, affine):
+    return affine[:3, :3] @ ((np.asarray(shape) - 1) / 2.0) + affine[:3, 3]
+
+
+def view(center, distance, kind="PERSP", resolution=(24, 20), azimuth=35.0, elevation=20.0, **fields):
+    options = dict(type=kind, resolution_x=resolution[0], resolution_y=resolution[1], clip_start=0.05,
+                   clip_end=1e4)
+    if kind == "ORTHO":
+        options["ortho_scale"] = 0.9 * distance
+    options.update(fields)
+    return Camera.orbit(center, distance, azimuth, elevation, **options)
+
+
+def compare(data, affine, tf, camera, mode, step_voxels=0.5, classification="post", **options):
+    """(kernel image, kernel alpha, kernel stats, reference result), accelerations as given in options."""
+    kernel_options = dict(options)
+    kernel_options.setdefault("early_termination", None)
+    reference_options = {key: value for key, value in options.items()
+                         if key not in ("early_termination", "empty_space_skipping")}
+    scene = kernel.prepare(data, affine, tf, step_voxels=step_voxels)
+    image, alpha, stats = kernel.render(scene, camera, mode, classification=classification, **kernel_options)
+    ref_classification = "preintegrated" if classification == "partial" else classification
+    if mode not in OPTICAL:
+        ref_classification = "post"
+    ref = reference.render(data, affine, tf, camera, mode, step_voxels=step_voxels,
+                           classification=ref_classification, **reference_options)
+    return image, alpha, stats, ref
+
+
+# -- analytic volumes --------------------------------------------------------------------------------
+
+
+def sphere_scene():
+    data, affine = analytic.sphere_volume(n=20, spacing_mm=1.0, radius_mm=7.0, profile="LINEAR")
+    return data, affine, colour_tf()
+
+
+def slab_scene():
+    data, affine = analytic.slab_volume(shape=(16, 18, 14), spacing_mm=1.5, axis=1, start=5, stop=12, value=0.8)
+    return data, affine, colour_tf()
+
+
+def gaussian_scene():
+    data, affine = analytic.gaussian_volume(n=22, spacing_mm=1.0, width_mm=4.0, center_mm=(1.0, -1.5, 0.5))
+    return data, affine, colour_tf()
+
+
+def marschner_lobb_scene():
+    data, affine = analytic.marschner_lobb_volume(n=24)
+    return data, affine, colour_tf(0.0, 1.0, peak=0.4)
+
+
+SCENES = {"sphere": sphere_scene, "slab": slab_scene, "gaussian": gaussian_scene,
+          "marschner_lobb": marschner_lobb_scene}
+
+
+@pytest.mark.parametrize("mode", kernel.MODES)
+@pytest.mark.parametrize("scene_name", sorted(SCENES))
+def test_every_mode_matches_the_reference_on_analytic_volumes(scene_name, mode):
+    data, affine, tf = SCENES[scene_name]()
+    center = centre_of(data.shape, affine)
+    extent = float(np.max(np.array(data.shape) * np.linalg.norm(affine[:3, :3], axis=0)))
+    kind = "ORTHO" if scene_name in ("slab", "marschner_lobb") else "PERSP"
+    camera = view(center, 3.0 * extent, kind)
+    options = {"iso_value": 0.45} if mode == "ISOSURFACE" else {}
+    image, alpha, stats, ref = compare(data, affine, tf, camera, mode, **options)
+    assert image.dtype == np.float32 and image.shape == (20, 24, 3) and alpha.shape == (20, 24)
+    assert rmse(image, ref.image) <= TOLERANCE, (rmse(image, ref.image), stats)
+    assert rmse(alpha, ref.alpha) <= TOLERANCE
+    assert stats["rays"] == ref.stats["rays"] > 0
+    assert np.max(ref.image) > 0.05  # the scene shows something
+
+
+@pytest.mark.parametrize("mode", ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS"))
+def test_preintegrated_classification_matches_the_reference(mode):
+    data, affine, tf = gaussian_scene()
+    camera = view(centre_of(data.shape, affine), 60.0, "PERSP")
+    image, alpha, stats, ref = compare(data, affine, tf, camera, mode, step_voxels=1.0,
+                                       classification="preintegrated", empty_space_skipping=False)
+    assert rmse(image, ref.image) <= TOLERANCE
+    assert rmse(alpha, ref.alpha) <= TOLERANCE
+    assert stats["samples"] == ref.stats["samples"]  # ENDS placement: same samples as the reference walk
+
+
+def test_partial_preintegration_approaches_full_preintegration():
+    """Moreland–Angel per segment (linear c and σ) vs the reference's full table: a different approximation of
+    the same integral; they agree within 1e-3 at half-voxel steps and get closer as the step shrinks."""
+    data, affine, tf = gaussian_scene()
+    camera = view(centre_of(data.shape, affine), 60.0, "PERSP")
+    errors = []
+    for step in (1.0, 0.5):
+        image, _, _, ref = compare(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=step,
+                                   classification="partial")
+        errors.append(rmse(image, ref.image))
+    assert errors[1] <= TOLERANCE
+    assert errors[1] < errors[0]
+
+
+def test_emission_refuses_full_preintegration():
+    data, affine, tf = gaussian_scene()
+    scene = kernel.prepare(data, affine, tf)
+    with pytest.raises(ValueError, match="EMISSION"):
+        kernel.render(scene, view(centre_of(data.shape, affine), 60.0), "EMISSION", classification="preintegrated")
+
+
+# -- a real dataset ------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def head():
+    if not os.path.exists(HEAD):
+        pytest.skip(f"the MRI head is not at {HEAD}")
+    from voxel_optics.core import io
+    from voxel_optics.core.transfer import percentile_window, preset
+    volume = io.read(HEAD, downsample=4)
+    tf = preset("mri_t1_head", percentile_window(volume.data))
+    return volume, tf
+
+
+@pytest.mark.parametrize("mode", ("MIP", "AVERAGE", "XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "ISOSURFACE"))
+def test_mri_head_matches_the_reference(head, mode):
+    volume, tf = head
+    center = centre_of(volume.shape, volume.affine)
+    camera = view(center, 600.0, "PERSP", resolution=(32, 32), azimuth=30.0, elevation=15.0, clip_start=1.0)
+    options = {"iso_value": 60.0} if mode == "ISOSURFACE" else {}
+    if mode in ("SHADED", "SHADOWS"):
+        options["light_direction"] = (-0.3, -0.5, -0.8)
+    image, alpha, stats, ref = compare(volume.data, volume.affine, tf, camera, mode, step_voxels=1.0, **options)
+    assert rmse(image, ref.image) <= TOLERANCE
+    assert rmse(alpha, ref.alpha) <= TOLERANCE
+    assert np.max(ref.image) > 0.1
+
+
+# -- accelerations -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ("MIP", "MINIP", "XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED",
+                                  "SHADOWS", "ISOSURFACE"))
+def test_empty_space_skipping_keeps_the_image_and_saves_samples(head, mode):
+    volume, tf = head
+    scene = kernel.prepare(volume.data, volume.affine, tf)
+    camera = view(centre_of(volume.shape, volume.affine), 500.0, "ORTHO", resolution=(32, 32), clip_start=1.0)
+    options = dict(early_termination=None, iso_value=60.0)
+    plain, plain_alpha, plain_stats = kernel.render(scene, camera, mode, empty_space_skipping=False, **options)
+    fast, fast_alpha, fast_stats = kernel.render(scene, camera, mode, empty_space_skipping=True, **options)
+    assert np.max(np.abs(fast - plain)) <= 1e-6
+    assert np.max(np.abs(fast_alpha - plain_alpha)) <= 1e-6
+    assert fast_stats["samples"] < plain_stats["samples"]
+    if mode == "SHADOWS":
+        assert fast_stats["light_samples"] < plain_stats["light_samples"]
+
+
+def test_skipping_tables_never_skip_a_visible_value():
+    """A macrocell is empty only when every table node a lookup in its [min, max] can read has opacity 0."""
+    data = np.zeros((24, 24, 24))
+    data[6:11, 6:11, 6:11] = 0.6  # a visible cube, read by macrocells 0 and 1 on each axis
+    tf = TransferFunction("t", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [0.199, 0.0], [1.0, 1.0]])
+    scene = kernel.prepare(data, np.eye(4), tf, lut_size=64)
+    cells = march.Macrocells(data, 8)
+    np.testing.assert_array_equal(scene.cell_min, cells.minimum.reshape(cells.counts).astype(np.float32))
+    np.testing.assert_array_equal(scene.cell_max, cells.maximum.reshape(cells.counts).astype(np.float32))
+    assert scene.cell_empty[2, 2, 2] == 1  # zeros only
+    assert scene.cell_empty[0, 0, 0] == 0 and scene.cell_empty[1, 1, 1] == 0  # both read the 0.2 voxel
+    assert scene.cell_empty.sum() == 27 - 8
+    camera = view((11.5, 11.5, 11.5), 80.0, "ORTHO", resolution=(16, 16), ortho_scale=30.0)
+    plain = kernel.render(scene, camera, "EMISSION_ABSORPTION", empty_space_skipping=False, early_termination=None)
+    fast = kernel.render(scene, camera, "EMISSION_ABSORPTION", empty_space_skipping=True, early_termination=None)
+    assert np.max(plain[0]) > 0
+    assert np.max(np.abs(fast[0] - plain[0])) <= 1e-6
+    assert fast[2]["samples"] < plain[2]["samples"]
+
+
+def test_macrocells_match_core_march_with_void_voxels():
+    rng = np.random.default_rng(3)
+    data = rng.normal(size=(19, 9, 17))
+    data[3, 4, 5] = np.nan
+    data[10:, :, :] = np.nan
+    scene = kernel.prepare(data, np.eye(4), colour_tf(-2.0, 2.0), macrocell=4)
+    cells = march.Macrocells(data, 4)
+    np.testing.assert_array_equal(scene.cell_min, cells.minimum.reshape(cells.counts).astype(np.float32))
+    np.testing.assert_array_equal(scene.cell_max, cells.maximum.reshape(cells.counts).astype(np.float32))
+
+
+@pytest.mark.parametrize("mode", ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS"))
+def test_early_termination_error_is_bounded_and_saves_samples(mode):
+    data, affine = analytic.sphere_volume(n=20, spacing_mm=1.0, radius_mm=8.0, value=1.0)
+    tf = TransferFunction("opaque", [[0.0, 1.0, 0.8, 0.6], [1.0, 1.0, 0.8, 0.6]], [[0.0, 0.0], [1.0, 0.5]])
+    scene = kernel.prepare(data, affine, tf, step_voxels=0.5)
+    camera = view((0.0, 0.0, 0.0), 60.0, "PERSP", resolution=(20, 20))
+    threshold = 0.99
+    full, full_alpha, full_stats = kernel.render(scene, camera, mode, early_termination=None)
+    cut, cut_alpha, cut_stats = kernel.render(scene, camera, mode, early_termination=threshold)
+    brightest = 1.0 + ShadingParams().specular  # colour ≤ 1, shading adds at most k_s
+    bound = (1.0 - threshold) * brightest * (2.0 if mode == "SHADOWS" else 1.0)  # SHADOWS: light rays stop too
+    assert np.max(np.abs(cut - full)) <= bound
+    assert np.max(np.abs(cut_alpha - full_alpha)) <= 1.0 - threshold
+    assert cut_stats["samples"] < full_stats["samples"]
+    assert cut_stats["rays_stopped"] > 0 and full_stats["rays_stopped"] == 0
+    if mode == "SHADOWS":
+        assert cut_stats["light_samples"] < full_stats["light_samples"]
+    ref = reference.render(data, affine, tf, camera, mode, step_voxels=0.5, early_termination=threshold)
+    assert rmse(cut, ref.image) <= TOLERANCE
+
+
+# -- geometry ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fields", [
+    dict(type="PERSP", lens_mm=35.0, shift_x=0.1, shift_y=-0.05, resolution_x=13, resolution_y=7),
+    dict(type="PERSP", sensor_fit="VERTICAL", resolution_x=9, resolution_y=14, clip_start=0.5),
+    dict(type="ORTHO", ortho_scale=7.5, shift_x=-0.2, resolution_x=6, resolution_y=11, clip_start=0.0),
+])
+def test_kernel_rays_are_the_camera_rays(fields):
+    camera = Camera.look_at((3.0, -4.0, 2.5), (0.2, 0.1, -0.3), **fields)
+    origins, directions, lengths = kernel.kernel_rays(camera)
+    expected_origins, expected_directions = camera.rays()
+    np.testing.assert_allclose(origins, expected_origins, atol=1e-12)
+    np.testing.assert_allclose(directions, expected_directions, atol=1e-12)
+    np.testing.assert_allclose(lengths, camera.clip_lengths(), rtol=1e-12)
+
+
+def oblique_affine():
+    """Anisotropic voxels (1, 1.5, 2 mm), rotated and offset: index, world and gradient spaces all differ."""
+    angle = np.radians(25.0)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    affine = np.eye(4)
+    affine[:3, :3] = rotation @ np.diag([1.0, 1.5, 2.0])
+    affine[:3, 3] = [4.0, -3.0, 7.0]
+    return affine
+
+
+@pytest.mark.parametrize("mode", ("EMISSION_ABSORPTION", "SHADED", "ISOSURFACE", "MIP"))
+def test_oblique_anisotropic_volume_with_cutting_planes(mode):
+    data, _ = analytic.gaussian_volume(n=18, width_mm=4.0)
+    affine = oblique_affine()
+    center = centre_of(data.shape, affine)
+    planes = [(center + [0.0, 0.0, 2.0], (0.2, 0.1, -1.0)),                       # keep below z ≈ centre + 2
+              {"point": center, "normal": (1.0, 0.0, 0.0), "inverted": True}]    # keep x < centre
+    camera = view(center, 80.0, "PERSP", azimuth=-20.0, elevation=35.0)
+    options = {"iso_value": 0.3} if mode == "ISOSURFACE" else {}
+    image, alpha, stats, ref = compare(data, affine, colour_tf(), camera, mode, cutting_planes=planes,
+                                       light_direction=(0.4, -0.2, -1.0), **options)
+    assert rmse(image, ref.image) <= TOLERANCE
+    assert stats["rays"] == ref.stats["rays"]
+    uncut = kernel.render(kernel.prepare(data, affine, colour_tf(), step_voxels=0.5), camera, mode, **options)[0]
+    assert rmse(uncut, image) > 1e-3  # the planes matter
+
+
+@pytest.mark.parametrize("mode", ("EMISSION_ABSORPTION", "MIP", "SHADED"))
+def test_camera_inside_the_volume(mode):
+    data, affine, tf = gaussian_scene()
+    center = centre_of(data.shape, affine)
+    camera = Camera.look_at(center + [2.0, 1.0, 0.5], center + [10.0, 3.0, -1.0], lens_mm=20.0, resolution_x=20,
+                            resolution_y=16, clip_start=0.5)
+    image, alpha, stats, ref = compare(data, affine, tf, camera, mode)
+    assert stats["rays"] == stats["rays_total"]
+    assert rmse(image, ref.image) <= TOLERANCE
+
+
+def test_void_voxels_and_integer_data():
+    data = (analytic.sphere_volume(n=18, radius_mm=6.0, profile="LINEAR")[0] * 1000).astype(np.int16)
+    affine = np.diag([1.0, 1.0, 1.0, 1.0])
+    tf = colour_tf(0.0, 1000.0)
+    camera = view(centre_of(data.shape, affine), 50.0, "ORTHO")
+    for mode in ("EMISSION_ABSORPTION", "MIP", "AVERAGE"):
+        image, _, _, ref = compare(data, affine, tf, camera, mode)
+        assert rmse(image, ref.image) <= TOLERANCE
+    voids = data.astype(np.float64)
+    voids[8:10, 5:12, 3:15] = np.nan
+    voids[2, 2, 2] = np.inf
+    for mode in ("EMISSION_ABSORPTION", "SHADED", "MINIP", "AVERAGE", "ISOSURFACE"):
+        image, _, _, ref = compare(voids, affine, tf, camera, mode, iso_value=400.0)
+        assert np.all(np.isfinite(image))
+        assert rmse(image, ref.image) <= TOLERANCE
+
+
+def test_background_and_misses():
+    data, affine, tf = sphere_scene()
+    camera = view(centre_of(data.shape, affine), 25.0, "PERSP", lens_mm=20.0)  # the box does not fill the view
+    for mode in ("EMISSION_ABSORPTION", "XRAY", "MIP"):
+        image, alpha, stats, ref = compare(data, affine, tf, camera, mode, background=(0.2, 0.3, 0.4))
+        assert stats["rays"] < stats["rays_total"]
+        assert rmse(image, ref.image) <= TOLERANCE
+        assert rmse(alpha, ref.alpha) <= TOLERANCE
+
+
+# -- jitter, bands, API -----------------------------------------------------------------------------------
+
+
+def test_jitter_is_deterministic_and_unbiased():
+    data, affine, tf = gaussian_scene()
+    scene = kernel.prepare(data, affine, tf, step_voxels=1.0)
+    camera = view(centre_of(data.shape, affine), 60.0, "PERSP", resolution=(32, 32))
+    first = kernel.render(scene, camera, "EMISSION_ABSORPTION", jitter=True, seed=7)[0]
+    again = kernel.render(scene, camera, "EMISSION_ABSORPTION", jitter=True, seed=7)[0]
+    other = kernel.render(scene, camera, "EMISSION_ABSORPTION", jitter=True, seed=8)[0]
+    steady = kernel.render(scene, camera, "EMISSION_ABSORPTION", jitter=False)[0]
+    np.testing.assert_array_equal(first, again)
+    assert np.max(np.abs(first - other)) > 0
+    assert np.max(np.abs(first - steady)) > 0
+    fine = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=0.125).image
+    assert abs(float(np.mean(first - fine))) < 2e-3  # noise, not bias
+
+
+def test_tile_callback_reports_bands_and_can_cancel():
+    data, affine, tf = sphere_scene()
+    scene = kernel.prepare(data, affine, tf)
+    camera = view(centre_of(data.shape, affine), 40.0, "PERSP", resolution=(12, 20))
+    bands = []
+    whole = kernel.render(scene, camera, "SHADED")[0]
+    image, _, stats = kernel.render(scene, camera, "SHADED", band_rows=6,
+                                    tile_callback=lambda a, b, img, alpha: bands.append((a, b)))
+    assert bands == [(0, 6), (6, 12), (12, 18), (18, 20)]
+    np.testing.assert_array_equal(image, whole)
+    _, _, stats = kernel.render(scene, camera, "SHADED", band_rows=6, tile_callback=lambda *args: True)
+    assert stats["cancelled"]
+
+
+def test_light_volume_matches_the_reference_light_pass():
+    data, affine, tf = gaussian_scene()
+    scene = kernel.prepare(data, affine, tf, step_voxels=0.5)
+    to_light = np.array([0.3, -0.4, 0.87])
+    light, samples = kernel.light_volume(scene, to_light)
+    renderer = reference._Renderer(data, affine, tf, "SHADOWS", 0.5, [], "post", ShadingParams(), -to_light, None,
+                                   None, False, 8, None, 256)
+    renderer.prepare_light(np.array([0.0, 0.0, -1.0]))
+    # the table's texel spacing (1/4095 of the TF range) smooths the TF's kinks: ~3e-5 here
+    assert np.max(np.abs(light - renderer.light_volume.data)) < 1e-4
+    assert samples > 0
+
+
+def test_errors_say_what_is_wrong():
+    data, affine, tf = sphere_scene()
+    scene = kernel.prepare(data, affine, tf)
+    camera = view((0.0, 0.0, 0.0), 40.0)
+    with pytest.raises(ValueError, match="unknown mode"):
+        kernel.render(scene, camera, "LIT")
+    with pytest.raises(ValueError, match="iso_value"):
+        kernel.render(scene, camera, "ISOSURFACE")
+    with pytest.raises(ValueError, match="classification"):
+        kernel.render(scene, camera, "EMISSION_ABSORPTION", classification="pre")
+    with pytest.raises(ValueError, match="at most 8"):
+        kernel.render(scene, camera, "MIP", cutting_planes=[((0, 0, 0), (1, 0, 0))] * 9)
+    with pytest.raises(ValueError, match="3D"):
+        kernel.prepare(np.zeros((4, 4)), affine, tf)
+
+
+def test_step_tables_follow_the_step_and_tf_swaps_keep_the_grid():
+    data, affine, tf = gaussian_scene()
+    scene = kernel.prepare(data, affine, tf, step_voxels=1.0)
+    camera = view(centre_of(data.shape, affine), 60.0, "ORTHO")
+    for step in (1.0, 0.25):
+        image = kernel.render(scene, camera, "EMISSION_ABSORPTION", step_voxels=step, early_termination=None)[0]
+        ref = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=step).image
+        assert rmse(image, ref) <= TOLERANCE
+    table = scene.step_table(scene.step(0.25))
+    sigma = scene.lut_sigma.astype(np.float64)
+    np.testing.assert_allclose(table[:, 3], -np.expm1(-sigma * scene.step(0.25)), rtol=1e-6, atol=1e-7)
+    other_tf = colour_tf(0.2, 0.9, peak=0.9)
+    swapped = scene.with_transfer_function(other_tf)
+    assert swapped.data is scene.data
+    image = kernel.render(swapped, camera, "EMISSION_ABSORPTION", early_termination=None)[0]
+    ref = reference.render(data, affine, other_tf, camera, "EMISSION_ABSORPTION", step_voxels=1.0).image
+    assert rmse(image, ref) <= TOLERANCE
+
+
+def test_warm_up_reports_seconds():
+    seconds = kernel.warm_up()
+    assert 0.0 < seconds < 600.0
