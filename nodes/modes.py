@@ -171,6 +171,8 @@ def apply_render_settings(scene, obj, mode, engine, quality):
     scene.view_settings.exposure = 0.0
     scene.view_settings.gamma = 1.0
     _world(scene, (1.0, 1.0, 1.0) if mode == "XRAY" else (0.0, 0.0, 0.0))
+    if mode == "XRAY":
+        scene.render.film_transparent = False  # the white back-light is the picture
     report = {"mode": mode, "engine": engine, "quality": quality, "view_transform": "Standard"}
     if engine == "CYCLES":
         scene.render.engine = "CYCLES"

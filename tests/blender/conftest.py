@@ -23,4 +23,6 @@ def clean_scene(extension, tmp_path):
     addon.preferences.cache_dir = str(tmp_path / "cache")
     scene = bpy.context.scene
     scene.render.resolution_percentage = 100
+    scene.render.film_transparent = False
+    scene.render.engine = "CYCLES"
     yield scene

@@ -64,21 +64,25 @@ def test_real_file_imports_true_to_size_with_exact_values(clean_scene, extension
     expected = volume.corners_mm() * scale  # the scan's physical box, in scene units
     got = _cell_box_world(obj, shape)
     voxel = settings.voxel_size
-    assert np.allclose(got, expected, atol=voxel * 1e-3), (got, expected)
+    # the same box (a mirroring affine is stored with its k axis flipped: corners come in another order)
+    assert np.allclose(np.sort(got, axis=0), np.sort(expected, axis=0), atol=voxel * 1e-3), (got, expected)
     extent = np.ptp(got, axis=0)
     assert np.allclose(np.sort(extent), np.sort(np.abs(index_to_scene[:3, :3] @ np.array(shape))), rtol=1e-4)
     # Blender's own bounding box is leaf-granular: within one 8-voxel leaf of the cell box
     from mathutils import Vector
     bb = np.array([tuple(obj.matrix_world @ Vector(c)) for c in obj.bound_box])
     assert np.all(np.abs(bb.min(0) - got.min(0)) <= 8.5 * voxel) and np.all(np.abs(bb.max(0) - got.max(0)) <= 8.5 * voxel)
-    # grid values equal the file's values at chosen voxels (NaN → background 0)
+    # at chosen voxels, the grid Blender loaded holds the file's value at the file voxel's world position
     grid = _read_grid(obj, shape)
+    to_grid = np.linalg.inv(np.array(obj.matrix_world @ obj.data.grids[0].matrix_object))
     rng = np.random.default_rng(0)
     for _ in range(50):
         ijk = tuple(int(rng.integers(0, n)) for n in shape)
+        scene_point = index_to_scene @ np.array([*ijk, 1.0])
+        g = tuple(int(round(c)) for c in (to_grid @ scene_point)[:3])
         offset = settings.value_offset  # grids store value − the scan's outside value
         want = float(volume.data[ijk]) if np.isfinite(volume.data[ijk]) else offset
-        got_value = float(grid[ijk]) + offset
+        got_value = float(grid[g]) + offset
         assert got_value == pytest.approx(want, rel=1e-6, abs=1e-6), ijk
     assert settings.units == volume.units and settings.modality == volume.modality
     assert settings.transfer_function_json

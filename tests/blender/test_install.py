@@ -26,7 +26,8 @@ SCRIPT = textwrap.dedent("""
         for panel in PANELS:
             assert hasattr(bpy.types, panel), panel
         assert hasattr(bpy.types.Volume, "voxel_optics")
-        assert "VOXEL_OPTICS" in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
+        bpy.context.scene.render.engine = "VOXEL_OPTICS"  # the render engine is registered
+        bpy.context.scene.render.engine = "CYCLES"
         assert menu_entries() == 1
         s.uninstall()
         assert module not in bpy.context.preferences.addons
@@ -34,7 +35,12 @@ SCRIPT = textwrap.dedent("""
             assert not hasattr(bpy.types, panel), panel
         assert not hasattr(bpy.types.Volume, "voxel_optics")
         assert menu_entries() == 0
-        assert "VOXEL_OPTICS" not in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
+        try:
+            bpy.context.scene.render.engine = "VOXEL_OPTICS"
+        except TypeError:
+            pass
+        else:
+            raise AssertionError("the render engine stayed registered")
         assert not os.path.exists(package_dir), "the package folder stayed on disk"
     print("INSTALL-CYCLES-OK")
 """)

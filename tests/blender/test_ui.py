@@ -1,0 +1,302 @@
+"""The UI workflow: panels in the order of the work that only draw, every button an (undoable) operator that works,
+and the UI state saved as a spec and loaded back, rendering the same image as the batch path."""
+import importlib
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from blender_env import bpy
+from test_batch import read_pixels, vo_scene, write_spec  # noqa: F401  (vo_scene is a fixture)
+
+from voxel_optics.core import transfer as core_transfer
+
+SHARED = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))),
+                      "shared", "data")
+WRITES_FILES_ONLY = {"render", "render_spec", "save_spec"}  # change no scene data worth an undo step
+
+
+class FakeLayout:
+    """Records what a panel draws; checks that every property and operator it names exists."""
+
+    def __init__(self, log):
+        self.log, self.active, self.enabled, self.alert = log, True, True, False
+
+    def _child(self, *args, **kwargs):
+        return FakeLayout(self.log)
+
+    column = row = box = split = column_flow = grid_flow = _child
+
+    def label(self, text="", icon="NONE", **kwargs):
+        self.log.append(("label", text))
+
+    def separator(self, **kwargs):
+        pass
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties, f"{data!r} has no property {name!r}"
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        family, name = idname.split(".")
+        op = getattr(getattr(bpy.ops, family), name)
+        rna = op.get_rna_type()
+        self.log.append(("operator", idname))
+        return FakeOperatorProps(idname, {p.identifier for p in rna.properties})
+
+    def template_list(self, listtype, list_id, data, prop, active_data, active_prop, **kwargs):
+        assert hasattr(bpy.types, listtype), listtype
+        assert prop in data.bl_rna.properties and active_prop in active_data.bl_rna.properties
+        self.log.append(("list", prop))
+
+    def template_icon(self, icon_value=0, **kwargs):
+        assert icon_value > 0
+        self.log.append(("icon", icon_value))
+
+
+class FakeOperatorProps:
+    def __init__(self, idname, names):
+        object.__setattr__(self, "_idname", idname)
+        object.__setattr__(self, "_names", names)
+
+    def __setattr__(self, name, value):
+        assert name in self._names, f"{self._idname} has no property {name!r}"
+
+
+@pytest.fixture
+def mod(extension):
+    return lambda name: importlib.import_module(f"{extension}.{name}")
+
+
+@pytest.fixture
+def volume(vo_scene):
+    assert bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=24, size_mm=200.0) == {"FINISHED"}
+    obj = bpy.context.active_object
+    vo_scene.render.resolution_x = vo_scene.render.resolution_y = 32
+    return obj
+
+
+def draw_all(mod):
+    panels = mod("addon.panels")
+    log = []
+    for key, label, icon, draw, needs_volume in panels.STEPS:
+        draw(FakeLayout(log), bpy.context)
+    return log
+
+
+def tf_of(obj):
+    return core_transfer.TransferFunction.from_dict(json.loads(obj.data.voxel_optics.transfer_function_json))
+
+
+# -- panels -----------------------------------------------------------------------------------------
+
+def test_panels_are_in_the_order_of_the_work(extension, mod):
+    panels = mod("addon.panels")
+    assert [label for _, label, *_ in panels.STEPS] == ["1  Import", "2  Classify", "3  Mode", "4  Cut", "5  Render"]
+    for space, parent in (("VIEW_3D", "VIEW3D_PT_voxel_optics"), ("PROPERTIES", "DATA_PT_voxel_optics")):
+        children = [cls for cls in panels.STEP_PANELS if cls.bl_parent_id == parent]
+        assert len(children) == 5 and all(hasattr(bpy.types, cls.__name__) for cls in children)
+        assert all(cls.bl_space_type == space for cls in children)
+    assert bpy.types.VIEW3D_PT_voxel_optics.bl_category == "Voxel Optics"
+    assert bpy.types.DATA_PT_voxel_optics.bl_context == "data"
+
+
+def test_every_button_is_an_operator_and_undoable_where_it_changes_the_scene(volume, mod):
+    bpy.ops.voxel_optics.load_stops()
+    bpy.ops.voxel_optics.compute_histogram()
+    log = draw_all(mod)
+    operators = {name for kind, name in log if kind == "operator"}
+    for expected in ("voxel_optics.import_volume", "voxel_optics.apply_preset", "voxel_optics.apply_stops",
+                     "voxel_optics.set_mode", "voxel_optics.add_cutting_plane", "voxel_optics.orbit_camera",
+                     "voxel_optics.add_light_rig", "voxel_optics.add_turntable", "voxel_optics.render",
+                     "voxel_optics.save_spec", "voxel_optics.load_spec", "voxel_optics.render_spec"):
+        assert expected in operators, expected
+    for idname in operators:
+        cls = getattr(bpy.types, "VOXEL_OPTICS_OT_" + idname.split(".")[1])
+        if idname.split(".")[1] not in WRITES_FILES_ONLY:
+            assert "UNDO" in cls.bl_options, idname
+    order = [name for kind, name in log if kind == "operator"]
+    assert order.index("voxel_optics.import_volume") < order.index("voxel_optics.apply_preset") \
+        < order.index("voxel_optics.set_mode") < order.index("voxel_optics.add_cutting_plane") \
+        < order.index("voxel_optics.render")
+    assert ("list", "color_stops") in log and ("list", "opacity_stops") in log
+    sparks = [text for kind, text in log if kind == "label" and text.startswith(("Voxels", "Opacity"))]
+    assert len(sparks) == 2 and all(len(t.split()[-1]) == 32 for t in sparks), "the histogram and TF as bars"
+
+
+def test_panels_draw_without_a_volume(vo_scene, mod):
+    log = []
+    mod("addon.panels").draw_import(FakeLayout(log), bpy.context)
+    assert ("label", "Select a Voxel Optics volume") in log
+
+
+def test_drawing_changes_nothing(volume, mod):
+    before = (volume.data.voxel_optics.transfer_function_json, len(bpy.data.objects), len(bpy.data.materials))
+    draw_all(mod)
+    assert (volume.data.voxel_optics.transfer_function_json, len(bpy.data.objects), len(bpy.data.materials)) == before
+
+
+# -- classify -----------------------------------------------------------------------------------------
+
+def test_preset_with_a_window(volume):
+    assert bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.25,
+                                             window_max=0.75) == {"FINISHED"}
+    assert tf_of(volume) == core_transfer.preset("ct_bone", (0.25, 0.75))
+    classify = volume.data.voxel_optics_classify
+    assert (classify.preset, classify.use_window) == ("ct_bone", True)
+    assert len(classify.color_stops) == len(tf_of(volume).color_points)
+    group = volume.data.materials[0].node_tree.nodes["Group"].node_tree
+    assert group.name == "VO TF ct_bone"
+    with pytest.raises(RuntimeError, match="empty"):
+        bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=1.0, window_max=1.0)
+
+
+def test_automatic_window_and_window_from_data(volume, mod):
+    data = mod("operators.classify").grid_values(volume)
+    assert bpy.ops.voxel_optics.apply_preset(preset="mri_t1_head", use_window=False) == {"FINISHED"}
+    assert tf_of(volume) == core_transfer.preset("mri_t1_head", core_transfer.percentile_window(data, 1.0, 99.5))
+    assert bpy.ops.voxel_optics.window_from_data(low_percentile=5.0, high_percentile=95.0) == {"FINISHED"}
+    lo, hi = core_transfer.percentile_window(data, 5.0, 95.0)
+    classify = volume.data.voxel_optics_classify
+    assert classify.use_window and classify.window_min == pytest.approx(lo, rel=1e-6)
+    assert tf_of(volume).value_range == pytest.approx((lo, hi), rel=1e-6)
+
+
+def test_stops_are_edited_and_applied(volume):
+    bpy.ops.voxel_optics.apply_preset(preset="grey_ramp", use_window=True, window_min=0.0, window_max=1.0)
+    classify = volume.data.voxel_optics_classify
+    assert len(classify.opacity_stops) == 2
+    classify.active_opacity_stop = 0
+    assert bpy.ops.voxel_optics.add_stop(kind="OPACITY") == {"FINISHED"}
+    assert [s.value for s in classify.opacity_stops] == pytest.approx([0.0, 0.5, 1.0])
+    classify.opacity_stops[1].alpha = 0.9
+    assert tf_of(volume).opacity_points.shape == (2, 2), "not applied yet"
+    assert bpy.ops.voxel_optics.apply_stops() == {"FINISHED"}
+    tf = tf_of(volume)
+    assert tf.opacity(0.5) == pytest.approx(0.9, abs=1e-6) and tf.metadata["edited"]
+    classify.active_color_stop = 1
+    assert bpy.ops.voxel_optics.remove_stop(kind="COLOR") == {"FINISHED"}
+    with pytest.raises(RuntimeError, match="at least one"):
+        bpy.ops.voxel_optics.remove_stop(kind="COLOR")
+    classify.opacity_stops[0].alpha = 0.3
+    assert bpy.ops.voxel_optics.load_stops() == {"FINISHED"}
+    assert classify.opacity_stops[0].alpha == pytest.approx(0.0), "reset to the applied function"
+
+
+@pytest.mark.skipif(not os.path.isdir(SHARED), reason="shared data not present")
+def test_transfer_function_from_a_file(volume):
+    path = os.path.join(SHARED, "presets", "slicer_presets.xml")
+    assert bpy.ops.voxel_optics.load_transfer_function(filepath=path, name="CT-Bone") == {"FINISHED"}
+    assert tf_of(volume).name == "CT-Bone"
+    with pytest.raises(RuntimeError, match="CT-Bones"):
+        bpy.ops.voxel_optics.load_transfer_function(filepath=path, name="CT-Bones")
+
+
+def test_histogram_is_counted_and_previewed(volume, mod):
+    assert bpy.ops.voxel_optics.compute_histogram() == {"FINISHED"}
+    hist = json.loads(volume.data.voxel_optics_classify.histogram_json)
+    assert sum(hist["counts"]) == 24 ** 3 and len(hist["counts"]) == 128
+    panels = mod("addon.panels")
+    icon = panels.histogram_icon(volume)
+    assert isinstance(icon, int)  # 0 in background mode: Blender makes no icons there
+    key = next(k for k in panels._previews["main"] if k.startswith(volume.data.name_full))
+    preview = panels._previews["main"][key]
+    assert tuple(preview.image_size) == panels.HISTOGRAM_SIZE
+    pixels = np.array(preview.image_pixels_float[:]).reshape(panels.HISTOGRAM_SIZE[1], panels.HISTOGRAM_SIZE[0], 4)
+    assert pixels[..., 3].min() == 1.0 and pixels[..., :3].max() > 0.5
+    counts_before, opacity_before = panels.sparklines(volume)
+    bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.5, window_max=1.0)
+    panels.histogram_icon(volume)
+    assert key not in panels._previews["main"], "a new TF draws a new preview"
+    counts, opacity = panels.sparklines(volume)
+    assert counts == counts_before and opacity != opacity_before
+
+
+# -- presentation -------------------------------------------------------------------------------------
+
+def test_orbit_camera_lights_and_turntable(volume, vo_scene):
+    assert bpy.ops.voxel_optics.orbit_camera(azimuth=90.0, elevation=0.0, distance_factor=1.0) == {"FINISHED"}
+    camera = vo_scene.camera
+    location = camera.matrix_world.translation
+    assert location.y == pytest.approx(0.0, abs=1e-6) and location.x > 0.2, "90°: from +X"
+    assert bpy.ops.voxel_optics.add_light_rig(rig="THREE_POINT") == {"FINISHED"}
+    lights = [ob for ob in vo_scene.objects if ob.type == "LIGHT"]
+    assert sorted(ob.name for ob in lights) == ["VO Back", "VO Fill", "VO Key"]
+    assert all(ob.data.type == "AREA" and not ob.visible_camera and ob.data.energy > 0 for ob in lights)
+    key = next(ob for ob in lights if ob.name == "VO Key").matrix_world.translation
+    back = next(ob for ob in lights if ob.name == "VO Back").matrix_world.translation
+    assert key.x > 0 > back.x, "the key is on the camera's side, the back light behind the volume"
+    assert bpy.ops.voxel_optics.add_light_rig(rig="KEY") == {"FINISHED"}
+    assert [ob.name for ob in vo_scene.objects if ob.type == "LIGHT"] == ["VO Key"]
+    assert bpy.ops.voxel_optics.add_turntable(frames=4, degrees=360.0) == {"FINISHED"}
+    assert (vo_scene.frame_start, vo_scene.frame_end, vo_scene.voxel_optics.animation) == (1, 4, "TURNTABLE")
+    angles = []
+    for frame in range(1, 5):
+        vo_scene.frame_set(frame)
+        p = camera.matrix_world.translation
+        angles.append(math.degrees(math.atan2(p.y, p.x)))
+    turns = [(b - a) % 360 for a, b in zip(angles, angles[1:])]
+    assert angles[0] == pytest.approx(0, abs=1e-4) and turns == pytest.approx([90, 90, 90], abs=1e-4)
+    assert bpy.ops.voxel_optics.clear_animation() == {"FINISHED"}
+    assert camera.animation_data is None and vo_scene.voxel_optics.animation == "STILL"
+
+
+def test_sweep_operator(volume, vo_scene):
+    with pytest.raises(RuntimeError, match="No cutting plane"):
+        bpy.ops.voxel_optics.add_sweep(frames=3)
+    bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE")
+    assert bpy.ops.voxel_optics.add_sweep(frames=3, start=0.0, end=1.0) == {"FINISHED"}
+    plane = vo_scene.voxel_optics.sweep_plane
+    zs = []
+    for frame in (1, 2, 3):
+        vo_scene.frame_set(frame)
+        zs.append(plane.matrix_world.translation.z)
+    assert zs == pytest.approx([-0.1, 0.0, 0.1], abs=1e-6), "along the plane's +Z across the cell box"
+
+
+# -- the UI state as a spec -----------------------------------------------------------------------------
+
+def test_save_and_load_spec_round_trip(volume, vo_scene, tmp_path, mod):
+    bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.25, window_max=0.75)
+    volume.data.voxel_optics.density_scale = 0.5
+    bpy.ops.voxel_optics.set_mode(mode="LIT", engine="CYCLES", quality="DRAFT", anisotropy=0.25)
+    volume.data.voxel_optics_classify.anisotropy = 0.25
+    bpy.ops.voxel_optics.orbit_camera(azimuth=45.0, elevation=10.0, camera_type="ORTHO")
+    bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE", inverted=True)
+    bpy.ops.voxel_optics.add_light_rig(rig="KEY")
+    bpy.ops.voxel_optics.add_turntable(frames=3, degrees=90.0)
+    s = vo_scene.voxel_optics
+    s.legend, s.scale_bar, s.samples, s.transparent = True, True, 2, True
+    s.output_path = str(tmp_path / "ui" / "frame_##.png")
+    first, second = tmp_path / "first.json", tmp_path / "again" / "second.json"
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(first)) == {"FINISHED"}
+    saved = json.loads(first.read_text())
+    assert saved["transfer_function"] == {"preset": "ct_bone", "window": [0.25, 0.75], "opacity_scale": 0.5}
+    assert saved["camera"]["orbit"]["azimuth_deg"] == 45.0 and saved["camera"]["type"] == "ORTHO"
+    assert saved["animation"] == {"kind": "TURNTABLE", "frames": 3, "degrees": 90.0}
+    assert saved["mode"] == "LIT" and saved["anisotropy"] == 0.25 and saved["light_rig"] == "KEY"
+    assert saved["cutting_planes"][0]["inverted"] is True and saved["cutting_planes"][0]["space"] == "SCENE"
+    assert saved["output"]["path"] == os.path.join("ui", "frame_##.png")
+    assert bpy.ops.voxel_optics.load_spec(filepath=str(first)) == {"FINISHED"}
+    assert len([ob for ob in vo_scene.objects if ob.type == "VOLUME"]) == 1, "the old volume was replaced"
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(second)) == {"FINISHED"}
+    spec = mod("core.spec").RenderSpec
+    a, b = spec.load(first), spec.load(second)
+    assert a.rebased(tmp_path).to_dict() == b.rebased(tmp_path).to_dict()
+
+
+def test_ui_render_equals_the_spec_render(vo_scene, tmp_path):
+    spec = write_spec(tmp_path, cutting_planes=[{"point": [0.5, 0.5, 0.6], "normal": [0, 0, -1]}],
+                      overlays={"legend": {"enabled": True}}, output={"path": "batch.exr"})
+    assert bpy.ops.voxel_optics.load_spec(filepath=spec) == {"FINISHED"}
+    vo_scene.voxel_optics.output_path = str(tmp_path / "ui.exr")
+    assert bpy.ops.voxel_optics.render() == {"FINISHED"}
+    assert (tmp_path / "ui.report.json").is_file()
+    assert bpy.ops.voxel_optics.render_spec(filepath=spec) == {"FINISHED"}
+    a, b = read_pixels(tmp_path / "ui.exr"), read_pixels(tmp_path / "batch.exr")
+    assert a[..., :3].max() > 0.05 and np.array_equal(a, b), np.abs(a - b).max()
+
+
+def test_render_without_a_volume_is_refused(vo_scene):
+    assert not bpy.ops.voxel_optics.render.poll()
