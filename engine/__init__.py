@@ -73,6 +73,15 @@ def scene_planes(scene):
     return expand(cutting_planes(scene))
 
 
+def sun_direction(scene):
+    """The direction the scene's first visible Sun light travels (its local −Z in world space), or None: a headlight."""
+    for ob in scene.objects:
+        if ob.type == "LIGHT" and ob.data.type == "SUN" and not ob.hide_render:
+            direction = -np.array(ob.matrix_world, dtype=np.float64)[:3, 2]
+            return direction / np.linalg.norm(direction)
+    return None
+
+
 def render_volume(scene, camera, obj, tile_callback=None):
     """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report)."""
     settings = obj.data.voxel_optics
@@ -91,13 +100,16 @@ def render_volume(scene, camera, obj, tile_callback=None):
     if world is not None and world.node_tree and "Background" in world.node_tree.nodes:
         background = tuple(world.node_tree.nodes["Background"].inputs["Color"].default_value[:3])
     tf = prepared.tf
+    light_direction = sun_direction(scene)
+    if light_direction is not None:
+        light_direction = np.linalg.inv(matrix[:3, :3]) @ light_direction
     iso = settings.iso_value if settings.use_iso_value else 0.5 * sum(tf.value_range)
     image, alpha, stats = kernel.render(
         prepared, camera, settings.mode, step_voxels=STEP_VOXELS[settings.quality],
         cutting_planes=list(zip(planes, normals)), background=background, jitter=settings.jitter,
         early_termination=0.99, empty_space_skipping=True,
         classification=CLASSIFICATION.get(settings.classification, "post"),
-        iso_value=iso, tile_callback=tile_callback)
+        iso_value=iso, light_direction=light_direction, tile_callback=tile_callback)
     report = {"engine": "VOXEL_OPTICS", "mode": settings.mode, "quality": settings.quality,
               "classification": stats.get("classification"), "step_voxels": stats.get("step_voxels"),
               "samples": stats.get("samples"), "seconds": stats.get("seconds"), "threads": stats.get("threads"),

@@ -25,11 +25,12 @@ def reset_scene():
             collection.remove(item)
 
 
-def render(name, mode, engine, resolution=384, samples=None):
+def render(name, mode, engine, resolution=384, samples=None, **options):
+    """Set the mode through the operator, render the scene camera to out/demo/<name>.png; returns the path."""
     scene = bpy.context.scene
-    result = bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality="STANDARD")
-    scene.render.film_transparent = False
+    result = bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality="STANDARD", **options)
     assert result == {"FINISHED"}, result
+    scene.render.film_transparent = False
     if samples:
         scene.cycles.samples = samples
     scene.render.resolution_x = scene.render.resolution_y = resolution
@@ -42,18 +43,62 @@ def render(name, mode, engine, resolution=384, samples=None):
     return scene.render.filepath
 
 
-def top_cut(obj, fraction):
-    """A cutting plane that removes the top of `obj` above `fraction` of its height (keeps the side below)."""
+def contact_sheet(rows, path, tile=256):
+    """The images of `rows` (lists of (label, png path)) tiled into one PNG (labels need an OIIO with FreeType;
+    Blender's has none, so the README's caption names the tiles)."""
+    import OpenImageIO as oiio
+
+    columns = max(len(r) for r in rows)
+    sheet = oiio.ImageBuf(oiio.ImageSpec(columns * tile, len(rows) * tile, 3, oiio.UINT8))
+    font = _font()
+    for r, row in enumerate(rows):
+        for c, (label, image_path) in enumerate(row):
+            image = oiio.ImageBufAlgo.resize(oiio.ImageBuf(image_path), roi=oiio.ROI(0, tile, 0, tile, 0, 1, 0, 3))
+            oiio.ImageBufAlgo.paste(sheet, c * tile, r * tile, 0, 0, image)
+            if font:
+                oiio.ImageBufAlgo.render_text(sheet, c * tile + 8, r * tile + 22, label, 16, font, (1.0, 1.0, 0.6))
+    sheet.write(path)
+    return path
+
+
+def _font():
+    """A TrueType font for labels (Debian's DejaVu if installed; Blender ships only WOFF2 fonts)."""
+    for candidate in ("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"):
+        if os.path.exists(candidate):
+            return candidate
+    return None
+
+
+def set_cut(obj, on, fraction=0.72):
+    """A cutting plane that removes the top of `obj` above `fraction` of its height; off moves it out of the way."""
     import math
 
     from mathutils import Vector
 
-    bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE")
-    plane = [o for o in bpy.data.objects if o.voxel_optics_plane.is_cutting_plane][-1]
+    planes = [o for o in bpy.data.objects if o.voxel_optics_plane.is_cutting_plane]
+    if not planes:
+        bpy.context.view_layer.objects.active = obj
+        bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE")
+        planes = [o for o in bpy.data.objects if o.voxel_optics_plane.is_cutting_plane]
+    plane = planes[-1]
     corners = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
     low, high = min(c.z for c in corners), max(c.z for c in corners)
-    plane.location.z = low + fraction * (high - low)
+    plane.location.z = low + (fraction if on else 2.0) * (high - low)
     plane.rotation_euler = (math.pi, 0.0, 0.0)  # local +Z points down: the part below is kept
+
+
+def add_sun(azimuth_deg=5.0, elevation_deg=50.0, energy=4.0):
+    """A sun shining from (azimuth, elevation) around the volume, for the lit and shadowed modes."""
+    import math
+
+    from mathutils import Vector
+
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    toward_sun = Vector((math.cos(el) * math.sin(az), -math.cos(el) * math.cos(az), math.sin(el)))
+    sun = bpy.data.objects.new("VO Demo Sun", bpy.data.lights.new("VO Demo Sun", "SUN"))
+    sun.data.energy = energy
+    sun.rotation_euler = toward_sun.to_track_quat("Z", "Y").to_euler()  # the light travels along its −Z
+    bpy.context.scene.collection.objects.link(sun)
 
 
 def use_preset(obj, name):
@@ -107,14 +152,42 @@ def main():
     bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "mri_head_colin27.nii.gz"))
     head = bpy.context.active_object
     bpy.ops.voxel_optics.frame_camera(azimuth=35.0, elevation=20.0)
-    tf_json = head.data.voxel_optics.transfer_function_json
+    add_sun(azimuth_deg=10.0, elevation_deg=45.0)
+    settings = head.data.voxel_optics
+    head_tf = settings.transfer_function_json
+    gallery = {}
+
+    def shot(label, name, mode, engine, tf=None, density_scale=1.0, cut=True, **options):
+        settings.transfer_function_json = tf or head_tf
+        settings.density_scale = density_scale
+        set_cut(head, cut)
+        bpy.context.view_layer.objects.active = head
+        path = render(name, mode, engine, resolution=256, **options)
+        gallery.setdefault(engine, []).append((label, path))
+        written.append(path)
+
     use_preset(head, "xray")
-    written.append(render("mri_head_cycles_xray", "XRAY", "CYCLES", samples=16))
-    head.data.voxel_optics.transfer_function_json = tf_json
-    top_cut(head, fraction=0.72)
-    bpy.context.view_layer.objects.active = head
-    written.append(render("mri_head_cycles_cut", "EMISSION_ABSORPTION", "CYCLES", samples=32))
-    written.append(render("mri_head_eevee_cut", "EMISSION_ABSORPTION", "EEVEE"))
+    xray_tf = settings.transfer_function_json
+    use_colormap(head, "gray", (settings.value_min, settings.value_max))
+    mip_tf = settings.transfer_function_json
+    for engine, samples in (("CYCLES", 16), ("EEVEE", None)):
+        e = engine.lower()
+        shot(f"{engine} emission-absorption", f"mri_{e}_ea_cut", "EMISSION_ABSORPTION", engine, samples=samples)
+        shot(f"{engine} X-ray", f"mri_{e}_xray", "XRAY", engine, tf=xray_tf, cut=False, samples=samples)
+        shot(f"{engine} emission", f"mri_{e}_emission", "EMISSION", engine, density_scale=0.01, cut=False,
+             samples=samples)
+        shot(f"{engine} lit (scattering)", f"mri_{e}_lit_cut", "LIT", engine, samples=8 if samples else None)
+    shot("OSL MIP", "mri_osl_mip", "MIP", "OSL", tf=mip_tf, cut=False)
+    shot("OSL shaded", "mri_osl_shaded_cut", "SHADED", "OSL")
+    shot("OSL isosurface", "mri_osl_iso", "ISOSURFACE", "OSL", cut=False)
+    shot("OSL pre-integrated", "mri_osl_preint_cut", "EMISSION_ABSORPTION", "OSL", classification="PREINTEGRATED")
+    shot("Engine MIP", "mri_engine_mip", "MIP", "VOXEL_OPTICS", tf=mip_tf, cut=False)
+    shot("Engine emission-absorption", "mri_engine_ea_cut", "EMISSION_ABSORPTION", "VOXEL_OPTICS")
+    shot("Engine shaded", "mri_engine_shaded_cut", "SHADED", "VOXEL_OPTICS")
+    shot("Engine shadows", "mri_engine_shadows_cut", "SHADOWS", "VOXEL_OPTICS")
+    sheet = contact_sheet([gallery[e] for e in ("CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS")],
+                          os.path.join(OUT, "mri_modes.png"))
+    written.append(sheet)
 
     reset_scene()
     bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "ct_chest_lung1.nrrd"), max_voxels=4_000_000)
@@ -124,6 +197,7 @@ def main():
     written.append(render("ct_chest_slicer_bone_cycles", "EMISSION_ABSORPTION", "CYCLES", samples=16))
     use_colormap(chest, "gray", (-300.0, 1300.0))  # MIP shows c(v_max): a grey ramp over a bone window
     written.append(render("ct_chest_mip_osl", "MIP", "OSL"))
+    written.append(render("ct_chest_mip_engine", "MIP", "VOXEL_OPTICS"))
 
     print("\nWrote:")
     for path in written:

@@ -75,3 +75,24 @@ def test_impossible_combinations_are_refused_clearly(clean_scene, mode, engine, 
         bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine)
     assert obj.data.voxel_optics.mode == "EMISSION_ABSORPTION"
     assert (obj.data.materials[0].name if obj.data.materials else None) == before
+
+
+def test_transfer_function_group_is_rebuilt_in_place(clean_scene):
+    """Editing the TF rebuilds its node group and LUT in place: the same datablocks, new values."""
+    obj = _scene_with_mri(clean_scene)
+    settings = obj.data.voxel_optics
+    tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+    group = bpy.data.node_groups[f"VO TF {tf.name}"]
+    lut = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
+    before = np.array(lut.pixels[:]).reshape(-1, 4)
+    red = TransferFunction(name=tf.name, color_points=np.array([[0.0, 1, 0, 0], [255.0, 1, 0, 0]]),
+                           opacity_points=tf.opacity_points)
+    settings.transfer_function_json = json.dumps(red.to_dict())
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
+    assert bpy.data.node_groups[f"VO TF {tf.name}"] == group
+    image = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
+    after = np.array(image.pixels[:]).reshape(-1, 4)
+    assert image == lut and not np.allclose(before[:, :3], after[:, :3])
+    assert np.allclose(after[:, 0], 1.0) and np.allclose(after[:, 1:3], 0.0)
+    material = obj.data.materials[0]
+    assert any(n.bl_idname == "ShaderNodeGroup" and n.node_tree == group for n in material.node_tree.nodes)
