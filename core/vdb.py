@@ -9,6 +9,15 @@ range, original dtype, the affine in mm, the scale and a content hash (vdb_is_cu
 so an unchanged volume need not be converted again). Files are written to a temporary file in the
 same folder and moved into place with os.replace: a failed write leaves the old file (or none).
 
+Sparsity (core.sparsity / core.prepare): ``active_mask`` (bool, True = active) sets every other voxel to
+``background`` before the grid is built, and copyFromArray with tolerance 0 then leaves them inactive
+(prune collapses wholly inactive 8³ leaves into tiles), so Cycles, EEVEE and the OSL ray-marcher skip
+them and Blender samples them as ``background``: choose a background the TF maps to zero opacity (the
+grid records it as ``background`` and the mask's counts as ``active_mask_voxels``). Active voxels whose
+value equals ``background`` are stored inactive too; they read the same value. Extra grids take the same
+mask (inactive = ``extra_background``, default 0). An extra grid may also be a Volume with its own shape
+and affine (e.g. pyramid levels 'density_lod1', …): it is written with its own transform.
+
 OpenVDB refuses linear transforms whose determinant is below about 1e-15, i.e. voxels smaller than
 about 1.5e-5 scene units: microscopy (µm) or molecular (Å) data needs a larger scene_units_per_mm.
 """
@@ -40,7 +49,8 @@ def scene_matrix(affine_mm, scene_units_per_mm):
 
 
 def content_hash(volume, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, background=0.0, prune_tolerance=0.0,
-                 grid_name="density", extra_grids=None):
+                 grid_name="density", extra_grids=None, active_mask=None, metadata=None, extra_background=None,
+                 keep_bounds=False):
     """A hex digest of the volume's values, dtype, shape, affine, units and the write options.
 
     Values are hashed slice by slice in x-fastest order and little-endian, so the same content hashes
@@ -52,20 +62,53 @@ def content_hash(volume, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, backgrou
                "modality": volume.modality, "scene_units_per_mm": float(scene_units_per_mm),
                "background": float(background), "prune_tolerance": float(prune_tolerance), "grid_name": grid_name,
                "extra_grids": sorted((extra_grids or {}).keys())}
+    # options only present when used, so digests of files written without them do not change
+    if active_mask is not None:
+        options["active_mask"] = int(np.count_nonzero(active_mask))
+    if metadata:
+        options["metadata"] = _jsonable(metadata)
+    if extra_background is not None:
+        options["extra_background"] = float(extra_background)
+    if keep_bounds and active_mask is not None:
+        options["keep_bounds"] = True
+    extras = extra_grids or {}
+    for name in sorted(extras):
+        if isinstance(extras[name], Volume):
+            options.setdefault("extra_affines", {})[name] = np.asarray(extras[name].affine, np.float64).tolist()
     digest.update(json.dumps(options, sort_keys=True).encode())
-    for array in [volume.data] + [np.asarray(extra_grids[name]) for name in sorted(extra_grids or {})]:
+    arrays = [volume.data] + [_extra_array(extras[name]) for name in sorted(extras)]
+    if active_mask is not None:
+        arrays.append(np.asarray(active_mask, dtype=np.uint8))
+    for array in arrays:
         little = array.dtype.newbyteorder("<")
         for k in range(array.shape[2]):
             digest.update(np.ascontiguousarray(array[:, :, k].T, dtype=little).data)
     return digest.hexdigest()
 
 
+def _extra_array(item):
+    return np.asarray(item.data if isinstance(item, Volume) else item)
+
+
 def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, background=0.0, prune_tolerance=0.0,
-              grid_name="density", extra_grids=None):
-    """Writes the volume as a float32 grid (plus extra_grids, {name: array (nx, ny, nz) or (nx, ny, nz, 3)}).
+              grid_name="density", extra_grids=None, active_mask=None, metadata=None, extra_background=None,
+              keep_bounds=False):
+    """Writes the volume as a float32 grid (plus extra_grids, {name: array (nx, ny, nz) or (nx, ny, nz, 3), or
+    a Volume with its own shape and affine}).
+
+    active_mask      bool (nx, ny, nz), True = active; other voxels become ``background`` and inactive.
+    metadata         extra {key: str/int/float/bool} stamped on the value grid (dicts and lists as JSON).
+    extra_background the background of extra grids (default: ``background``; 0 is usual with a mask).
+    keep_bounds      with a mask, keep the 8 corner voxels of the grid active (their own values), so the
+                     active bounding box stays the whole grid: EEVEE builds its dense texture over that box
+                     and culls froxels by it, so the image then stays identical to the unmasked file's (with
+                     a smaller box EEVEE samples its froxels differently near the box: seen here, RMSE 0.017
+                     on the chest CT at 64²). Cycles builds its volume mesh from the active voxels: 8 voxels
+                     cost it nothing.
 
     Returns a report: voxel_count, active_voxel_count, nan_count (non-finite values replaced by
-    background), seconds, path, grid_names, content_hash.
+    background), seconds, path, grid_names, content_hash, file_bytes, mem_bytes (grid.memUsage()
+    summed over the grids written), and with a mask active_mask_voxels.
     """
     openvdb = _deps.openvdb()
     started = time.perf_counter()
@@ -73,24 +116,37 @@ def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, backg
     if volume.data.ndim != 3:
         raise ValueError(f"write_vdb writes one 3D grid; {volume.name!r} has shape {volume.data.shape} "
                          "(write one frame: Volume(data=data[..., t], …))")
-    matrix = scene_matrix(volume.affine, scene_units_per_mm)
+    flip = mirrored_axis(volume.affine)
+    matrix = scene_matrix(flipped_affine(volume.affine, volume.data.shape, flip), scene_units_per_mm)
     transform = _transform(openvdb, matrix, volume)
-    values = np.array(volume.data, dtype=np.float32, order="C", copy=True)
+    if active_mask is not None:
+        active_mask = np.asarray(active_mask, dtype=bool)
+        if active_mask.shape != volume.data.shape:
+            raise ValueError(f"active_mask must be shaped {volume.data.shape}, found {active_mask.shape}")
+        active_mask = _flipped(active_mask, flip)
+    values = np.array(_flipped(volume.data, flip), dtype=np.float32, order="C", copy=True)
     nan_count = 0
     if volume.data.dtype.kind == "f":
         bad = ~np.isfinite(values)
+        if active_mask is not None:
+            bad &= active_mask
         nan_count = int(np.count_nonzero(bad))
         if nan_count:
             values[bad] = background
         del bad
+    if active_mask is not None:
+        values[~active_mask] = background
     grid = openvdb.FloatGrid(float(background))
     grid.copyFromArray(values, tolerance=float(prune_tolerance))
-    del values
     grid.prune(float(prune_tolerance))
+    if keep_bounds and active_mask is not None:
+        _activate_corners(grid, values)
+    del values
     grid.name = grid_name
     grid.transform = transform
     low, high = value_range(volume.data)
-    digest = content_hash(volume, scene_units_per_mm, background, prune_tolerance, grid_name, extra_grids)
+    digest = content_hash(volume, scene_units_per_mm, background, prune_tolerance, grid_name, extra_grids,
+                          active_mask, metadata, extra_background, keep_bounds)
     stamp = {
         "voxel_optics": FORMAT_TAG, "units": volume.units, "modality": volume.modality,
         "value_min": low, "value_max": high, "original_dtype": volume.data.dtype.name,
@@ -98,18 +154,94 @@ def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, backg
         "scene_units_per_mm": float(scene_units_per_mm), "source_name": volume.name,
         "source_path": str(volume.metadata.get("path", "")), "content_hash": digest,
         "shape": tuple(int(n) for n in volume.data.shape), "nan_count": nan_count,
+        "background": float(background),
     }
+    if active_mask is not None:
+        stamp["active_mask_voxels"] = int(np.count_nonzero(active_mask))
+    if flip is not None:
+        stamp["index_flipped_axis"] = int(flip)
+    for key, value in (metadata or {}).items():
+        stamp[str(key)] = value if isinstance(value, (str, bool, int, float)) else json.dumps(_jsonable(value))
     for key, value in stamp.items():
         grid[key] = value
     shared_stamp = {key: stamp[key] for key in ("voxel_optics", "shape", "scene_units_per_mm", "affine_mm",
                                                  "source_name")}
-    grids = [grid] + [_extra_grid(openvdb, name, array, volume.data.shape, transform, background, shared_stamp)
-                      for name, array in (extra_grids or {}).items()]
+    extra_bg = background if extra_background is None else float(extra_background)
+    grids = [grid]
+    if flip is not None:
+        shared_stamp["index_flipped_axis"] = int(flip)
+    for name, item in (extra_grids or {}).items():
+        if isinstance(item, Volume):
+            own_flip = mirrored_axis(item.affine)
+            own = dict(shared_stamp, shape=tuple(int(n) for n in item.data.shape[:3]),
+                       affine_mm=json.dumps(np.asarray(item.affine, dtype=np.float64).tolist()))
+            own.pop("index_flipped_axis", None)
+            if own_flip is not None:
+                own["index_flipped_axis"] = int(own_flip)
+            own_matrix = scene_matrix(flipped_affine(item.affine, item.data.shape[:3], own_flip), scene_units_per_mm)
+            grids.append(_extra_grid(openvdb, name, _flipped(np.asarray(item.data), own_flip), item.data.shape[:3],
+                                     _transform(openvdb, own_matrix, item), extra_bg, own, None))
+        else:
+            grids.append(_extra_grid(openvdb, name, _flipped(np.asarray(item), flip), volume.data.shape, transform,
+                                     extra_bg, shared_stamp, active_mask, keep_bounds))
     _write_atomically(openvdb, path, grids)
-    return {"path": path, "voxel_count": int(np.prod(volume.data.shape)),
-            "active_voxel_count": int(grid.activeVoxelCount()), "nan_count": nan_count,
-            "seconds": time.perf_counter() - started, "grid_names": [g.name for g in grids],
-            "content_hash": digest}
+    report = {"path": path, "voxel_count": int(np.prod(volume.data.shape)),
+              "active_voxel_count": int(grid.activeVoxelCount()), "nan_count": nan_count,
+              "seconds": time.perf_counter() - started, "grid_names": [g.name for g in grids],
+              "content_hash": digest, "file_bytes": os.path.getsize(path),
+              "mem_bytes": int(sum(g.memUsage() for g in grids)), "background": float(background)}
+    if active_mask is not None:
+        report["active_mask_voxels"] = stamp["active_mask_voxels"]
+    return report
+
+
+PREPARED_GRID_NAMES = {"density": "density", "gradient": "vo_gradient", "light": "vo_light",
+                       "extinction": "vo_extinction", "emission": "vo_emission"}
+"""File grid names of core.prepare's grids (the material's Volume Info / Attribute names)."""
+
+
+def _prepared_arguments(prepared, pyramid_levels=(), **write_options):
+    """(volume, write_vdb keyword arguments) of write_prepared."""
+    offset = prepared.value_offset
+    extra = {PREPARED_GRID_NAMES.get(name, name): array for name, array in prepared.grids.items()
+             if name != "density"}
+    for index, level_volume in enumerate(pyramid_levels, start=1):
+        relative = np.asarray(level_volume.data, dtype=np.float32) - np.float32(offset)
+        extra[f"density_lod{index}"] = Volume(data=relative, affine=level_volume.affine, name=level_volume.name)
+    sparsity = prepared.report.get("sparsity", {})
+    stamp = {"lod_level": int(prepared.level), "value_offset": offset,
+             "value_units": prepared.source.units if prepared.source is not None else "",
+             "unit_distance_voxels": float(prepared.tf.unit_distance_voxels) if prepared.tf is not None else 1.0,
+             "sparsity_rule": str(sparsity.get("rule", "none")),
+             "zero_interval": json.dumps(sparsity.get("zero_interval"))}
+    stamp.update(write_options.pop("metadata", None) or {})
+    write_options.setdefault("scene_units_per_mm", prepared.scene_units_per_mm)
+    write_options.setdefault("extra_background", 0.0)
+    write_options.setdefault("keep_bounds", True)
+    write_options.update(background=0.0, extra_grids=extra, active_mask=prepared.active_mask, metadata=stamp)
+    return prepared.volume(relative=True), write_options
+
+
+def write_prepared(prepared, path, pyramid_levels=(), **write_options):
+    """Write a core.prepare.PreparedGrids (grid names: :data:`PREPARED_GRID_NAMES`) as the import writes grids: values relative to
+    ``prepared.value_offset`` (= its background, so inactive voxels and empty space are exactly 0, the
+    grid background 0), 'density' with the active mask, the other grids with the same mask (background
+    0), plus optional extra pyramid levels (Volumes in data units, written relative too, e.g.
+    'density_lod1').
+
+    The grids' active bounding box stays the whole grid (``keep_bounds``, so EEVEE's image is unchanged).
+    Stamps value_offset, value_units, lod_level, the TF's unit distance and the sparsity rule on the
+    value grid. Returns write_vdb's report (its content_hash is :func:`prepared_content_hash`).
+    """
+    volume, options = _prepared_arguments(prepared, pyramid_levels, **write_options)
+    return write_vdb(volume, path, **options)
+
+
+def prepared_content_hash(prepared, pyramid_levels=(), **write_options):
+    """The content hash write_prepared would stamp (name the cache file by it before writing; cheap next to
+    a write: one pass over the arrays)."""
+    volume, options = _prepared_arguments(prepared, pyramid_levels, **write_options)
+    return content_hash(volume, **options)
 
 
 def vdb_is_current(path, volume, **write_options):
@@ -172,6 +304,32 @@ def read_vdb(path, grid_name=None, scene_units_per_mm=None):
     return volume
 
 
+def mirrored_axis(affine):
+    """2 (the k axis) when the affine mirrors space (det < 0, e.g. a map with swapped axes), else None.
+
+    Cycles renders nothing for a grid whose transform mirrors (seen here: a CCP4 map with i↔j swapped
+    rendered black, the same map with its axes permuted rendered), so write_vdb stores such volumes with
+    that index axis reversed (world positions unchanged) and stamps ``index_flipped_axis``; read_vdb
+    reverses it back.
+    """
+    return 2 if np.linalg.det(np.asarray(affine, dtype=np.float64)[:3, :3]) < 0 else None
+
+
+def flipped_affine(affine, shape, axis):
+    """The affine of the same volume indexed with ``axis`` reversed (i′ = n − 1 − i); ``affine`` when axis is None."""
+    affine = np.asarray(affine, dtype=np.float64)
+    if axis is None:
+        return affine
+    flip = np.eye(4)
+    flip[axis, axis] = -1.0
+    flip[axis, 3] = shape[axis] - 1
+    return affine @ flip
+
+
+def _flipped(array, axis):
+    return array if axis is None else np.flip(array, axis=axis)
+
+
 def _transform(openvdb, matrix, volume):
     try:
         return openvdb.createLinearTransform(matrix.T.tolist())
@@ -182,20 +340,41 @@ def _transform(openvdb, matrix, volume):
                          "raise scene_units_per_mm for microscopic or atomic data") from exc
 
 
-def _extra_grid(openvdb, name, array, shape, transform, background, stamp):
+def _activate_corners(grid, values):
+    """Set the 8 corner voxels of ``values`` active in ``grid`` (keeps the active bounding box the whole grid)."""
+    accessor = grid.getAccessor()
+    shape = values.shape[:3]
+    for i in (0, shape[0] - 1):
+        for j in (0, shape[1] - 1):
+            for k in (0, shape[2] - 1):
+                value = values[i, j, k]
+                accessor.setValueOn((i, j, k), tuple(float(v) for v in value) if np.ndim(value) else float(value))
+
+
+def _extra_grid(openvdb, name, array, shape, transform, background, stamp, active_mask=None, keep_bounds=False):
     array = np.asarray(array)
+    shape = tuple(shape)
     if array.shape[:3] != shape or array.ndim not in (3, 4) or (array.ndim == 4 and array.shape[3] != 3):
         raise ValueError(f"extra grid {name!r} must be shaped {shape} or {shape + (3,)}, found {array.shape}")
     values = np.array(array, dtype=np.float32, order="C", copy=True)
-    values[~np.isfinite(values)] = background
     if values.ndim == 3:
+        values[~np.isfinite(values)] = background
+        if active_mask is not None:
+            values[~active_mask] = background
         grid = openvdb.FloatGrid(float(background))
         grid.copyFromArray(values)
         grid.prune(0.0)
+        if keep_bounds and active_mask is not None:
+            _activate_corners(grid, values)
     else:
+        values[~np.isfinite(values)] = 0.0 if active_mask is not None else background
+        if active_mask is not None:
+            values[~active_mask] = 0.0
         grid = openvdb.Vec3SGrid()
         grid.copyFromArray(values)
         grid.prune((0.0, 0.0, 0.0))
+        if keep_bounds and active_mask is not None:
+            _activate_corners(grid, values)
     grid.name = name
     grid.transform = transform
     for key, value in stamp.items():
@@ -252,6 +431,10 @@ def _grid_volume(grid, name, path, scene_units_per_mm):
         matrix[:3, axis] = np.array(transform.indexToWorld(tuple(step))) - origin
     matrix[:3, 3] = origin
     affine = np.diag([1.0 / scale] * 3 + [1.0]) @ matrix
+    flip = metadata.get("index_flipped_axis")
+    if flip is not None and start == (0, 0, 0):  # written reversed along that axis (a mirroring affine)
+        data = np.ascontiguousarray(np.flip(data, axis=int(flip)))
+        affine = flipped_affine(affine, shape, int(flip))
     if "affine_mm" in metadata and start == (0, 0, 0):
         stamped_affine = np.array(json.loads(metadata["affine_mm"]), dtype=np.float64)
         tolerance = 1e-5 * np.abs(stamped_affine[:3, :3]).max()

@@ -1,0 +1,414 @@
+"""Model only what the scene needs: the grids a render of one mode, camera and quality reads, and only those.
+
+``prepare(volume, tf, mode, camera, quality, cutting_planes, crop)`` returns :class:`PreparedGrids`:
+
+- the level of detail the camera needs (core.lod: a low-passed pyramid level, its affine true to
+  the physical extent, the TF's unit distance scaled so opacity per scene unit is unchanged), with
+  its error against level 0 estimated by the reference renderer at a small size;
+- the value grid ``'density'`` of that level, with voxels no visible sample can read set to a
+  zero-opacity ``background`` and marked inactive (``active_mask``: core.sparsity's exact TF test
+  for opacity modes, the iso test for ISOSURFACE, and voxels wholly removed by the cutting planes
+  or the crop box) — core.vdb.write_prepared writes it so that Cycles, EEVEE and the OSL
+  ray-marcher skip them;
+- ``'gradient'`` (value units per mm, world axes, (nx, ny, nz, 3)) only when the mode shades
+  (SHADED, ISOSURFACE, or LIT/optical modes asked for it with ``gradient=True``);
+- ``'light'`` (T_light at each voxel, two-pass shadows) only for SHADOWS (or ``shadows=True``);
+- ``'extinction'`` (σ per scene unit) and ``'emission'`` (c·σ, linear RGB × σ, (…, 3): interpolating
+  it rather than c keeps colour from bleeding out of clear voxels, as core.reference's 'pre' does)
+  only for pre-classification of an optical mode.
+
+Every grid builder counts its calls in :data:`COMPUTED` (tests check that MIP computes no gradient,
+and so on). Pass the same ``cache`` dict for one volume across calls to reuse the pyramid and the
+cell ranges, so that a TF edit costs only the sparsity comparisons.
+"""
+import collections
+import json
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import lod, reference, sparsity
+from .camera import Camera
+from .transfer import classify_voxels
+from .volume import Volume
+
+DEFAULT_SCENE_UNITS_PER_MM = 0.001
+OPTICAL_MODES = ("XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "LIT")
+"""Modes where a zero-opacity sample contributes nothing: TF sparsity applies."""
+VALUE_MODES = ("MIP", "MINIP", "AVERAGE")
+"""Modes that read values, not opacity: no TF sparsity (only cutting planes / crop)."""
+SHADING_MODES = ("SHADED", "ISOSURFACE")
+MODES = OPTICAL_MODES + VALUE_MODES + ("ISOSURFACE",)
+CLASSIFICATIONS = ("post", "pre", "preintegrated")
+ERROR_SIZE = 48
+"""Longest side (pixels) of the reference renders that estimate a level's error."""
+QUALITY_MAX_ERROR = {"DRAFT": None, "STANDARD": 0.02, "FINAL": 0.005}
+"""Largest estimated RMSE (vs level 0, linear RGB) a level may have per quality; a coarser level that
+exceeds it is replaced by the next finer one (None: no bound). A low-pass before a steep TF (a contour
+ramp) can shrink thin features, so the footprint rule alone is not always enough."""
+
+COMPUTED = collections.Counter()
+"""How many times each grid builder ran: 'pyramid_level', 'cell_ranges', 'sparsity', 'cut_mask',
+'gradient', 'light', 'classified', 'lod_error'."""
+
+
+def _classification(classification):
+    value = (classification or "post").lower()
+    if value not in CLASSIFICATIONS:
+        raise ValueError(f"classification must be one of {CLASSIFICATIONS}, found {classification!r}")
+    return value
+
+
+def _mode(mode):
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: expected one of {MODES}")
+    return mode
+
+
+def grids_for(mode, classification="post", shadows=False, gradient=False):
+    """The set of grid names a render of ``mode`` reads.
+
+    'density' always; 'gradient' for SHADED and ISOSURFACE (and for an optical mode with
+    ``gradient=True``, e.g. LIT shaded by the gradient or a gradient-opacity TF); 'light' for
+    SHADOWS (or ``shadows=True``: two-pass shadows in another optical mode); 'extinction' and
+    'emission' for pre-classification ('pre') of an optical mode.
+    """
+    mode, classification = _mode(mode), _classification(classification)
+    names = {"density"}
+    if mode in SHADING_MODES or (gradient and mode in OPTICAL_MODES):
+        names.add("gradient")
+    if mode == "SHADOWS" or (shadows and mode in OPTICAL_MODES):
+        names.add("light")
+    if classification == "pre" and mode in OPTICAL_MODES:
+        names.update(("extinction", "emission"))
+    return names
+
+
+@dataclass
+class PreparedGrids:
+    """What a scene needs of one volume.
+
+    grids        {name: array}: 'density' (masked: inactive voxels hold ``background``) and the
+                 on-demand grids of :func:`grids_for`, all on the chosen level's grid.
+    affine       4×4 index → world mm of that level (a Volume's convention).
+    report       JSON-serialisable dict for the render report (level, error, sparsity, timings).
+    tf           the TF to render this level with (unit distance scaled for the level).
+    active_mask  bool (nx, ny, nz) (True = active), or None when every voxel is active.
+    background   the value of inactive voxels (zero opacity under ``tf`` for optical modes); also the
+                 ``value_offset`` the file stores values relative to (inactive = exactly 0 there).
+    level        the pyramid level (0 = the original grid).
+    """
+
+    grids: dict
+    affine: np.ndarray
+    report: dict
+    tf: object = None
+    active_mask: np.ndarray = None
+    background: float = 0.0
+    level: int = 0
+    scene_units_per_mm: float = DEFAULT_SCENE_UNITS_PER_MM
+    source: Volume = field(default=None, repr=False)
+
+    @property
+    def index_to_scene(self):
+        """diag(s, s, s, 1) @ affine: the Blender object matrix / the reference renderer's index_to_world."""
+        s = float(self.scene_units_per_mm)
+        return np.diag([s, s, s, 1.0]) @ self.affine
+
+    @property
+    def shape(self):
+        return tuple(self.grids["density"].shape[:3])
+
+    @property
+    def value_offset(self):
+        """What the written grid subtracts from every value (= ``background``: inactive voxels store 0)."""
+        return float(self.background)
+
+    def volume(self, relative=False):
+        """The 'density' grid as a Volume (units, modality, name and metadata of the source); with
+        ``relative``, as stored in the file: float32 value − :attr:`value_offset`."""
+        src = self.source
+        metadata = dict(src.metadata) if src is not None else {}
+        metadata.update(lod_level=self.level)
+        data = self.grids["density"]
+        if relative:
+            data = np.asarray(data, dtype=np.float32) - np.float32(self.value_offset)
+        return Volume(data=data, affine=self.affine,
+                      name=src.name if src is not None else "volume", units=src.units if src is not None else "",
+                      modality=src.modality if src is not None else "", metadata=metadata)
+
+
+# -- grid builders ----------------------------------------------------------------------------------------
+
+def gradient_world(data, affine_mm):
+    """Central-difference gradient in value units per mm along world axes, float32 (nx, ny, nz, 3).
+
+    The index-space stencil of core.march.central_difference_gradient (clamp-to-edge), mapped by
+    ∇f = A^(−T)·∇_index f with A = affine_mm[:3, :3] — the reference renderer's normals.
+    """
+    COMPUTED["gradient"] += 1
+    values = np.asarray(data, dtype=np.float32)
+    if values.dtype.kind == "f":
+        values = np.where(np.isfinite(values), values, np.float32(np.nan))
+    index_gradient = np.empty(values.shape + (3,), dtype=np.float32)
+    for axis in range(3):
+        n = values.shape[axis]
+        if n == 1:
+            index_gradient[..., axis] = 0.0
+            continue
+        upper = np.concatenate([np.take(values, np.arange(1, n), axis=axis), np.take(values, [n - 1], axis=axis)],
+                               axis=axis)
+        lower = np.concatenate([np.take(values, [0], axis=axis), np.take(values, np.arange(n - 1), axis=axis)],
+                               axis=axis)
+        index_gradient[..., axis] = 0.5 * (upper - lower)
+    to_world = np.linalg.inv(np.asarray(affine_mm, dtype=np.float64)[:3, :3]).astype(np.float32)
+    return np.ascontiguousarray(index_gradient @ to_world)
+
+
+def light_grid(data, index_to_scene, tf, light_travel, cutting_planes=(), classification="post", step_voxels=0.5):
+    """T_light at every voxel centre (float32), exactly as core.reference's SHADOWS first pass computes it."""
+    COMPUTED["light"] += 1
+    planes = [reference._plane_tuple(plane) for plane in cutting_planes]
+    renderer = reference._Renderer(data, index_to_scene, tf, "SHADOWS", step_voxels, planes, classification,
+                                   reference.ShadingParams(), light_travel, None, None, True, 8, None, 256)
+    renderer.prepare_light(np.asarray(light_travel, dtype=np.float64))
+    return renderer.light_volume.data.astype(np.float32)
+
+
+def classified_grids(data, tf, voxel_size_scene, gradient_mm=None):
+    """('emission' c·σ float32 (…, 3), 'extinction' σ float32) from core.transfer.classify_voxels."""
+    COMPUTED["classified"] += 1
+    magnitude = None
+    if gradient_mm is not None and tf.gradient_opacity_points is not None:
+        magnitude = np.linalg.norm(gradient_mm, axis=-1)
+    rgb, extinction = classify_voxels(tf, data, voxel_size_scene, magnitude)
+    rgb *= extinction[..., None]
+    return rgb, extinction
+
+
+def _cache_level(cache, volume, chosen):
+    """The chosen level (a core.lod.Level), filtering only the chain up to it (cached in ``cache``)."""
+    pyramid = cache.get("pyramid")
+    if pyramid is None or pyramid[0].data is not volume.data:
+        pyramid = lod.build_pyramid(volume.data, volume.affine, levels=0)
+    if len(pyramid) <= chosen:
+        geometry = lod.level_geometry(volume.shape, volume.affine)
+        for geo in geometry[len(pyramid):chosen + 1]:
+            COMPUTED["pyramid_level"] += 1
+            values = lod.downsample(pyramid[-1].data, geo.halved)
+            pyramid.append(lod.Level(geo.level, geo.shape, geo.affine, geo.factors, geo.halved, data=values))
+    cache["pyramid"] = pyramid
+    return pyramid[chosen]
+
+
+def _cell_ranges(cache, level):
+    ranges = cache.setdefault("ranges", {})
+    found = ranges.get(level.level)
+    if found is None or found.shape != tuple(level.data.shape):
+        COMPUTED["cell_ranges"] += 1
+        found = ranges[level.level] = sparsity.CellRanges(level.data)
+    return found
+
+
+def _small_camera(camera, size):
+    """The same view at a resolution whose longer side is ``size`` pixels (same framing)."""
+    scale = min(1.0, float(size) / max(camera.resolution_x, camera.resolution_y))
+    fields = camera.to_dict()
+    fields["resolution_x"] = max(1, int(round(camera.resolution_x * scale)))
+    fields["resolution_y"] = max(1, int(round(camera.resolution_y * scale)))
+    return Camera.from_dict(fields)
+
+
+def lod_error(volume, tf, level, camera, mode, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, size=ERROR_SIZE,
+              cutting_planes=(), step_voxels=0.5, iso_value=None, classification="post", base=None):
+    """Error of rendering ``level`` (a core.lod.Level) instead of level 0, by the reference at ``size`` px.
+
+    Both renders use the same camera framing and step in each level's own voxels (so the coarse
+    level takes fewer samples); LIT is estimated as EMISSION_ABSORPTION. Returns {rmse, max_abs,
+    seconds_level0, seconds_level, size: [w, h]}. ``base`` (a dict) keeps the level-0 render between
+    calls for the same view.
+    """
+    COMPUTED["lod_error"] += 1
+    small = _small_camera(camera, size)
+    ref_mode = "EMISSION_ABSORPTION" if mode == "LIT" else mode
+    classification = "post" if ref_mode not in reference.OPTICAL_MODES else classification
+    s = float(scene_units_per_mm)
+    scale = np.diag([s, s, s, 1.0])
+    # no macrocell skipping: its setup (core.march.Macrocells) costs more than these small renders
+    common = dict(step_voxels=step_voxels, cutting_planes=cutting_planes, iso_value=iso_value,
+                  classification=classification)
+    key = (ref_mode, small.resolution_x, small.resolution_y, json.dumps(small.to_dict()["matrix_world"]))
+    if base is not None and key in base:
+        base_result = base[key]
+    else:
+        base_result = reference.render(volume.data, scale @ volume.affine, tf, small, ref_mode, **common)
+        if base is not None:
+            base[key] = base_result
+    base = base_result
+    ratio = lod.spacing_ratio(level, volume.affine)
+    coarse = reference.render(level.data, scale @ level.affine, lod.tf_for_level(tf, ratio), small, ref_mode,
+                              **common)
+    difference = coarse.image - base.image
+    return {"rmse": float(np.sqrt(np.mean(difference ** 2))), "max_abs": float(np.abs(difference).max()),
+            "seconds_level0": base.stats["seconds"], "seconds_level": coarse.stats["seconds"],
+            "samples_level0": base.stats["samples"], "samples_level": coarse.stats["samples"],
+            "size": [small.resolution_x, small.resolution_y], "mode": ref_mode}
+
+
+# -- prepare ----------------------------------------------------------------------------------------------
+
+def prepare(volume, tf, mode, camera=None, quality="STANDARD", cutting_planes=(), crop=None, *,
+            classification="post", shadows=False, gradient=False, light_direction=None, iso_value=None,
+            scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, use_lod=True, use_sparsity=True, background=None,
+            dilate=sparsity.DEFAULT_DILATE, estimate_error=True, error_size=ERROR_SIZE, step_voxels=0.5,
+            level=None, max_error="auto", cache=None):
+    """The grids a render of ``mode`` needs, on the level of detail ``camera`` needs; a :class:`PreparedGrids`.
+
+    volume          core.volume.Volume (3D; render a 4D series one frame at a time).
+    tf              core.transfer.TransferFunction (level 0's: its unit distance is in level-0 voxels).
+    mode            one of :data:`MODES` (LIT included).
+    camera          core.camera.Camera in scene units, or None (then level 0).
+    quality         'DRAFT', 'STANDARD' or 'FINAL' (core.lod.choose_level).
+    cutting_planes  (point, normal[, inverted]) in scene space (kept side: the normal's).
+    crop            4×4 scene matrix of a crop-box Empty (its local unit cube |x|,|y|,|z| ≤ 1 is kept), or None.
+    classification  'post', 'pre' or 'preintegrated' (case-insensitive).
+    shadows, gradient  ask for the light / gradient grid in other optical modes (see :func:`grids_for`).
+    light_direction direction the light travels (scene space) for the light grid; None: the camera's view axis.
+    iso_value       ISOSURFACE's value (enables its sparsity test).
+    use_lod, use_sparsity  switch the level choice / the TF sparsity off (cutting planes still drop voxels).
+    background      the inactive value (None: the scan's outside value when the TF is zero there and on the
+                    band that frees the most voxels, else core.sparsity.choose_background's). It is also
+                    the value offset the grids are written relative to (core.vdb.write_prepared), so an
+                    inactive voxel reads exactly 0 in the file: what EEVEE reads wherever a grid has no
+                    active voxels, whatever its background.
+    estimate_error  render level 0 and the chosen level at ``error_size`` px when the level is > 0.
+    level           force this pyramid level (clamped to the pyramid) instead of choosing one from the camera.
+    max_error       'auto' (:data:`QUALITY_MAX_ERROR` of ``quality``), a number, or None: with a camera, a
+                    level whose estimated error exceeds it gives way to the next finer one (each step one
+                    more small reference render).
+    cache           a dict kept per volume: reuses the pyramid and cell ranges across calls (TF edits).
+    """
+    started = time.perf_counter()
+    mode, classification = _mode(mode), _classification(classification)
+    if volume.data.ndim != 3:
+        raise ValueError(f"prepare takes one 3D frame; {volume.name!r} has shape {volume.data.shape}")
+    if mode == "ISOSURFACE" and iso_value is None:
+        raise ValueError("mode 'ISOSURFACE' needs iso_value")
+    cache = {} if cache is None else cache
+    timings = {}
+    s = float(scene_units_per_mm)
+    scale = np.diag([s, s, s, 1.0])
+
+    # level of detail
+    t0 = time.perf_counter()
+    geometry = lod.level_geometry(volume.shape, volume.affine)
+    if level is not None:
+        chosen = max(0, min(int(level), len(geometry) - 1))
+        level_info = {"level": chosen, "levels": len(geometry), "quality": quality,
+                      "shape": list(geometry[chosen].shape), "factors": list(geometry[chosen].factors),
+                      "spacing_mm": geometry[chosen].spacing.tolist(), "rule": "forced"}
+    elif camera is not None and use_lod:
+        chosen, level_info = lod.choose_level(volume.shape, scale @ volume.affine, camera, geometry, quality)
+    else:
+        chosen = 0
+        level_info = {"level": 0, "levels": len(geometry), "quality": quality, "shape": list(volume.shape),
+                      "factors": [1.0, 1.0, 1.0], "spacing_mm": volume.spacing.tolist(),
+                      "rule": "no camera" if camera is None else "level of detail off"}
+    bound = QUALITY_MAX_ERROR.get(quality) if max_error == "auto" else max_error
+    if level is not None or camera is None or not estimate_error:
+        bound = None
+    error, tried, base = None, [], {}
+    while True:
+        level_grid = _cache_level(cache, volume, chosen)
+        if chosen == 0:
+            error = {"rmse": 0.0, "max_abs": 0.0, "estimated": False}
+            break
+        if not (estimate_error and camera is not None):
+            error = {"estimated": False}
+            break
+        t = time.perf_counter()
+        error = lod_error(volume, tf, level_grid, camera, mode, s, error_size, cutting_planes, step_voxels,
+                          iso_value, classification, base)
+        error["estimated"] = True
+        timings["lod_error"] = timings.get("lod_error", 0.0) + time.perf_counter() - t
+        if bound is None or error["rmse"] <= bound:
+            break
+        tried.append({"level": chosen, "rmse": error["rmse"]})
+        chosen -= 1
+    if tried:
+        level_info.update(level=chosen, shape=list(geometry[chosen].shape), factors=list(geometry[chosen].factors),
+                          spacing_mm=geometry[chosen].spacing.tolist(), rejected=tried,
+                          rule=level_info["rule"] + f"; coarser levels over the error bound {bound} rejected")
+        if "footprints_px" in level_info:
+            level_info["footprint_px"] = level_info["footprints_px"][chosen]
+    level_info["max_error"] = bound
+    ratio = lod.spacing_ratio(level_grid, volume.affine)
+    level_tf = lod.tf_for_level(tf, ratio)
+    level_info.update(spacing_ratio=ratio, unit_distance_voxels=level_tf.unit_distance_voxels)
+    timings["level"] = time.perf_counter() - t0
+    data = level_grid.data
+    index_to_scene = scale @ level_grid.affine
+    needs = grids_for(mode, classification, shadows, gradient)
+
+    # active voxels
+    t = time.perf_counter()
+    if classification == "preintegrated" and mode in OPTICAL_MODES:
+        # a segment's two ends must both read exact values when one end is visible: grow by its reach
+        spacing = np.linalg.norm(level_grid.affine[:3, :3], axis=0)
+        dilate = max(int(dilate), int(np.ceil(step_voxels * float(np.mean(spacing)) / float(spacing.min()) - 1e-9)))
+    mask, sparsity_report = None, {"rule": "none"}
+    outside = volume.outside_value() if hasattr(volume, "outside_value") else None
+    if use_sparsity and (mode in OPTICAL_MODES or mode == "ISOSURFACE"):
+        COMPUTED["sparsity"] += 1
+        found = sparsity.tf_sparsity(data, level_tf, background, dilate, _cell_ranges(cache, level_grid),
+                                     iso_value if mode == "ISOSURFACE" else None, prefer=outside)
+        sparsity_report = found.report()
+        sparsity_report["dilate"] = int(dilate)
+        if found.background is not None:
+            mask, background = found.mask, found.background
+    if cutting_planes or crop is not None:
+        COMPUTED["cut_mask"] += 1
+        kept = sparsity.cut_mask(data.shape, index_to_scene, cutting_planes, crop, dilate)
+        sparsity_report["cut_active_voxels"] = int(np.count_nonzero(kept))
+        mask = kept if mask is None else (mask & kept)
+    if background is None:
+        background = outside if outside is not None else (float(np.nanmin(data)) if data.size else 0.0)
+    timings["mask"] = time.perf_counter() - t
+
+    grids = {"density": data if mask is None else sparsity.masked(data, mask, background)}
+    t = time.perf_counter()
+    gradient_mm = None
+    if "gradient" in needs or ("emission" in needs and level_tf.gradient_opacity_points is not None):
+        gradient_mm = gradient_world(data, level_grid.affine)
+        if "gradient" in needs:
+            grids["gradient"] = gradient_mm
+            if mask is not None:
+                gradient_mm[~mask] = 0.0
+    if "light" in needs:
+        if light_direction is None:
+            if camera is None:
+                raise ValueError("the light grid needs light_direction (or a camera: light along its view axis)")
+            light_direction = camera.forward
+        light = light_grid(data, index_to_scene, level_tf, light_direction, cutting_planes, classification,
+                           step_voxels)
+        if mask is not None:
+            light[~mask] = 0.0
+        grids["light"] = light
+    if "emission" in needs:
+        voxel_size = float(np.mean(np.linalg.norm(index_to_scene[:3, :3], axis=0)))
+        emission, extinction = classified_grids(data, level_tf, voxel_size, gradient_mm)
+        if mask is not None:
+            emission[~mask] = 0.0
+            extinction[~mask] = 0.0
+        grids["emission"], grids["extinction"] = emission, extinction
+    timings["grids"] = time.perf_counter() - t
+
+    level_info["error_vs_level0"] = error
+
+    active = int(np.count_nonzero(mask)) if mask is not None else int(data.size)
+    timings["total"] = time.perf_counter() - started
+    report = {"mode": mode, "classification": classification, "grids": sorted(grids), "level": level_info,
+              "sparsity": sparsity_report, "background": float(background), "active_voxels": active,
+              "voxels": int(data.size), "active_fraction": active / max(1, data.size), "seconds": timings}
+    return PreparedGrids(grids, level_grid.affine, report, level_tf, mask, float(background), chosen, s, volume)
