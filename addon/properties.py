@@ -47,8 +47,12 @@ class VolumeSettings(bpy.types.PropertyGroup):
     value_min: FloatProperty(name="Minimum Value")
     value_max: FloatProperty(name="Maximum Value")
     value_offset: FloatProperty(
-        name="Value Offset", description="Data value = grid value + offset (the grid stores values relative to "
-        "the scan's outside value, so that every renderer reads empty space as 0)", precision=4)
+        name="Value Offset", description="Data value = value-file grid value + offset (the values file stores "
+        "values relative to the scan's outside value, so that every renderer reads empty space as 0)", precision=4)
+    grid_offset: FloatProperty(
+        name="Grid Offset", description="Data value = grid value + offset, for the file in use (the prepared "
+        "grids store values relative to their zero-opacity background)", precision=4)
+    prepare_report_json: StringProperty(name="Prepared Grids", description="core.prepare's report, JSON")
     voxel_size: FloatProperty(name="Voxel Size", description="Mean voxel spacing in scene units", min=0.0, precision=6)
     values_path: StringProperty(name="Values File", subtype="FILE_PATH",
                                 description="The .vdb of the values alone, while a pre-classified one is in use")

@@ -57,7 +57,7 @@ def prepared_scene(obj):
             kernel.configure_cache_dir(_cache_dir())
             _jit_seconds = kernel.warm_up()
         grid = core_vdb.read_vdb(path, grid_name="density")
-        data = grid.data + np.float32(settings.value_offset)
+        data = grid.data + np.float32(settings.value_offset)  # the imported values file's offset
         tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
         index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
         _prepared.clear()  # one volume's tables at a time: memory stays bounded

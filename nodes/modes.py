@@ -86,7 +86,7 @@ def build_material(obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREE
         tf_node.node_tree = transfer.build_transfer_group(tf, engine)
         to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
         to_data_units.operation = "ADD"
-        to_data_units.inputs[1].default_value = settings.value_offset
+        to_data_units.inputs[1].default_value = settings.grid_offset
         links.new(info.outputs["Density"], to_data_units.inputs[0])
         links.new(to_data_units.outputs[0], tf_node.inputs["Value"])
         ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))

@@ -1,5 +1,4 @@
 """Turns a core Volume into a Blender Volume object (via a cached .vdb) and applies its stored classification and mode."""
-import hashlib
 import json
 import os
 
@@ -7,6 +6,7 @@ import bpy
 import numpy as np
 
 from ..core import transfer as core_transfer
+from ..core import prepare as core_prepare
 from ..core import vdb as core_vdb
 from ..core.volume import Volume
 from ..nodes import modes
@@ -90,7 +90,8 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         settings.source_path = str(volume.metadata.get("path", ""))
         settings.units, settings.modality = volume.units, volume.modality
         settings.value_min, settings.value_max = volume.value_range
-        settings.value_offset = report["value_offset"]
+        settings.value_offset = settings.grid_offset = report["value_offset"]
+        settings.values_path = path
         settings.voxel_size = volume.mean_spacing * scene_units_per_mm
         index_to_scene = np.diag([scene_units_per_mm] * 3 + [1.0]) @ volume.affine
         settings.affine_json = json.dumps(index_to_scene.tolist())
@@ -145,41 +146,58 @@ def voxel_optics_volumes(scene):
 
 
 def grid_path(obj):
-    """The .vdb of the volume's values (the pre-classified file, when in use, is recorded beside it)."""
+    """The .vdb of the volume's values, as imported (the prepared file in use is obj.data.filepath)."""
     settings = obj.data.voxel_optics
     return bpy.path.abspath(settings.values_path or obj.data.filepath)
 
 
-def use_preclassified(obj, tf, cache_dir):
-    """Point `obj` at a .vdb that also holds pre-classified grids for `tf` (written once per TF); returns its path.
+def values_volume(obj):
+    """The imported values as a core Volume in the data's own units (affine in mm)."""
+    settings = obj.data.voxel_optics
+    grid = core_vdb.read_vdb(grid_path(obj), grid_name="density")
+    grid.data = grid.data + np.float32(settings.value_offset)
+    return grid
 
-    Grids: `density` (as before), `vo_extinction` (σ per scene unit) and `vo_emission` (c·σ, the
-    opacity-weighted colour, so that interpolation does not bleed colour out of transparent voxels).
+
+_PREPARE_CACHES = {}  # values file → core.prepare cache (pyramid, cell ranges): reused across TF edits
+
+
+def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="post"):
+    """Point `obj` at the grids `mode` needs under `tf` (core.prepare: TF-aware sparsity, level of detail from
+    `camera`, gradient/light/pre-classified grids only on demand); returns prepare's report.
+
+    Cutting planes are not baked in: they stay live in the material. A 4D sequence keeps its full grids.
     """
     settings = obj.data.voxel_optics
+    if obj.data.is_sequence:
+        use_values_only(obj)
+        return {"prepared": False, "why": "a 4D sequence renders its imported frames"}
     source = grid_path(obj)
-    values = core_vdb.read_vdb(source, grid_name="density")
-    scale = settings.voxel_size / values.mean_spacing
-    data = values.data + np.float32(settings.value_offset)
-    rgb, extinction = core_transfer.classify_voxels(tf, data, settings.voxel_size)
-    emission = rgb * extinction[..., None]
-    del rgb, data
-    digest = hashlib.sha1(json.dumps(tf.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
-    path = os.path.join(cache_dir, f"{os.path.splitext(os.path.basename(source))[0]}-pre-{digest}.vdb")
+    volume = values_volume(obj)
+    scale = settings.voxel_size / volume.mean_spacing
+    if len(_PREPARE_CACHES) > 4:
+        _PREPARE_CACHES.clear()
+    prepared = core_prepare.prepare(volume, tf, mode, camera=camera, quality=quality, classification=classification,
+                                    scene_units_per_mm=scale, cache=_PREPARE_CACHES.setdefault(source, {}))
+    stem = os.path.splitext(os.path.basename(source))[0]
+    path = os.path.join(cache_dir, f"{stem}-prepared-{core_vdb.prepared_content_hash(prepared)[:16]}.vdb")
     if not os.path.exists(path):
-        core_vdb.write_vdb(values, path, scene_units_per_mm=scale, extra_grids={
-            "vo_extinction": extinction, "vo_emission": emission},
-            metadata={"value_offset": settings.value_offset, "value_units": settings.units})
-    settings.values_path = source
+        core_vdb.write_prepared(prepared, path)
     if bpy.path.abspath(obj.data.filepath) != path:
         obj.data.filepath = path
         obj.data.grids.load()
-    return path
+        if not obj.data.grids.is_loaded:
+            raise RuntimeError(f"Blender could not load the grids of {path}: {obj.data.grids.error_message}")
+    settings.grid_offset = prepared.value_offset
+    report = {"prepared": True, **prepared.report}
+    settings.prepare_report_json = json.dumps(report, default=str)
+    return report
 
 
 def use_values_only(obj):
-    """Point `obj` back at its values-only .vdb (after pre-classification)."""
+    """Point `obj` back at its imported values (what OSL and the Voxel Optics engine read)."""
     settings = obj.data.voxel_optics
     if settings.values_path and bpy.path.abspath(obj.data.filepath) != settings.values_path:
         obj.data.filepath = settings.values_path
         obj.data.grids.load()
+    settings.grid_offset = settings.value_offset

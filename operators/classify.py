@@ -10,11 +10,12 @@ from ..addon.properties import PRESET_ITEMS
 from ..core import overlay as core_overlay
 from ..core import spec as core_spec
 from ..core import transfer as core_transfer
-from ..core import vdb as core_vdb
 from ..nodes import modes
-from ._volume_object import cutting_planes, transfer_function
+from ..nodes.osl_material import OSLBuildError
+from ._volume_object import grid_path, transfer_function
 
 HISTOGRAM_BINS = 128
+BUILD_ERRORS = (ValueError, OSError, modes.ModeError, OSLBuildError)
 
 
 def active_volume(context):
@@ -25,13 +26,11 @@ def active_volume(context):
     return None
 
 
-def grid_path(obj):
-    return bpy.path.abspath(obj.data.filepath)
-
-
 def grid_values(obj):
-    """The voxel values Blender renders (the density grid of the object's .vdb), as a numpy array."""
-    return core_vdb.read_vdb(grid_path(obj), grid_name="density").data
+    """The voxel values Blender renders, in the data's own units (the .vdb's density grid + its value offset)."""
+    from .set_mode import volume_values
+
+    return volume_values(obj)
 
 
 def grid_facts(obj):
@@ -55,12 +54,14 @@ def index_to_world(obj):
     return np.array(obj.matrix_world, dtype=np.float64) @ index_to_scene
 
 
-def rebuild_material(obj, scene):
-    """The object's material from its stored TF, mode, engine, phase and the scene's cutting planes."""
+def rebuild_material(context, obj):
+    """Re-apply the volume's mode (operators.set_mode.apply_mode) with its stored TF, classification and phase;
+    returns the mode's settings report."""
+    from .set_mode import apply_mode
+
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
-    mode = settings.mode if settings.mode in modes.NATIVE_MODES else "EMISSION_ABSORPTION"
-    return modes.build_material(obj, transfer_function(obj), mode, cutting_planes(scene), engine=settings.engine,
-                                phase=classify.phase, anisotropy=classify.anisotropy)
+    return apply_mode(context, obj, settings.mode, settings.engine, settings.quality, settings.classification,
+                      classify.phase, classify.anisotropy)
 
 
 def sync_stops(obj):
@@ -90,14 +91,15 @@ def tf_from_stops(obj):
                                           old.gradient_opacity_points, metadata)
 
 
-def store_transfer_function(obj, tf, scene, opacity_scale=None):
-    """Make ``tf`` the volume's transfer function: stored JSON, stops, material (rebuilt in place)."""
+def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
+    """Make ``tf`` the volume's transfer function: stored JSON, stops and (``rebuild``) its material."""
     settings = obj.data.voxel_optics
     settings.transfer_function_json = json.dumps(tf.to_dict())
     if opacity_scale is not None:
         settings.density_scale = opacity_scale
     sync_stops(obj)
-    rebuild_material(obj, scene)
+    if rebuild:
+        rebuild_material(context, obj)
 
 
 def store_histogram(obj, data=None):
@@ -150,8 +152,8 @@ class VOXEL_OPTICS_OT_apply_preset(_OnVolume, bpy.types.Operator):
         window = (self.window_min, self.window_max) if self.use_window else None
         try:
             tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=self.preset, window=window))
-            store_transfer_function(obj, tf, context.scene)
-        except (ValueError, OSError, modes.ModeError) as error:
+            store_transfer_function(context, obj, tf)
+        except BUILD_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         classify = obj.data.voxel_optics_classify
@@ -208,8 +210,8 @@ class VOXEL_OPTICS_OT_load_transfer_function(_OnVolume, bpy.types.Operator):
                 raise ValueError("the window is empty: give Minimum and Maximum different values")
             tf_spec = core_spec.TransferSpec(file=path, name=self.name or None, window=window)
             tf = transfer_spec_tf(obj, tf_spec)
-            store_transfer_function(obj, tf, context.scene)
-        except (ValueError, OSError, modes.ModeError) as error:
+            store_transfer_function(context, obj, tf)
+        except BUILD_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         classify = obj.data.voxel_optics_classify
@@ -238,8 +240,8 @@ class VOXEL_OPTICS_OT_apply_stops(_OnVolume, bpy.types.Operator):
     def execute(self, context):
         obj = active_volume(context)
         try:
-            store_transfer_function(obj, tf_from_stops(obj), context.scene)
-        except (ValueError, modes.ModeError) as error:
+            store_transfer_function(context, obj, tf_from_stops(obj))
+        except BUILD_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         return {"FINISHED"}

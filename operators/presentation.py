@@ -110,7 +110,8 @@ def remove_light_rig(scene):
 
 
 def build_light_rig(scene, obj, rig, camera=None):
-    """Replace the rig's area lights with preset ``rig`` (core.spec.LIGHT_RIGS), placed from the camera's view."""
+    """Replace the rig's area lights with preset ``rig`` (core.spec.LIGHT_RIGS), placed from the camera's view and
+    parented to the camera (so the lighting seen from the camera stays the same as it moves)."""
     remove_light_rig(scene)
     if rig == "NONE":
         return []
@@ -133,6 +134,8 @@ def build_light_rig(scene, obj, rig, camera=None):
         ob.matrix_world = Matrix.Translation(location) @ (centre - location).to_track_quat("-Z", "Y").to_matrix().to_4x4()
         ob.visible_camera = False
         scene.collection.objects.link(ob)
+        ob.parent = camera  # the rig is camera-relative: it turns with a turntable and follows a new orbit
+        ob.matrix_parent_inverse = camera.matrix_world.inverted()
         made.append(ob)
     return made
 
@@ -206,7 +209,7 @@ class BlfText:
         return self.cache[key]
 
     def _draw(self, text, size):
-        blf, oiio = self.blf, _deps.oiio()
+        blf = self.blf
         blf.size(self.font_id, size)
         width = int(math.ceil(blf.dimensions(self.font_id, text)[0])) + 4 if text.strip() else 1
         height, baseline = int(math.ceil(size * 1.25)), int(math.ceil(size * 0.25))
@@ -412,7 +415,8 @@ class VOXEL_OPTICS_OT_add_turntable(_OnVolume, bpy.types.Operator):
         scene.frame_set(scene.frame_start)
         keyframe_turntable(scene, scene.camera, active_volume(context), self.frames, self.degrees)
         settings = scene.voxel_optics
-        settings.animation, settings.turntable_frames, settings.turntable_degrees = "TURNTABLE", self.frames, self.degrees
+        settings.animation = "TURNTABLE"
+        settings.turntable_frames, settings.turntable_degrees = self.frames, self.degrees
         return {"FINISHED"}
 
 

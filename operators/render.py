@@ -15,17 +15,18 @@ import time
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Matrix, Vector
 
 from ..core import spec as core_spec
-from ..core import transfer as core_transfer
 from ..core.spec import SpecError
 from ..nodes import modes
+from ..nodes.osl_material import OSLBuildError
 from . import presentation
 from ._volume_object import cutting_planes, transfer_function, voxel_optics_volumes
 from .classify import active_volume, grid_facts, grid_values, index_to_world, store_histogram, store_transfer_function
+from .set_mode import apply_mode
 
 REPORT_FORMAT = "voxel_optics.RenderReport/1"
 REPORT_SUFFIX = ".report.json"
@@ -42,7 +43,6 @@ CYCLES_BASELINE = {
 RENDER_BASELINE = {
     "resolution_percentage": 100, "pixel_aspect_x": 1.0, "pixel_aspect_y": 1.0, "use_border": False,
     "use_motion_blur": False, "dither_intensity": 0.0, "use_multiview": False, "use_file_extension": True,
-    "use_persistent_data": False,
 }
 
 
@@ -60,9 +60,17 @@ def _set(owner, values):
 
 def remove_voxel_optics_objects(scene):
     """Remove what a spec builds: Voxel Optics volumes, cutting planes and rig lights (the camera is reused)."""
-    for ob in list(scene.objects):
+    for name in [ob.name for ob in scene.objects]:
+        ob = bpy.data.objects.get(name)
+        if ob is None:  # already gone with its parent
+            continue
         if ob.type == "VOLUME" and ob.data.voxel_optics.is_voxel_optics:
+            data = ob.data
+            for child in ob.children_recursive:  # the OSL ray-marcher's box
+                bpy.data.objects.remove(child)
             bpy.data.objects.remove(ob)
+            if data.users == 0:  # the next import then gets the same datablock name (Cycles hashes names)
+                bpy.data.volumes.remove(data)
         elif ob.type == "EMPTY" and ob.voxel_optics_plane.is_cutting_plane:
             bpy.data.objects.remove(ob)
     presentation.remove_light_rig(scene)
@@ -115,11 +123,12 @@ def _add_planes(context, spec, obj):
 
 
 def build_scene(context, spec, with_histogram=False, replace=True):
-    """Build the scene ``spec`` describes in ``context.scene``; returns the volume object.
+    """Build the scene ``spec`` describes in ``context.scene``; returns the volume object. The mode (its
+    material and render settings) is applied by :func:`prepare_render`, once everything it depends on is there:
+    the planes (the material masks by them) and the camera (EEVEE's volume range comes from it).
 
     ``replace`` first removes the Voxel Optics volumes, planes and lights a previous spec made (other
-    objects stay and render too). The order matters: planes before the mode (the material masks by
-    them), the camera before the mode (EEVEE's volume range comes from it), lights from the camera.
+    objects stay and render too). On failure, the objects made so far are removed again.
     """
     spec.check_files()
     tf_spec = spec.transfer_function
@@ -131,8 +140,9 @@ def build_scene(context, spec, with_histogram=False, replace=True):
     try:
         return _build(context, spec, tf, with_histogram)
     except BaseException:
-        for ob in [ob for ob in scene.objects if ob not in before]:  # no half-built scene is left behind
-            bpy.data.objects.remove(ob)
+        for name in [ob.name for ob in scene.objects if ob not in before]:  # no half-built scene is left behind
+            if name in bpy.data.objects:
+                bpy.data.objects.remove(bpy.data.objects[name])
         raise
 
 
@@ -155,7 +165,7 @@ def _build(context, spec, tf, with_histogram):
         tf = _transfer_function(spec, data)
     classify = obj.data.voxel_optics_classify
     classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
-    store_transfer_function(obj, tf, scene, opacity_scale=tf_spec.opacity_scale)
+    store_transfer_function(context, obj, tf, opacity_scale=tf_spec.opacity_scale, rebuild=False)  # prepare_render
     if tf_spec.preset is not None:
         classify.preset = tf_spec.preset
     classify.use_window = tf_spec.window is not None and tf_spec.window[0] != "percentile"
@@ -168,12 +178,8 @@ def _build(context, spec, tf, with_histogram):
     camera = presentation.place_camera(scene, obj, spec.camera)
     settings = obj.data.voxel_optics
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
+    settings.classification = spec.classification
     context.view_layer.objects.active = obj
-    try:
-        bpy.ops.voxel_optics.set_mode(mode=spec.mode, engine=spec.engine, quality=spec.quality, phase=spec.phase,
-                                      anisotropy=spec.anisotropy)
-    except RuntimeError as error:
-        raise RenderError(f"{spec.source or 'spec'}: mode {spec.mode} on {spec.engine}: {_operator_error(error)}") from None
     presentation.build_light_rig(scene, obj, spec.light_rig, camera)
     animation = spec.animation
     if animation.kind == "TURNTABLE":
@@ -250,17 +256,27 @@ def set_output_format(scene, spec):
         image.quality = 95
 
 
+OSL_OWNED = ("shading_system", "use_adaptive_sampling", "pixel_filter_type", "filter_width", "transparent_max_bounces")
+
+
 def prepare_render(context, obj, spec):
-    """Set every render setting the spec decides; returns the mode's settings report (nodes.modes)."""
+    """Apply the spec's mode (operators.set_mode.apply_mode: material and the settings the mode needs), then every
+    other render setting the spec decides; returns the settings report."""
     scene = context.scene
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
+    settings.classification = spec.classification
+    classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
     try:
-        report = modes.apply_render_settings(scene, obj, spec.mode, spec.engine, spec.quality)
-    except modes.ModeError as error:
-        raise RenderError(str(error)) from None
+        report = apply_mode(context, obj, spec.mode, spec.engine, spec.quality, spec.classification, spec.phase,
+                            spec.anisotropy)
+    except (modes.ModeError, OSLBuildError, OSError) as error:
+        raise RenderError(f"{spec.source or 'spec'}: mode {spec.mode} on {spec.engine}: {error}") from None
     _set(scene.render, RENDER_BASELINE)
     scene.render.resolution_x, scene.render.resolution_y = spec.resolution
-    if spec.engine == "CYCLES":
-        _set(scene.cycles, CYCLES_BASELINE)
+    if spec.engine in ("CYCLES", "OSL"):
+        owned = OSL_OWNED if spec.engine == "OSL" else ()
+        _set(scene.cycles, {k: v for k, v in CYCLES_BASELINE.items() if k not in owned})
         if spec.samples is not None:
             scene.cycles.samples = spec.samples
         report["samples"] = scene.cycles.samples
@@ -293,53 +309,75 @@ def _say(text):
 def render_frames(context, spec, obj, settings_report, announce=True, max_frames=None):
     """Render every frame of the spec (the first ``max_frames`` if given) to its image (+ overlays) and write a
     JSON report beside each; returns the reports."""
+    scene = context.scene
+    job = {"spec": spec, "obj": obj, "settings": settings_report, "tf": transfer_function(obj),
+           "facts": grid_facts(obj), "started": time.perf_counter(), "announce": announce,
+           "text": (presentation.text_renderer(spec.resolve(spec.overlays.font) if spec.overlays.font else None)
+                    if (spec.overlays.legend or spec.overlays.scale_bar) else None)}
+    frames, paths = spec.animation.frame_numbers()[:max_frames], spec.output_paths()[:max_frames]
+    if spec.engine == "EEVEE" and scene.camera is not None:
+        _eevee_volume_range(scene, obj, frames)
+    persistent = scene.render.use_persistent_data
+    # Cycles: later frames reuse the volume it loaded (same pixels). Not EEVEE: there every frame after the first
+    # then took ten times longer (seen here, software GL).
+    scene.render.use_persistent_data = len(frames) > 1 and spec.engine != "EEVEE"
+    try:
+        return [_render_frame(scene, job, n, len(frames), frame, path)
+                for n, (frame, path) in enumerate(zip(frames, paths), 1)]
+    finally:
+        scene.render.use_persistent_data = persistent
+
+
+def _eevee_volume_range(scene, obj, frames):
+    """EEVEE's volume depth range over all frames (the camera moves in a turntable), set once: changing it between
+    frames makes EEVEE compile its volume shaders again (a minute a frame on a software GL, seen here)."""
+    current, near, far = scene.frame_current, math.inf, -math.inf
+    for frame in frames:
+        scene.frame_set(frame)
+        a, b = modes.volume_depth_range(obj, scene.camera)
+        near, far = min(near, a), max(far, b)
+    scene.frame_set(current)
+    if (scene.eevee.volumetric_start, scene.eevee.volumetric_end) != (near, far):
+        scene.eevee.volumetric_start, scene.eevee.volumetric_end = near, far
+
+
+def _render_frame(scene, job, n, count, frame, path):
     from ..addon.scene_camera import core_camera
 
-    scene = context.scene
-    tf = transfer_function(obj)
-    facts = grid_facts(obj)
-    frames, paths = spec.animation.frame_numbers()[:max_frames], spec.output_paths()[:max_frames]
-    text = presentation.text_renderer(spec.resolve(spec.overlays.font) if spec.overlays.font else None) \
-        if (spec.overlays.legend or spec.overlays.scale_bar) else None
-    started = time.perf_counter()
-    reports = []
-    for n, (frame, path) in enumerate(zip(frames, paths), 1):
-        scene.frame_set(frame)
-        if spec.engine == "EEVEE" and scene.camera is not None:  # the camera moves in a turntable
-            scene.eevee.volumetric_start, scene.eevee.volumetric_end = modes.volume_depth_range(obj, scene.camera)
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-        scene.render.filepath = path
-        t0 = time.perf_counter()
-        bpy.ops.render.render(write_still=True)
-        t1 = time.perf_counter()
-        if not os.path.isfile(path):
-            raise RenderError(f"frame {frame}: Blender rendered but wrote no file at {path} "
-                              "(is the folder writable and the format available?)")
-        overlays = presentation.draw_overlays(path, spec.image_format, spec.overlays, obj, tf, scene, text)
-        t2 = time.perf_counter()
-        camera = core_camera(scene)
-        report = {
-            "format": REPORT_FORMAT, "image": path, "frame": frame, "frame_index": n, "frames": len(frames),
-            "spec_file": spec.source, "render_seconds": t1 - t0, "overlay_seconds": t2 - t1,
-            "elapsed_seconds": t2 - started, "peak_memory_mib": peak_memory_mib(),
-            "settings": dict(settings_report, frame=frame),
-            "volume": {"name": obj.name, "source": obj.data.voxel_optics.source_path, "shape": list(facts["shape"]),
-                       "voxel_count": facts["voxel_count"], "active_voxel_count": facts["active_voxel_count"],
-                       "voxel_size": obj.data.voxel_optics.voxel_size, "units": obj.data.voxel_optics.units,
-                       "value_range": [obj.data.voxel_optics.value_min, obj.data.voxel_optics.value_max],
-                       "scene_units_per_mm": facts["scene_units_per_mm"]},
-            "transfer_function": {"name": tf.name, "value_range": list(tf.value_range), "units": tf.units,
-                                  "opacity_scale": obj.data.voxel_optics.density_scale},
-            "camera": camera.to_dict(), "overlays": overlays,
-            "blender": bpy.app.version_string, "spec": spec.to_dict(),
-        }
-        with open(report_path(path), "w", encoding="utf-8") as handle:
-            json.dump(report, handle, indent=2)
-        reports.append(report)
-        if announce:
-            _say(f"frame {n}/{len(frames)} (scene frame {frame}) → {path}  {t1 - t0:.2f} s render, "
-                 f"{report['peak_memory_mib']:.0f} MiB peak")
-    return reports
+    spec, obj, tf, facts = job["spec"], job["obj"], job["tf"], job["facts"]
+    scene.frame_set(frame)
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    scene.render.filepath = path
+    t0 = time.perf_counter()
+    bpy.ops.render.render(write_still=True)
+    t1 = time.perf_counter()
+    if not os.path.isfile(path):
+        raise RenderError(f"frame {frame}: Blender rendered but wrote no file at {path} "
+                          "(is the folder writable and the format available?)")
+    overlays = presentation.draw_overlays(path, spec.image_format, spec.overlays, obj, tf, scene, job["text"])
+    t2 = time.perf_counter()
+    settings = obj.data.voxel_optics
+    report = {
+        "format": REPORT_FORMAT, "image": path, "frame": frame, "frame_index": n, "frames": count,
+        "spec_file": spec.source, "render_seconds": t1 - t0, "overlay_seconds": t2 - t1,
+        "elapsed_seconds": t2 - job["started"], "peak_memory_mib": peak_memory_mib(),
+        "settings": dict(job["settings"], frame=frame),
+        "volume": {"name": obj.name, "source": settings.source_path, "shape": list(facts["shape"]),
+                   "voxel_count": facts["voxel_count"], "active_voxel_count": facts["active_voxel_count"],
+                   "voxel_size": settings.voxel_size, "units": settings.units,
+                   "value_range": [settings.value_min, settings.value_max],
+                   "scene_units_per_mm": facts["scene_units_per_mm"]},
+        "transfer_function": {"name": tf.name, "value_range": list(tf.value_range), "units": tf.units,
+                              "opacity_scale": settings.density_scale},
+        "camera": core_camera(scene).to_dict(), "overlays": overlays,
+        "blender": bpy.app.version_string, "spec": spec.to_dict(),
+    }
+    with open(report_path(path), "w", encoding="utf-8") as handle:
+        json.dump(report, handle, indent=2)
+    if job["announce"]:
+        _say(f"frame {n}/{count} (scene frame {frame}) → {path}  {t1 - t0:.2f} s render, "
+             f"{report['peak_memory_mib']:.0f} MiB peak")
+    return report
 
 
 def apply_overrides(spec, output=None, output_dir=None, resolution=None, samples=None):
@@ -385,7 +423,9 @@ def _import_options(obj):
     """The options the volume was imported with, where Blender still remembers them (last import of that file)."""
     props = bpy.context.window_manager.operator_properties_last("voxel_optics.import_volume")
     source = obj.data.voxel_optics.source_path
-    if props is None or not props.filepath or os.path.abspath(bpy.path.abspath(props.filepath)) != os.path.abspath(source):
+    if props is None or not props.filepath:
+        return {}
+    if os.path.abspath(bpy.path.abspath(props.filepath)) != os.path.abspath(source):
         return {}
     options = {"unit_scale": props.unit_scale, "scene_units_per_mm": props.scene_units_per_mm,
                "max_voxels": props.max_voxels, "downsample": props.downsample, "series_uid": props.series_uid}
@@ -416,8 +456,8 @@ def spec_from_scene(context, base_dir=None, obj=None):
     source = settings.source_path
     if not source:
         raise RenderError(f"{obj.name}: its source file is not recorded, so a spec cannot re-import it")
-    input_spec = core_spec.InputSpec(path=source if source.startswith(core_spec.SAMPLE_PREFIX) else os.path.abspath(source),
-                                     **_import_options(obj))
+    is_sample = source.startswith(core_spec.SAMPLE_PREFIX)
+    input_spec = core_spec.InputSpec(path=source if is_sample else os.path.abspath(source), **_import_options(obj))
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.density_scale)
     animation = core_spec.AnimationSpec(s.animation)
     if s.animation == "STILL":
@@ -454,8 +494,9 @@ def spec_from_scene(context, base_dir=None, obj=None):
     scale = render.resolution_percentage / 100.0
     spec = core_spec.RenderSpec(
         input=input_spec, transfer_function=tf_spec, mode=settings.mode, engine=settings.engine,
-        quality=settings.quality, samples=s.samples or None, phase=classify.phase, anisotropy=classify.anisotropy,
-        camera=camera_spec, resolution=(max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))),
+        classification=settings.classification, quality=settings.quality, samples=s.samples or None,
+        phase=classify.phase, anisotropy=classify.anisotropy, camera=camera_spec,
+        resolution=(max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))),
         cutting_planes=planes, light_rig=s.light_rig,
         background_color=tuple(s.background_color) if s.use_background_color else None, transparent=s.transparent,
         animation=animation, overlays=overlays, output=_abspath(s.output_path, base_dir), base_dir=base_dir)
@@ -470,8 +511,8 @@ def _camera_spec(scene, s):
     if lens.type not in core_spec.CAMERA_TYPES:
         raise RenderError(f"camera type {lens.type!r} is not in a spec: use Perspective or Orthographic")
     matrix = np.array(camera.matrix_world, dtype=np.float64)
-    if s.camera_orbit_json and lens.type == s.camera_type and (lens.type == "ORTHO" or abs(lens.lens - s.camera_lens) < 1e-6) \
-            and np.allclose(np.array(json.loads(s.camera_orbit_json)), matrix, atol=1e-6):
+    same_lens = lens.type == s.camera_type and (lens.type == "ORTHO" or abs(lens.lens - s.camera_lens) < 1e-6)
+    if s.camera_orbit_json and same_lens and np.allclose(np.array(json.loads(s.camera_orbit_json)), matrix, atol=1e-6):
         return core_spec.CameraSpec("ORBIT", s.camera_azimuth, s.camera_elevation, s.camera_distance_factor,
                                     type=lens.type, lens_mm=lens.lens)
     return core_spec.CameraSpec("MATRIX", matrix_world=tuple(tuple(r) for r in matrix.tolist()), type=lens.type,
@@ -479,14 +520,14 @@ def _camera_spec(scene, s):
                                 clip_start=lens.clip_start, clip_end=lens.clip_end)
 
 
-def render_scene(context, announce=True):
-    """Render the UI state as it stands (the spec "Save Spec" would write, without rebuilding the scene)."""
+def render_scene(context, announce=True, quality=None):
+    """Render the UI state as it stands (the spec "Save Spec" would write, without rebuilding the scene);
+    ``quality`` (DRAFT, STANDARD, FINAL) renders at that preset instead, with its own sample count."""
     spec = spec_from_scene(context)
+    if quality is not None:
+        spec.quality, spec.samples = quality, None
     obj = active_volume(context) or voxel_optics_volumes(context.scene)[0]
-    from .classify import rebuild_material
-
-    rebuild_material(obj, context.scene)  # the material follows the panel's mode even if Apply Mode was not pressed
-    report = prepare_render(context, obj, spec)
+    report = prepare_render(context, obj, spec)  # the mode as the panel shows it, even if Apply Mode was not pressed
     return render_frames(context, spec, obj, report, announce)
 
 
@@ -569,13 +610,19 @@ class VOXEL_OPTICS_OT_render(bpy.types.Operator):
     bl_label = "Render"
     bl_options = {"REGISTER"}
 
+    quality: EnumProperty(name="Quality", items=[
+        ("AS_SET", "As Set", "The volume's quality and the panel's sample count"),
+        ("DRAFT", "Draft", "A quick look: nodes.modes.QUALITY['DRAFT']"),
+        ("STANDARD", "Standard", "nodes.modes.QUALITY['STANDARD']"),
+        ("FINAL", "Final", "Slow, low error: nodes.modes.QUALITY['FINAL']")], default="AS_SET")
+
     @classmethod
     def poll(cls, context):
         return bool(voxel_optics_volumes(context.scene))
 
     def execute(self, context):
         try:
-            reports = render_scene(context)
+            reports = render_scene(context, quality=None if self.quality == "AS_SET" else self.quality)
         except (SpecError, RenderError, ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}

@@ -5,9 +5,9 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ..addon.preferences import cache_dir
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, QUALITY_ITEMS
-from ..core import vdb as core_vdb
 from ..nodes import modes, osl_material
-from ._volume_object import (cutting_planes, grid_path, transfer_function, use_preclassified, use_values_only,
+from ..addon.scene_camera import core_camera
+from ._volume_object import (cutting_planes, transfer_function, use_prepared, use_values_only, values_volume,
                              voxel_optics_volumes)
 
 OSL_STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
@@ -15,9 +15,8 @@ OSL_CLASSIFICATION = {"POST": "post", "PREINTEGRATED": "preintegrated", "PARTIAL
 
 
 def volume_values(obj):
-    """The volume's grid in the data's own units (grids store value − offset; see _volume_object)."""
-    grid = core_vdb.read_vdb(grid_path(obj))
-    return grid.data + obj.data.voxel_optics.value_offset
+    """The volume's imported grid in the data's own units (grids store value − offset; see _volume_object)."""
+    return values_volume(obj).data
 
 
 def apply_mode(context, obj, mode, engine, quality, classification="POST", phase="HENYEY_GREENSTEIN",
@@ -58,14 +57,14 @@ def apply_mode(context, obj, mode, engine, quality, classification="POST", phase
     if classification not in ("POST", "PRE"):
         raise modes.ModeError(f"{engine} classifies POST or PRE; {classification} needs engine OSL")
     osl_material.remove_osl(obj)
-    if classification == "PRE":
-        use_preclassified(obj, tf, cache_dir(context))
-    else:
-        use_values_only(obj)
+    camera = core_camera(scene) if scene.camera is not None else None
+    prepared = use_prepared(obj, tf, mode, cache_dir(context), camera=camera, quality=quality,
+                            classification=classification.lower())
     modes.build_material(obj, tf, mode, planes, engine=engine, phase=phase, anisotropy=anisotropy,
                          preclassified=classification == "PRE")
     report = modes.apply_render_settings(scene, obj, mode, engine, quality)
     report["classification"] = classification
+    report["prepared_grids"] = prepared
     return report
 
 

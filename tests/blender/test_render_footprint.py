@@ -51,7 +51,8 @@ def test_volume_visible_exactly_in_its_footprint(clean_scene, tmp_path, engine):
     cam.matrix_world = Matrix(_camera_matrix(0.5).tolist())
     scene.camera = cam
     scene.render.resolution_x = scene.render.resolution_y = RES
-    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="DRAFT") == {"FINISHED"}
+    # FINAL: the level of detail keeps the full grid (a coarser one would blur the edge this test measures)
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="FINAL") == {"FINISHED"}
     scene.cycles.samples = 4
     scene.eevee.volumetric_tile_size = "1"  # one froxel per pixel: the footprint edge is not blurred across pixels
     image = render_to_array(scene, tmp_path / f"{engine}.exr")
