@@ -42,7 +42,7 @@ def head_camera(volume, centre, resolution=512, azimuth=30.0, elevation=15.0):
                         resolution_y=resolution, clip_start=1.0, clip_end=5000.0)
 
 
-def best_of(function, repeats=3):
+def best_of(function, repeats=7):
     best, result = np.inf, None
     for _ in range(repeats):
         started = time.perf_counter()
@@ -69,7 +69,7 @@ def main(argv=None):
                                                                       early_termination=None))
             print(f"| {name} | {mode} | {fast:.3f} s | {plain:.3f} s | {fast_stats['samples'] / 1e6:.1f} M / "
                   f"{plain_stats['samples'] / 1e6:.1f} M |")
-    print(f"threads {kernel._jit().numba.get_num_threads()}, image {camera.resolution_x}x{camera.resolution_y}")
+    print(f"threads {kernel.kernel_threads()}, image {camera.resolution_x}x{camera.resolution_y}")
 
 
 if __name__ == "__main__":

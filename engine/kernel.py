@@ -39,7 +39,8 @@ last (truncated at the ray's exit); core.march):
   n = −∇f/|∇f| where |∇f| > ε (ε = gradient_epsilon × TF span / voxel_size), else 0;
   C_k ← C_k·(k_a + k_d·max(0, n·l)) + k_s·max(0, n·h)^p·α′_k, h = normalize(l + v).
 - SHADOWS: first a compiled light pass, T_light = exp(−∫σ) from every voxel centre toward the
-  light (no termination), then C_k ← C_k·T_light(x_mid), T_light trilinear.
+  light (to the edge of the kept volume; stopped at the render's early-termination threshold),
+  then C_k ← C_k·T_light(x_mid), T_light trilinear.
 
 Accelerations: ``early_termination`` (stop once alpha ≥ threshold: error ≤ (1 − threshold) × the
 brightest colour behind; XRAY, EMISSION_ABSORPTION, SHADED, SHADOWS; SHADOWS' light rays stop at
@@ -159,7 +160,6 @@ class KernelScene:
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
-    _light: dict = field(default_factory=dict, repr=False)
 
     @property
     def shape(self):
@@ -436,7 +436,7 @@ def _classification_arrays(scene, step, classification, params):
 
 
 def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classification="post",
-                 empty_space_skipping=True, early_termination=None):
+                 empty_space_skipping=True, early_termination=None, threads=None):
     """SHADOWS' light pass: (T_light float32 (nx, ny, nz), samples). ``to_light`` points toward the light.
 
     ``early_termination`` (an opacity threshold, True for 0.99, None: off as in core.reference) stops a
@@ -461,7 +461,7 @@ def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classi
     image = np.empty((1, 1, 3), dtype=np.float32)
     alpha = np.empty((1, 1), dtype=np.float32)
     stopped = np.empty((1, 1), dtype=np.uint8)
-    with _chunks(CHUNK_PIXELS):
+    with _chunks(CHUNK_PIXELS, threads):
         jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color, scene.lut_sigma,
                 scene.step_table(step), table, s_table, psi, out, planes, 0, nx * ny * nz, image, alpha, counts,
                 stopped)
@@ -469,25 +469,30 @@ def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classi
 
 
 class _chunks:
-    """Context: numba's parallel chunk size (dynamic scheduling of prange iterations)."""
+    """Context: numba's parallel chunk size (dynamic scheduling of prange iterations) and thread count."""
 
-    def __init__(self, size):
-        self.size = size
+    def __init__(self, size, threads=None):
+        self.size, self.threads = size, threads
 
     def __enter__(self):
         import numba
         self.previous = numba.get_parallel_chunksize()
         numba.set_parallel_chunksize(self.size)
+        self.previous_threads = numba.get_num_threads()
+        if self.threads is not None:
+            numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
 
     def __exit__(self, *exc):
         import numba
         numba.set_parallel_chunksize(self.previous)
+        numba.set_num_threads(self.previous_threads)
         return False
 
 
 def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), background=(0.0, 0.0, 0.0), jitter=False,
            seed=0, early_termination=DEFAULT_TERMINATION_OPACITY, empty_space_skipping=True, classification="post",
-           shading=ShadingParams(), light_direction=None, iso_value=None, tile_callback=None, band_rows=BAND_ROWS):
+           shading=ShadingParams(), light_direction=None, iso_value=None, tile_callback=None, band_rows=BAND_ROWS,
+           threads=None):
     """Render ``scene`` as ``camera`` sees it in ``mode``: (image (H, W, 3) float32, alpha (H, W) float32, stats).
 
     camera          core.camera.Camera (its resolution is the image size); row 0 of the image is the top.
@@ -505,6 +510,7 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
     iso_value       ISOSURFACE's data value.
     tile_callback   called as tile_callback(row_start, row_stop, image, alpha) after each band of
                     ``band_rows`` rows; a True return cancels the render (stats['cancelled']).
+    threads         worker threads (default: numba's, i.e. all cores; at most NUMBA_NUM_THREADS).
 
     stats: samples, light_samples, rays (that reach the volume), rays_total, rays_stopped
     (terminated early / hit), seconds, light_seconds, step, step_voxels, voxel_size, mode,
@@ -566,7 +572,8 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
     if mode == "SHADOWS":
         light_started = time.perf_counter()
         to_light = -(camera.forward if travel is None else travel)
-        light, light_samples = light_volume(scene, to_light, step_voxels=step_voxels, cutting_planes=cutting_planes,
+        light, light_samples = light_volume(scene, to_light, threads=threads, step_voxels=step_voxels,
+                                            cutting_planes=cutting_planes,
                                             classification=classification_used,
                                             empty_space_skipping=empty_space_skipping, early_termination=threshold)
         light_seconds = time.perf_counter() - light_started
@@ -580,7 +587,8 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
     bands = [(0, height)] if tile_callback is None else [
         (r, min(r + max(1, int(band_rows)), height)) for r in range(0, height, max(1, int(band_rows)))]
     cancelled = False
-    with _chunks(CHUNK_PIXELS):
+    with _chunks(CHUNK_PIXELS, threads):
+        threads_used = kernel_threads()
         for row_start, row_stop in bands:
             jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color,
                     scene.lut_sigma, step_table, table, s_table, psi, light, planes, row_start * width,
@@ -588,17 +596,22 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
             if tile_callback is not None and tile_callback(row_start, row_stop, image, alpha):
                 cancelled = True
                 break
-    import numba
     stats = {
         "samples": int(samples.sum(dtype=np.int64)), "light_samples": int(light_samples),
         "rays": int(np.count_nonzero(stopped)), "rays_total": int(height * width),
         "rays_stopped": int(np.count_nonzero(stopped == 1)), "seconds": time.perf_counter() - started,
         "light_seconds": light_seconds, "step": step, "step_voxels": step_voxels, "voxel_size": scene.voxel_size,
-        "mode": mode, "classification": classification_used, "threads": int(numba.get_num_threads()),
+        "mode": mode, "classification": classification_used, "threads": threads_used,
         "cancelled": cancelled, "empty_space_skipping": bool(empty_space_skipping),
         "early_termination": threshold, "jitter": bool(jitter),
     }
     return image, alpha, stats
+
+
+def kernel_threads():
+    """Worker threads the kernel uses now (numba.get_num_threads())."""
+    import numba
+    return int(numba.get_num_threads())
 
 
 def kernel_rays(camera):

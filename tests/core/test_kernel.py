@@ -351,6 +351,9 @@ def test_tile_callback_reports_bands_and_can_cancel():
     np.testing.assert_array_equal(image, whole)
     _, _, stats = kernel.render(scene, camera, "SHADED", band_rows=6, tile_callback=lambda *args: True)
     assert stats["cancelled"]
+    single, _, stats = kernel.render(scene, camera, "SHADED", threads=1)
+    assert stats["threads"] == 1
+    np.testing.assert_array_equal(single, whole)
 
 
 def test_light_volume_matches_the_reference_light_pass():
