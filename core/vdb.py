@@ -92,12 +92,14 @@ def _extra_array(item):
 
 def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, background=0.0, prune_tolerance=0.0,
               grid_name="density", extra_grids=None, active_mask=None, metadata=None, extra_background=None,
-              keep_bounds=False):
+              keep_bounds=False, value_offset=0.0):
     """Writes the volume as a float32 grid (plus extra_grids, {name: array (nx, ny, nz) or (nx, ny, nz, 3), or
     a Volume with its own shape and affine}).
 
     active_mask      bool (nx, ny, nz), True = active; other voxels become ``background`` and inactive.
     metadata         extra {key: str/int/float/bool} stamped on the value grid (dicts and lists as JSON).
+    value_offset     store value − value_offset (subtracted in place on the float32 copy: no extra copy of
+                     the volume); stamped as ``value_offset``. The content hash includes it.
     extra_background the background of extra grids (default: ``background``; 0 is usual with a mask).
     keep_bounds      with a mask, keep the 8 corner voxels of the grid active (their own values), so the
                      active bounding box stays the whole grid: EEVEE builds its dense texture over that box
@@ -125,6 +127,8 @@ def write_vdb(volume, path, scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM, backg
             raise ValueError(f"active_mask must be shaped {volume.data.shape}, found {active_mask.shape}")
         active_mask = _flipped(active_mask, flip)
     values = np.array(_flipped(volume.data, flip), dtype=np.float32, order="C", copy=True)
+    if value_offset:
+        values -= np.float32(value_offset)
     nan_count = 0
     if volume.data.dtype.kind == "f":
         bad = ~np.isfinite(values)

@@ -28,13 +28,6 @@ def _frames(volume):
                    modality=volume.modality, metadata=volume.metadata) for t in range(volume.data.shape[3])]
 
 
-def _relative_to(frame, offset):
-    """The frame's values minus `offset`, as float32 (NaN/Inf kept for write_vdb to count and replace)."""
-    data = np.asarray(frame.data, dtype=np.float32) - np.float32(offset)
-    return Volume(data=data, affine=frame.affine, name=frame.name, units=frame.units, modality=frame.modality,
-                  metadata=frame.metadata)
-
-
 def _write_frames(volume, cache_dir, scene_units_per_mm):
     """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …
 
@@ -50,8 +43,8 @@ def _write_frames(volume, cache_dir, scene_units_per_mm):
     try:
         for frame, path in zip(frames, paths):
             if not os.path.exists(path):
-                frame_report = core_vdb.write_vdb(_relative_to(frame, offset), path,
-                                                  scene_units_per_mm=scene_units_per_mm,
+                frame_report = core_vdb.write_vdb(frame, path, scene_units_per_mm=scene_units_per_mm,
+                                                  value_offset=offset,
                                                   metadata={"value_offset": offset, "value_units": frame.units})
                 written.append(path)
                 report["cached"] = False

@@ -163,3 +163,20 @@ def test_bad_input_gives_clear_error_and_leaves_scene_and_cache_unchanged(clean_
     assert os.path.basename(path.rstrip("/")) in message or path in message, message
     assert must_mention.lower() in message.lower() or case == "truncated file", message
     assert _scene_state(cache) == before
+
+
+def test_importing_the_chest_ct_holds_about_three_copies_at_peak(clean_scene):
+    """Peak Python-side memory (numpy included, via tracemalloc) of the whole import operator, in units of the
+    CT's int16 array (512×512×48 × 2 bytes): the reader's array, the float32 grid copy, little else."""
+    import tracemalloc
+
+    array_bytes = 512 * 512 * 48 * 2
+    tracemalloc.start()
+    try:
+        assert bpy.ops.voxel_optics.import_volume(filepath=os.path.join(VOLUMES, "ct_chest_lung1.nrrd")) == {"FINISHED"}
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    copies = peak / array_bytes
+    print(f"peak {peak / 1e6:.1f} MB = {copies:.2f} copies of the int16 array")
+    assert copies <= 3.6, copies
