@@ -163,7 +163,7 @@ def volume_depth_range(obj, camera_obj):
     return near, far
 
 
-def apply_render_settings(scene, obj, mode, engine, quality):
+def apply_render_settings(scene, obj, mode, engine, quality, eevee_shadows=False):
     """Set exactly the settings `mode` needs on `engine`; returns them as a dict for the render report."""
     q = QUALITY[quality]
     scene.view_settings.view_transform = "Standard"
@@ -191,7 +191,9 @@ def apply_render_settings(scene, obj, mode, engine, quality):
         eevee = scene.eevee
         eevee.volumetric_samples = q["eevee_slices"]
         eevee.volumetric_tile_size = q["eevee_tile"]
-        eevee.use_volumetric_shadows = mode == "LIT"
+        # EEVEE's volumetric self-shadowing turns dense scans (a head under an MRI preset) into a dark
+        # rim with a sun (seen here, Blender 5.0 on Mesa): off unless asked for.
+        eevee.use_volumetric_shadows = mode == "LIT" and eevee_shadows
         eevee.use_volume_custom_range = True
         if scene.camera is not None:
             near, far = volume_depth_range(obj, scene.camera)

@@ -20,7 +20,7 @@ def volume_values(obj):
 
 
 def apply_mode(context, obj, mode, engine, quality, classification="POST", phase="HENYEY_GREENSTEIN",
-               anisotropy=0.0, jitter=True):
+               anisotropy=0.0, jitter=True, eevee_shadows=False):
     """Build `obj`'s material for (mode, engine) and set the scene's render settings; returns the report dict."""
     scene = context.scene
     tf = transfer_function(obj)
@@ -62,7 +62,7 @@ def apply_mode(context, obj, mode, engine, quality, classification="POST", phase
                             classification=classification.lower())
     modes.build_material(obj, tf, mode, planes, engine=engine, phase=phase, anisotropy=anisotropy,
                          preclassified=classification == "PRE")
-    report = modes.apply_render_settings(scene, obj, mode, engine, quality)
+    report = modes.apply_render_settings(scene, obj, mode, engine, quality, eevee_shadows=eevee_shadows)
     report["classification"] = classification
     report["prepared_grids"] = prepared
     return report
@@ -82,6 +82,8 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
     phase: EnumProperty(name="Phase Function", items=[(p, p.replace("_", " ").title(), "") for p in modes.PHASE_FUNCTIONS])
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
     jitter: BoolProperty(name="Jitter", description="Random start per pixel against wood-grain (OSL)", default=True)
+    eevee_shadows: BoolProperty(name="EEVEE Volumetric Shadows", default=False,
+                                description="Self-shadowing in EEVEE's lit mode (darkens dense volumes to a rim)")
 
     @classmethod
     def poll(cls, context):
@@ -92,7 +94,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
         obj = context.active_object
         try:
             report = apply_mode(context, obj, self.mode, self.engine, self.quality, self.classification,
-                                self.phase, self.anisotropy, self.jitter)
+                                self.phase, self.anisotropy, self.jitter, self.eevee_shadows)
         except (modes.ModeError, osl_material.OSLBuildError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
