@@ -33,6 +33,7 @@ demo: build
 	$(PY) tools/demo.py
 
 bench: build
+	$(PY) -m pip install --quiet --disable-pip-version-check -r deps/bench.txt -r deps/bench-vtk.txt
 	$(PY) -m bench
 
 clean:

@@ -1,0 +1,1 @@
+"""Bench cases: every module here with NAME and run(ctx) is one case (bench/README.md)."""
