@@ -1,7 +1,7 @@
-"""The Blender shell: property groups, preferences and panels, registered in that order."""
-from . import panels, preferences, properties
+"""The Blender shell: property groups, preferences, panels and the batch command, registered in that order."""
+from . import cli, panels, preferences, properties
 
-_PARTS = (properties, preferences, panels)
+_PARTS = (properties, preferences, panels, cli)
 
 
 def register():

@@ -1,38 +1,283 @@
-"""Panels: the "Voxel Optics" sidebar tab of the 3D View and a panel in the Volume's data properties; they only draw."""
+"""Panels: the "Voxel Optics" sidebar tab of the 3D View and the Volume's data properties, in the order of the work.
+
+1 Import → 2 Classify (preset, window, stops, histogram under the TF) → 3 Mode (engine, quality) →
+4 Cut (planes, sweep) → 5 Render (camera, lights, background, overlays, animation, output, specs).
+Panels only draw properties and operator buttons; every action is an operator.
+"""
+import json
+
 import bpy
+import numpy as np
+
+from ..core import overlay as core_overlay
+from ..core import transfer as core_transfer
+
+HISTOGRAM_SIZE = (128, 64)
+_previews = {}
 
 
-def _draw_workflow(layout, context):
+def _volume(context):
     obj = context.active_object
+    if obj is not None and obj.type == "VOLUME" and obj.data.voxel_optics.is_voxel_optics:
+        return obj
+    return None
+
+
+def _cutting_planes(scene):
+    return [ob for ob in scene.objects if ob.type == "EMPTY" and ob.voxel_optics_plane.is_cutting_plane]
+
+
+def histogram_icon(obj):
+    """The icon id of a preview picture of the volume's stored histogram with its TF drawn over it (None if none).
+
+    Previews are runtime images (bpy.utils.previews), not datablocks: made here on first draw, kept per
+    (histogram, TF) and dropped when either changes.
+    """
+    collection = _previews.get("main")
+    classify, settings = obj.data.voxel_optics_classify, obj.data.voxel_optics
+    if collection is None or not classify.histogram_json:
+        return None
+    prefix = f"{obj.data.name_full}|"
+    key = prefix + str(hash((classify.histogram_json, settings.transfer_function_json)))
+    preview = collection.get(key)
+    if preview is None:
+        for stale in [k for k in collection if k.startswith(prefix)]:
+            del collection[stale]
+        tf = core_transfer.TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+        image = core_overlay.histogram_image(json.loads(classify.histogram_json), tf, *HISTOGRAM_SIZE)
+        preview = collection.new(key)
+        preview.image_size = HISTOGRAM_SIZE
+        preview.image_pixels_float = np.ascontiguousarray(image[::-1]).ravel()  # Blender's rows go bottom-up
+    return preview.icon_id
+
+
+SPARK = "▁▂▃▄▅▆▇█"
+SPARK_BINS = 32
+
+
+def sparklines(obj):
+    """Two rows of block characters over the volume's value range: log voxel counts, and the TF's opacity."""
+    hist = json.loads(obj.data.voxel_optics_classify.histogram_json)
+    counts = np.asarray(hist["counts"], dtype=np.float64)
+    groups = np.array_split(counts, min(SPARK_BINS, len(counts)))
+    heights = np.log1p([g.sum() for g in groups])
+    lo, hi = float(hist["lo"]), float(hist["hi"])
+    tf = core_transfer.TransferFunction.from_dict(json.loads(obj.data.voxel_optics.transfer_function_json))
+    alpha = tf.opacity(lo + (np.arange(len(groups)) + 0.5) / len(groups) * (hi - lo))
+
+    def line(values):
+        peak = values.max() if values.size and values.max() > 0 else 1.0
+        return "".join(SPARK[int(round(v / peak * (len(SPARK) - 1)))] for v in values)
+
+    return line(np.asarray(heights)), line(alpha)
+
+
+class VOXEL_OPTICS_UL_color_stops(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "value", text="", emboss=False)
+        row.prop(item, "color", text="")
+
+
+class VOXEL_OPTICS_UL_opacity_stops(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "value", text="", emboss=False)
+        row.prop(item, "alpha", text="", slider=True)
+
+
+# -- the steps -------------------------------------------------------------------------------------
+
+def draw_import(layout, context):
     col = layout.column(align=True)
-    col.label(text="1. Import", icon="IMPORT")
     col.operator("voxel_optics.import_volume", icon="FILE_VOLUME")
     col.operator("voxel_optics.add_sample_volume", icon="MESH_ICOSPHERE")
-    if obj is None or obj.type != "VOLUME" or not obj.data.voxel_optics.is_voxel_optics:
+    col.operator("voxel_optics.load_spec", icon="FILEBROWSER")
+    obj = _volume(context)
+    if obj is None:
         layout.label(text="Select a Voxel Optics volume", icon="INFO")
         return
     settings = obj.data.voxel_optics
-    box = layout.box()
-    box.label(text="2. Classify", icon="COLOR")
-    box.label(text=f"Values {settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
-    box.prop(settings, "classification")
-    box.prop(settings, "density_scale")
-    box = layout.box()
-    box.label(text="3. Mode", icon="SHADING_RENDERED")
-    box.prop(settings, "mode")
-    box.prop(settings, "engine")
-    box.prop(settings, "quality")
-    op = box.operator("voxel_optics.set_mode", text="Apply Mode")
-    op.mode, op.engine, op.quality = settings.mode, settings.engine, settings.quality
-    box = layout.box()
-    box.label(text="4. Cut", icon="MOD_BOOLEAN")
-    row = box.row(align=True)
-    row.operator("voxel_optics.add_cutting_plane", text="Plane").kind = "PLANE"
-    row.operator("voxel_optics.add_cutting_plane", text="Crop Box").kind = "BOX"
-    box = layout.box()
-    box.label(text="5. Render", icon="RENDER_STILL")
-    box.operator("voxel_optics.frame_camera", icon="CAMERA_DATA")
+    layout.label(text=f"{obj.name}: {settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
 
+
+def draw_classify(layout, context):
+    obj = _volume(context)
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    row = layout.row(align=True)
+    row.prop(classify, "preset", text="")
+    op = row.operator("voxel_optics.apply_preset", text="Apply")
+    op.preset, op.use_window = classify.preset, classify.use_window
+    op.window_min, op.window_max = classify.window_min, classify.window_max
+    row = layout.row(align=True)
+    row.prop(classify, "use_window", text="")
+    sub = row.row(align=True)
+    sub.active = classify.use_window
+    sub.prop(classify, "window_min", text="Min")
+    sub.prop(classify, "window_max", text="Max")
+    layout.operator("voxel_optics.window_from_data", icon="SEQ_HISTOGRAM")
+    box = layout.box()
+    icon = None
+    try:
+        icon = histogram_icon(obj)
+    except (ValueError, KeyError, TypeError, AttributeError):
+        icon = None
+    if not classify.histogram_json:
+        box.operator("voxel_optics.compute_histogram", icon="SEQ_HISTOGRAM")
+    else:
+        if icon:  # 0 where Blender makes no icons (background mode)
+            box.template_icon(icon_value=icon, scale=6.0)
+        counts, opacity = sparklines(obj)
+        col = box.column(align=True)
+        col.label(text=f"Voxels   {counts}")
+        col.label(text=f"Opacity {opacity}")
+        col.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
+        box.operator("voxel_optics.compute_histogram", text="Recount", icon="FILE_REFRESH")
+    box = layout.box()
+    box.label(text="Stops")
+    if not classify.color_stops or not classify.opacity_stops:
+        box.operator("voxel_optics.load_stops", text="Edit Stops", icon="GREASEPENCIL")
+    else:
+        for kind, prop, active, ul in (("COLOR", "color_stops", "active_color_stop", "VOXEL_OPTICS_UL_color_stops"),
+                                       ("OPACITY", "opacity_stops", "active_opacity_stop",
+                                        "VOXEL_OPTICS_UL_opacity_stops")):
+            row = box.row()
+            row.template_list(ul, "", classify, prop, classify, active, rows=3)
+            col = row.column(align=True)
+            col.operator("voxel_optics.add_stop", text="", icon="ADD").kind = kind
+            col.operator("voxel_optics.remove_stop", text="", icon="REMOVE").kind = kind
+        row = box.row(align=True)
+        row.operator("voxel_optics.apply_stops", icon="CHECKMARK")
+        row.operator("voxel_optics.load_stops", icon="LOOP_BACK")
+    box = layout.box()
+    box.prop(classify, "tf_file")
+    box.prop(classify, "tf_file_name")
+    op = box.operator("voxel_optics.load_transfer_function", icon="IMPORT")
+    op.filepath, op.name = classify.tf_file, classify.tf_file_name
+    op.use_window, op.window_min, op.window_max = classify.use_window, classify.window_min, classify.window_max
+    layout.prop(settings, "density_scale")
+
+
+def draw_mode(layout, context):
+    obj = _volume(context)
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    layout.prop(settings, "mode")
+    layout.prop(settings, "engine")
+    layout.prop(settings, "quality")
+    layout.prop(settings, "classification")
+    if settings.mode == "LIT":
+        layout.prop(classify, "phase")
+        layout.prop(classify, "anisotropy")
+    op = layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")
+    op.mode, op.engine, op.quality = settings.mode, settings.engine, settings.quality
+    op.classification = settings.classification
+    op.phase, op.anisotropy = classify.phase, classify.anisotropy
+
+
+def draw_cut(layout, context):
+    scene = context.scene
+    row = layout.row(align=True)
+    row.operator("voxel_optics.add_cutting_plane", text="Plane", icon="MESH_PLANE").kind = "PLANE"
+    row.operator("voxel_optics.add_cutting_plane", text="Crop Box", icon="MESH_CUBE").kind = "BOX"
+    for empty in _cutting_planes(scene):
+        row = layout.row(align=True)
+        row.label(text=empty.name, icon="EMPTY_SINGLE_ARROW" if empty.empty_display_type != "CUBE" else "CUBE")
+        if empty.empty_display_type != "CUBE":
+            row.prop(empty.voxel_optics_plane, "inverted", text="Flip", toggle=True)
+    s = scene.voxel_optics
+    box = layout.box()
+    box.label(text="Sweep", icon="ANIM")
+    box.prop(s, "sweep_plane")
+    row = box.row(align=True)
+    row.prop(s, "sweep_frames")
+    row.prop(s, "sweep_start")
+    row.prop(s, "sweep_end")
+    op = box.operator("voxel_optics.add_sweep", icon="KEYFRAME")
+    op.frames, op.start, op.end = s.sweep_frames, s.sweep_start, s.sweep_end
+
+
+def draw_render(layout, context):
+    scene = context.scene
+    s = scene.voxel_optics
+    box = layout.box()
+    box.label(text="Camera", icon="CAMERA_DATA")
+    row = box.row(align=True)
+    row.prop(s, "camera_azimuth")
+    row.prop(s, "camera_elevation")
+    row = box.row(align=True)
+    row.prop(s, "camera_distance_factor")
+    row.prop(s, "camera_type", text="")
+    if s.camera_type == "PERSP":
+        box.prop(s, "camera_lens")
+    op = box.operator("voxel_optics.orbit_camera", icon="ORIENTATION_GIMBAL")
+    op.azimuth, op.elevation, op.distance_factor = s.camera_azimuth, s.camera_elevation, s.camera_distance_factor
+    op.camera_type, op.lens = s.camera_type, s.camera_lens
+    row = box.row(align=True)
+    row.prop(scene.render, "resolution_x", text="X")
+    row.prop(scene.render, "resolution_y", text="Y")
+    box.prop(s, "samples")
+    box = layout.box()
+    box.label(text="Lights and Background", icon="LIGHT_AREA")
+    row = box.row(align=True)
+    row.prop(s, "light_rig", text="")
+    row.operator("voxel_optics.add_light_rig", text="Set").rig = s.light_rig
+    box.prop(s, "transparent")
+    row = box.row(align=True)
+    row.prop(s, "use_background_color")
+    sub = row.row()
+    sub.active = s.use_background_color
+    sub.prop(s, "background_color", text="")
+    box = layout.box()
+    box.label(text="Overlays", icon="IMAGE_DATA")
+    row = box.row(align=True)
+    row.prop(s, "legend")
+    sub = row.row(align=True)
+    sub.active = s.legend
+    sub.prop(s, "legend_labels")
+    sub.prop(s, "legend_position", text="")
+    if s.legend:
+        box.prop(s, "legend_units")
+    row = box.row(align=True)
+    row.prop(s, "scale_bar")
+    sub = row.row(align=True)
+    sub.active = s.scale_bar
+    sub.prop(s, "scale_bar_length_mm", text="mm")
+    sub.prop(s, "scale_bar_position", text="")
+    box.prop(s, "font_path")
+    box = layout.box()
+    box.label(text="Animation", icon="RENDER_ANIMATION")
+    box.prop(s, "animation", text="")
+    if s.animation == "TURNTABLE":
+        row = box.row(align=True)
+        row.prop(s, "turntable_frames")
+        row.prop(s, "turntable_degrees")
+    row = box.row(align=True)
+    op = row.operator("voxel_optics.add_turntable", icon="KEYFRAME")
+    op.frames, op.degrees = s.turntable_frames, s.turntable_degrees
+    row.operator("voxel_optics.clear_animation", icon="X")
+    box = layout.box()
+    box.label(text="Output", icon="OUTPUT")
+    box.prop(s, "output_path", text="")
+    box.operator("voxel_optics.render", icon="RENDER_STILL" if s.animation == "STILL" else "RENDER_ANIMATION")
+    row = box.row(align=True)
+    row.operator("voxel_optics.render", text="Draft").quality = "DRAFT"
+    row.operator("voxel_optics.render", text="Final").quality = "FINAL"
+    row = box.row(align=True)
+    row.operator("voxel_optics.save_spec", icon="EXPORT")
+    row.operator("voxel_optics.load_spec", icon="IMPORT")
+    box.operator("voxel_optics.render_spec", icon="CONSOLE")
+
+
+STEPS = (
+    ("import", "1  Import", "IMPORT", draw_import, False),
+    ("classify", "2  Classify", "COLOR", draw_classify, True),
+    ("mode", "3  Mode", "SHADING_RENDERED", draw_mode, True),
+    ("cut", "4  Cut", "MOD_BOOLEAN", draw_cut, True),
+    ("render", "5  Render", "RENDER_STILL", draw_render, True),
+)
+
+
+# -- panel classes ---------------------------------------------------------------------------------
 
 class VIEW3D_PT_voxel_optics(bpy.types.Panel):
     bl_label = "Voxel Optics"
@@ -41,7 +286,7 @@ class VIEW3D_PT_voxel_optics(bpy.types.Panel):
     bl_category = "Voxel Optics"
 
     def draw(self, context):
-        _draw_workflow(self.layout, context)
+        self.layout.label(text="Import → Classify → Mode → Cut → Render")
 
 
 class DATA_PT_voxel_optics(bpy.types.Panel):
@@ -55,7 +300,33 @@ class DATA_PT_voxel_optics(bpy.types.Panel):
         return context.volume is not None
 
     def draw(self, context):
-        _draw_workflow(self.layout, context)
+        self.layout.label(text="Import → Classify → Mode → Cut → Render")
+
+
+def _step_panel(parent, key, label, icon, draw, needs_volume):
+    def poll(cls, context):
+        return parent is VIEW3D_PT_voxel_optics or context.volume is not None
+
+    def draw_header(self, context):
+        self.layout.label(text="", icon=icon)
+
+    def draw_panel(self, context):
+        if needs_volume and _volume(context) is None:
+            self.layout.label(text="Select a Voxel Optics volume", icon="INFO")
+            return
+        draw(self.layout, context)
+
+    prefix = "VIEW3D_PT" if parent is VIEW3D_PT_voxel_optics else "DATA_PT"
+    attributes = {"bl_label": label, "bl_space_type": parent.bl_space_type, "bl_region_type": parent.bl_region_type,
+                  "bl_parent_id": parent.__name__, "poll": classmethod(poll), "draw_header": draw_header,
+                  "draw": draw_panel}
+    if parent is VIEW3D_PT_voxel_optics:
+        attributes["bl_category"] = parent.bl_category
+    else:
+        attributes["bl_context"] = parent.bl_context
+    if key == "cut":
+        attributes["bl_options"] = {"DEFAULT_CLOSED"}
+    return type(f"{prefix}_voxel_optics_{key}", (bpy.types.Panel,), attributes)
 
 
 class OBJECT_PT_voxel_optics_plane(bpy.types.Panel):
@@ -74,13 +345,22 @@ class OBJECT_PT_voxel_optics_plane(bpy.types.Panel):
         self.layout.prop(plane, "inverted")
 
 
-_CLASSES = (VIEW3D_PT_voxel_optics, DATA_PT_voxel_optics, OBJECT_PT_voxel_optics_plane)
+STEP_PANELS = tuple(_step_panel(parent, *step) for parent in (VIEW3D_PT_voxel_optics, DATA_PT_voxel_optics)
+                    for step in STEPS)
+_CLASSES = (VOXEL_OPTICS_UL_color_stops, VOXEL_OPTICS_UL_opacity_stops, VIEW3D_PT_voxel_optics,
+            DATA_PT_voxel_optics, *STEP_PANELS, OBJECT_PT_voxel_optics_plane)
 _register, _unregister = bpy.utils.register_classes_factory(_CLASSES)
 
 
 def register():
+    import bpy.utils.previews
+
+    _previews["main"] = bpy.utils.previews.new()
     _register()
 
 
 def unregister():
     _unregister()
+    collection = _previews.pop("main", None)
+    if collection is not None:
+        bpy.utils.previews.remove(collection)

@@ -30,9 +30,35 @@ def read_pixels(path):
     return np.asarray(pixels)
 
 
+def _settings_of(scene):
+    return (scene, scene.render, scene.render.image_settings, scene.cycles, scene.eevee, scene.view_settings,
+            scene.display_settings)
+
+
+def _snapshot(struct):
+    """The plain (number, string, enum, bool) properties of an RNA struct."""
+    values = {}
+    for prop in struct.bl_rna.properties:
+        if prop.is_readonly or prop.type in ("POINTER", "COLLECTION") or prop.identifier in ("rna_type", "use_nodes"):
+            continue
+        value = getattr(struct, prop.identifier)
+        values[prop.identifier] = tuple(value) if getattr(prop, "is_array", False) else value
+    return values
+
+
+def _restore(struct, values):
+    for name, value in values.items():
+        if getattr(struct, name) != value and not (isinstance(value, tuple) and tuple(getattr(struct, name)) == value):
+            try:
+                setattr(struct, name, value)
+            except (AttributeError, TypeError, ValueError):
+                pass
+
+
 @pytest.fixture
 def vo_scene(clean_scene):
-    """clean_scene, plus no animation left over and the Voxel Optics scene settings at their defaults."""
+    """clean_scene, plus no animation left over, the Voxel Optics scene settings at their defaults, and afterwards
+    the scene's render settings as they were (specs change many; the other tests expect theirs)."""
     for action in list(bpy.data.actions):
         bpy.data.actions.remove(action)
     settings = clean_scene.voxel_optics
@@ -41,7 +67,13 @@ def vo_scene(clean_scene):
             settings.property_unset(prop.identifier)
     clean_scene.frame_start, clean_scene.frame_end = 1, 250
     clean_scene.frame_set(1)
+    saved = [(struct, _snapshot(struct)) for struct in _settings_of(clean_scene)]
+    world = clean_scene.world
     yield clean_scene
+    for struct, values in saved:
+        _restore(struct, values)
+    clean_scene.world = world
+    clean_scene.frame_set(1)
 
 
 @pytest.fixture

@@ -1,0 +1,103 @@
+"""The batch command: `blender --background --command voxel_optics render SPEC.json …` (tools/render_spec.py's too).
+
+    blender -b -c voxel_optics render SPEC.json [SPEC.json …] [--output PATH | --output-dir DIR]
+                                     [--resolution W H] [--samples N] [--frames N] [--keep-scene]
+    blender -b -c voxel_optics validate SPEC.json [SPEC.json …]
+
+Exit status 0 when every spec rendered (or validated), 1 when one failed (the message names the spec,
+the field, what was expected and what was found), 2 for a wrong command line.
+"""
+import argparse
+import contextlib
+import sys
+
+import bpy
+
+COMMAND = "voxel_optics"
+_handles = []
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog=f"blender --background --command {COMMAND}",
+                                     description="Voxel Optics batch rendering from RenderSpec JSON files.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{render,validate}")
+    render = commands.add_parser("render", help="render each spec (images + a .report.json beside each)")
+    render.add_argument("specs", nargs="+", metavar="SPEC.json")
+    render.add_argument("--output", help="image path replacing the spec's output (one spec only)")
+    render.add_argument("--output-dir", help="folder for the images (the spec's file names kept)")
+    render.add_argument("--resolution", nargs=2, type=int, metavar=("WIDTH", "HEIGHT"),
+                        help="quick look: another resolution")
+    render.add_argument("--samples", type=int, help="quick look: another sample count")
+    render.add_argument("--frames", type=int, metavar="N", help="quick look: only the first N frames")
+    render.add_argument("--keep-scene", action="store_true",
+                        help="keep the objects already in the scene (default: start from an empty scene)")
+    validate = commands.add_parser("validate", help="check each spec and the files it names, render nothing")
+    validate.add_argument("specs", nargs="+", metavar="SPEC.json")
+    return parser
+
+
+def _error(text):
+    print(f"Voxel Optics: error: {text}", file=sys.stderr, flush=True)
+
+
+def _scene_context():
+    """The context operators need; in `--command` mode there may be no window to give a scene."""
+    context = bpy.context
+    if context.scene is not None:
+        return contextlib.nullcontext()
+    scene = bpy.data.scenes[0] if bpy.data.scenes else bpy.data.scenes.new("Scene")
+    return context.temp_override(scene=scene, view_layer=scene.view_layers[0], collection=scene.collection)
+
+
+def main(argv):
+    """Run the command line ``argv`` (the words after `--command voxel_optics`); returns the exit status."""
+    from ..core.spec import RenderSpec, SpecError
+    from ..operators.render import RenderError, render_spec_file
+
+    parser = _parser()
+    try:
+        args = parser.parse_args(list(argv))
+    except SystemExit as exit_:  # argparse: --help (0) or a usage error (2, message printed)
+        return int(exit_.code or 0)
+    if args.command == "render":
+        if args.output and len(args.specs) > 1:
+            _error(f"--output names one image path, so it takes one spec; found {len(args.specs)} specs")
+            return 2
+        if args.output and args.output_dir:
+            _error("give --output or --output-dir, not both")
+            return 2
+        for name, value in (("--samples", args.samples), ("--frames", args.frames)):
+            if value is not None and value < 1:
+                _error(f"{name} must be at least 1, found {value}")
+                return 2
+    failed = 0
+    for path in args.specs:
+        try:
+            if args.command == "validate":
+                RenderSpec.load(path).check_files()
+                print(f"Voxel Optics: {path}: valid", flush=True)
+                continue
+            with _scene_context():
+                reports = render_spec_file(bpy.context, path, args.output, clear_scene=not args.keep_scene,
+                                           output_dir=args.output_dir, resolution=args.resolution,
+                                           samples=args.samples, max_frames=args.frames)
+            print(f"Voxel Optics: {path}: {len(reports)} frame(s) written, last {reports[-1]['image']}", flush=True)
+        except (SpecError, RenderError, OSError, ValueError) as error:
+            _error(str(error))
+            failed += 1
+        except Exception as error:  # an unexpected failure still ends in a message and a non-zero status
+            import traceback
+
+            traceback.print_exc()
+            _error(f"{path}: {type(error).__name__}: {error}")
+            failed += 1
+    return 1 if failed else 0
+
+
+def register():
+    _handles.append(bpy.utils.register_cli_command(COMMAND, main))
+
+
+def unregister():
+    while _handles:
+        bpy.utils.unregister_cli_command(_handles.pop())

@@ -1,0 +1,308 @@
+"""Tests of core.spec: RenderSpec parsing, validation messages, paths, transfer functions from specs, round trips."""
+import copy
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+
+from voxel_optics.core import spec as core_spec
+from voxel_optics.core import transfer
+from voxel_optics.core.spec import (PlaneSpec, RenderSpec, SpecError, TransferSpec, frame_path, sweep_fractions,
+                                    turntable_angles_deg)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SPECS = sorted(glob.glob(os.path.join(ROOT, "sample_data", "specs", "*.json")))
+PRESET_DIR = os.path.join(os.path.dirname(ROOT), "shared", "data", "presets")
+SLICER_XML = os.path.join(PRESET_DIR, "slicer_presets.xml")
+PARAVIEW_JSON = os.path.join(PRESET_DIR, "paraview_colormaps.json")
+
+
+def minimal(**changes):
+    d = {"input": {"path": "sample:HEAD_PHANTOM"}, "output": {"path": "out/image.png"}}
+    d.update(changes)
+    return d
+
+
+def error_of(d, base_dir="."):
+    with pytest.raises(SpecError) as caught:
+        RenderSpec.from_dict(d, base_dir, source="s.json")
+    return caught.value
+
+
+# -- reading ----------------------------------------------------------------------------------------
+
+def test_minimal_spec_takes_the_documented_defaults(tmp_path):
+    spec = RenderSpec.from_dict(minimal(), tmp_path)
+    assert spec.input.sample == ("HEAD_PHANTOM", 64, 200.0)
+    assert (spec.mode, spec.engine, spec.quality, spec.samples) == ("EMISSION_ABSORPTION", "CYCLES", "STANDARD", None)
+    assert spec.camera.kind == "ORBIT" and spec.camera.type == "PERSP" and spec.camera.distance_factor == 1.15
+    assert spec.resolution == (512, 512) and spec.light_rig == "NONE" and spec.animation.kind == "STILL"
+    assert spec.transfer_function.preset == "grey_ramp" and not spec.overlays.legend
+    assert spec.output_path() == os.path.join(str(tmp_path), "out", "image.png")
+    assert spec.image_format == "PNG" and spec.image_color_depth == "8"
+
+
+def test_sample_inputs_carry_resolution_and_size():
+    spec = RenderSpec.from_dict(minimal(input={"path": "sample:marschner_lobb:33:50"}))
+    assert spec.input.sample == ("MARSCHNER_LOBB", 33, 50.0)
+
+
+@pytest.mark.parametrize("path", SPECS, ids=os.path.basename)
+def test_every_example_spec_is_valid_and_names_existing_files(path):
+    spec = RenderSpec.load(path)
+    spec.check_files()
+    assert RenderSpec.from_dict(spec.to_dict(), spec.base_dir).to_dict() == spec.to_dict()
+
+
+def test_example_specs_cover_every_mode():
+    modes = {RenderSpec.load(path).mode for path in SPECS}
+    assert modes == set(core_spec.ENGINE_MODES["CYCLES"])
+
+
+def test_round_trip_of_a_full_spec(tmp_path):
+    d = {
+        "format": core_spec.FORMAT,
+        "input": {"path": "vol.nii.gz", "unit_scale": "CUSTOM", "scene_units_per_mm": 0.01, "downsample": 2,
+                  "crop": {"min": [1, 2, 3], "max": [10, 0, 20]},
+                  "raw": {"shape": [4, 5, 6], "dtype": "int16", "byte_order": "BIG", "offset": 16,
+                          "spacing": [0.5, 0.5, 2]}},
+        "transfer_function": {"preset": "ct_bone", "window": [-500, 1500], "opacity_scale": 0.5},
+        "mode": "LIT", "engine": "EEVEE", "classification": "PRE", "quality": "FINAL", "samples": 8,
+        "phase": "RAYLEIGH", "anisotropy": 0.0,
+        "camera": {"matrix_world": np.eye(4).tolist(), "type": "ORTHO", "ortho_scale": 0.3, "clip_start": 0.01,
+                   "clip_end": 2.0},
+        "resolution": [64, 32],
+        "cutting_planes": [{"point": [0.1, 0.2, 0.3], "normal": [0, 1, 0], "space": "SCENE", "inverted": True}],
+        "light_rig": "THREE_POINT", "background": {"color": [0.1, 0.2, 0.3], "transparent": True},
+        "animation": {"kind": "SWEEP", "frames": 5, "plane": 0, "start": 0.2, "end": 0.8},
+        "overlays": {"legend": {"enabled": True, "labels": 4, "position": "LEFT", "units": "HU", "range": [0, 1000]},
+                     "scale_bar": {"enabled": True, "length_mm": 20, "position": "TOP_RIGHT"}, "font": "f.ttf"},
+        "output": {"path": "frames/cut_###.exr", "color_depth": "16"},
+    }
+    spec = RenderSpec.from_dict(d, tmp_path)
+    again = RenderSpec.from_dict(json.loads(spec.dumps()), tmp_path)
+    assert again.to_dict() == spec.to_dict()
+    assert spec.input.import_options() == {
+        "unit_scale": "CUSTOM", "scene_units_per_mm": 0.01, "max_voxels": 0, "downsample": 2, "use_crop": True,
+        "crop_min": (1, 2, 3), "crop_max": (10, 0, 20), "raw_shape": (4, 5, 6), "raw_dtype": "int16",
+        "raw_byte_order": "BIG", "raw_offset": 16, "raw_spacing": (0.5, 0.5, 2.0)}
+    assert spec.output_paths() == [os.path.join(str(tmp_path), "frames", f"cut_{i:03d}.exr") for i in range(1, 6)]
+
+
+# -- errors name the field, what was expected and what was found ------------------------------------
+
+@pytest.mark.parametrize("change, field, expected, found", [
+    ({"transfer_function": {"preset": "ct_bones"}}, "transfer_function.preset", "ct_bone", '"ct_bones"'),
+    ({"resolution": [0, 64]}, "resolution", "[1, 16384]", "[0, 64]"),
+    ({"resolution": [64.5, 64]}, "resolution", "whole numbers", "64.5"),
+    ({"camera": {"orbit": {"elevation_deg": 120}}}, "camera.orbit.elevation_deg", "[-90, 90]", "120"),
+    ({"camera": {"orbit": {"distance_factor": 0}}}, "camera.orbit.distance_factor", "(0, 1000]", "0"),
+    ({"camera": {"orbit": {"azimuth_deg": "left"}}}, "camera.orbit.azimuth_deg", "a number", '"left"'),
+    ({"camera": {"matrix_world": [[1, 0], [0, 1]]}}, "camera.matrix_world", "4×4", "[[1, 0], [0, 1]]"),
+    ({"camera": {"matrix_world": np.eye(4).tolist()}}, "camera.clip_start", "clip_start < clip_end", "null"),
+    ({"camera": {"type": "FISHEYE"}}, "camera.type", "PERSP, ORTHO", '"FISHEYE"'),
+    ({"mode": "MIP"}, "mode", "that mode needs engine OSL", '"MIP"'),
+    ({"mode": "LIT", "engine": "OSL"}, "mode", "for engine OSL (that mode needs engine CYCLES or EEVEE)", '"LIT"'),
+    ({"classification": "PARTIAL"}, "classification", "POST, PRE", '"PARTIAL"'),
+    ({"engine": "OSL", "samples": 8}, "samples", "[1, 4]", "8"),
+    ({"mode": "PAINT"}, "mode", "EMISSION_ABSORPTION, XRAY, EMISSION, LIT", '"PAINT"'),
+    ({"engine": "RENDERMAN"}, "engine", "CYCLES, EEVEE", '"RENDERMAN"'),
+    ({"quality": "ULTRA"}, "quality", "DRAFT, STANDARD, FINAL", '"ULTRA"'),
+    ({"samples": 0}, "samples", "whole number in [1, 1048576]", "0"),
+    ({"samples": True}, "samples", "whole number", "true"),
+    ({"anisotropy": 1.5}, "anisotropy", "[-1, 1]", "1.5"),
+    ({"cutting_planes": [{"normal": [0, 0, 0]}]}, "cutting_planes[0].normal", "non-zero", "[0.0, 0.0, 0.0]"),
+    ({"cutting_planes": {"normal": [0, 0, 1]}}, "cutting_planes", "a list", '{"normal"'),
+    ({"animation": {"kind": "TURNTABLE", "frames": 0}}, "animation.frames", "[1, 10000]", "0"),
+    ({"animation": {"kind": "SWEEP"}}, "animation.plane", "add one", "0"),
+    ({"animation": {"kind": "SPIN"}}, "animation.kind", "STILL, TURNTABLE, SWEEP, FRAMES", '"SPIN"'),
+    ({"transfer_function": {"preset": "ct_bone", "window": [5, 5]}}, "transfer_function.window", "lo != hi", "[5, 5]"),
+    ({"transfer_function": {"preset": "ct_bone", "window": {"percentile": [90, 10]}}},
+     "transfer_function.window.percentile", "first below the second", "[90.0, 10.0]"),
+    ({"transfer_function": {"preset": "ct_bone", "file": "x.xml"}}, "transfer_function", "exactly one",
+     "preset and file"),
+    ({"transfer_function": {"file": "tf.txt"}}, "transfer_function.file", ".xml, .vp, .json, .lut", '"tf.txt"'),
+    ({"transfer_function": {"inline": {"name": "x"}}}, "transfer_function.inline", "TransferFunction dict", "KeyError"),
+    ({"background": {"color": [1, 2, 0]}}, "background.color", "[0, 1]", "[1, 2, 0]"),
+    ({"background": {"transparent": True}, "output": {"path": "a.jpg"}}, "background.transparent", "with alpha",
+     '"a.jpg"'),
+    ({"output": {"path": "render.bmp"}}, "output.path", ".png, .exr", '"render.bmp"'),
+    ({"output": {"path": "render.png", "color_depth": 32}}, "output.color_depth", "8, 16 for .png", "32"),
+    ({"input": {"path": "sample:TEAPOT"}}, "input.path", "HEAD_PHANTOM, MARSCHNER_LOBB", '"sample:TEAPOT"'),
+    ({"input": {"path": "v.nii", "downsample": 0}}, "input.downsample", "[1, 16]", "0"),
+    ({"input": {"path": "v.raw", "raw": {"shape": [4, 4], "dtype": "uint8"}}}, "input.raw.shape", "3 numbers",
+     "[4, 4]"),
+    ({"input": {"path": "v.raw", "raw": {"shape": [4, 4, 4], "dtype": "complex64"}}}, "input.raw.dtype", "uint16",
+     '"complex64"'),
+    ({"format": "other/2"}, "format", "voxel_optics.RenderSpec/1", '"other/2"'),
+    ({"overlays": {"legend": {"labels": 1}}}, "overlays.legend.labels", "[2, 20]", "1"),
+    ({"overlays": {"scale_bar": {"position": "MIDDLE"}}}, "overlays.scale_bar.position", "BOTTOM_LEFT", '"MIDDLE"'),
+])
+def test_bad_values_name_field_expected_and_found(change, field, expected, found):
+    message = str(error_of(minimal(**change)))
+    assert message.startswith(f"s.json: {field}: expected "), message
+    assert expected in message and found in message, message
+
+
+def test_unknown_field_is_refused_with_the_known_ones_listed():
+    message = str(error_of(minimal(camera={"orbit": {"azimuth": 30}})))
+    assert "camera.orbit.azimuth" in message and "azimuth_deg" in message and "unknown field 'azimuth'" in message
+    assert "colour" not in message
+    message = str(error_of(minimal(resoltion=[64, 64])))
+    assert "resoltion" in message and "resolution" in message
+
+
+def test_missing_required_parts():
+    assert "input: expected a JSON object" in str(error_of({"output": {"path": "a.png"}}))
+    assert "output: expected a JSON object" in str(error_of({"input": {"path": "sample:HEAD_PHANTOM"}}))
+    assert "spec: expected a JSON object" in str(error_of([1, 2]))
+
+
+def test_invalid_json_says_where(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text('{"input": {"path": "sample:HEAD_PHANTOM"},\n "output": }')
+    with pytest.raises(SpecError) as caught:
+        RenderSpec.load(path)
+    message = str(caught.value)
+    assert str(path) in message and "valid JSON" in message and "line 2" in message
+
+
+def test_unreadable_spec_file(tmp_path):
+    with pytest.raises(SpecError) as caught:
+        RenderSpec.load(tmp_path / "none.json")
+    assert "none.json" in str(caught.value) and "readable spec file" in str(caught.value)
+
+
+def test_missing_files_are_found_before_any_work(tmp_path):
+    spec = RenderSpec.from_dict(minimal(input={"path": "../nowhere/head.nii.gz"}), tmp_path, source="s.json")
+    with pytest.raises(SpecError) as caught:
+        spec.check_files()
+    message = str(caught.value)
+    assert message.startswith("s.json: input.path:") and "head.nii.gz" in message and "does not exist" in message
+    spec = RenderSpec.from_dict(minimal(transfer_function={"file": "missing.xml"}), tmp_path)
+    with pytest.raises(SpecError, match="transfer_function.file.*missing.xml.*does not exist"):
+        spec.check_files()
+    spec = RenderSpec.from_dict(minimal(overlays={"font": "nofont.ttf"}), tmp_path)
+    with pytest.raises(SpecError, match="overlays.font"):
+        spec.check_files()
+
+
+# -- paths ------------------------------------------------------------------------------------------
+
+def test_paths_are_relative_to_the_spec_and_rebased_on_save(tmp_path):
+    (tmp_path / "a").mkdir()
+    volume = tmp_path / "data" / "v.nii.gz"
+    spec = RenderSpec.from_dict(minimal(input={"path": "../data/v.nii.gz"}, output={"path": "img/x.png"}),
+                                tmp_path / "a")
+    assert spec.input_path() == str(volume)
+    saved = spec.save(tmp_path / "b" / "c" / "copy.json")
+    d = json.loads((tmp_path / "b" / "c" / "copy.json").read_text())
+    assert d["input"]["path"] == os.path.join("..", "..", "data", "v.nii.gz")
+    assert d["output"]["path"] == os.path.join("..", "..", "a", "img", "x.png")
+    loaded = RenderSpec.load(tmp_path / "b" / "c" / "copy.json")
+    assert loaded.input_path() == str(volume) and loaded.output_path() == str(tmp_path / "a" / "img" / "x.png")
+    assert saved.source == str(tmp_path / "b" / "c" / "copy.json")
+
+
+def test_frame_paths():
+    assert frame_path("/o/turn.png", 7) == "/o/turn_0007.png"
+    assert frame_path("/o/turn_###.png", 7) == "/o/turn_007.png"
+    assert frame_path("/o/a#b_##.exr", 12) == "/o/a#b_12.exr"
+    spec = RenderSpec.from_dict(minimal(animation={"kind": "TURNTABLE", "frames": 3}), "/base")
+    assert spec.output_paths() == ["/base/out/image_0001.png", "/base/out/image_0002.png", "/base/out/image_0003.png"]
+    still = RenderSpec.from_dict(minimal(animation={"kind": "STILL", "frame": 5}), "/base")
+    assert still.output_paths() == ["/base/out/image.png"]
+    still = RenderSpec.from_dict(minimal(animation={"kind": "STILL", "frame": 5}, output={"path": "i##.png"}), "/b")
+    assert still.output_paths() == ["/b/i05.png"]
+    frames = RenderSpec.from_dict(minimal(animation={"kind": "FRAMES", "first": 3, "last": 5}))
+    assert frames.animation.frame_numbers() == [3, 4, 5]
+
+
+def test_turntable_and_sweep_positions():
+    assert turntable_angles_deg(4, 360) == [0, 90, 180, 270]
+    assert turntable_angles_deg(3, -90) == [0, -30, -60]
+    assert sweep_fractions(5, 0.0, 1.0) == [0, 0.25, 0.5, 0.75, 1.0]
+    assert sweep_fractions(1, 0.3, 0.9) == [0.3]
+
+
+def test_volume_relative_plane_in_scene_space():
+    affine = np.diag([0.002, 0.003, 0.004, 1.0])
+    affine[:3, 3] = (1.0, 2.0, 3.0)
+    plane = PlaneSpec((0.5, 0.0, 1.0), (1.0, 1.0, 0.0), "VOLUME", False)
+    point, normal = plane.scene_point_normal(affine, (10, 20, 30))
+    assert np.allclose(point, [1.0 + 0.002 * 4.5, 2.0 + 0.003 * -0.5, 3.0 + 0.004 * 29.5])
+    # a normal along the index diagonal i + j: perpendicular to the scaled plane i + j = const
+    expected = np.array([1 / 0.002, 1 / 0.003, 0.0])
+    assert np.allclose(normal, expected / np.linalg.norm(expected))
+    scene_plane = PlaneSpec((1, 2, 3), (0, 0, 2), "SCENE", True)
+    point, normal = scene_plane.scene_point_normal(affine, (10, 20, 30))
+    assert np.allclose(point, (1, 2, 3)) and np.allclose(normal, (0, 0, 1))
+
+
+# -- transfer functions from a spec -----------------------------------------------------------------
+
+def test_preset_windows():
+    data = np.random.default_rng(0).gamma(2.0, 30.0, size=(20, 20, 20)).astype(np.float32)
+    automatic = TransferSpec(preset="mri_t1_head")
+    assert automatic.needs_data()
+    assert automatic.transfer_function(data=data) == transfer.default_for("MR", (0, 1), data)
+    explicit = TransferSpec(preset="mri_t1_head", window=(10.0, 90.0))
+    assert not explicit.needs_data()
+    assert explicit.transfer_function() == transfer.preset("mri_t1_head", (10.0, 90.0))
+    assert TransferSpec(preset="ct_bone").transfer_function() == transfer.preset("ct_bone")
+    percentile = TransferSpec(preset="ct_bone", window=("percentile", 5.0, 95.0))
+    lo, hi = transfer.percentile_window(data, 5.0, 95.0)
+    assert percentile.transfer_function(data=data) == transfer.preset("ct_bone", (lo, hi))
+    signed = (data - 60.0).astype(np.float32)
+    diverging = TransferSpec(preset="potential_diverging").transfer_function(data=signed)
+    assert diverging == transfer.default_for("POTENTIAL", (signed.min(), signed.max()), signed)
+    with pytest.raises(SpecError, match="percentile window"):
+        automatic.transfer_function()
+
+
+@pytest.mark.skipif(not os.path.isfile(SLICER_XML), reason="shared presets not present")
+def test_transfer_function_files(tmp_path):
+    slicer = TransferSpec(file=SLICER_XML, name="CT-Bone").transfer_function()
+    assert slicer == transfer.load_slicer_presets(SLICER_XML)["CT-Bone"]
+    first = TransferSpec(file=SLICER_XML).transfer_function()
+    assert first.name == "CT-AAA"
+    windowed = TransferSpec(file=SLICER_XML, name="CT-Bone", window=(0.0, 1.0)).transfer_function()
+    assert windowed.value_range == pytest.approx((0.0, 1.0))
+    data = np.linspace(-5, 5, 1000).reshape(10, 10, 10)
+    paraview = TransferSpec(file=PARAVIEW_JSON, name="X Ray").transfer_function(data=data)
+    assert paraview.value_range == pytest.approx(transfer.percentile_window(data, 1.0, 99.5))
+    with pytest.raises(SpecError) as caught:
+        TransferSpec(file=SLICER_XML, name="CT-Bones").transfer_function()
+    assert "transfer_function.name" in str(caught.value) and "CT-Bone" in str(caught.value)
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<not closed")
+    with pytest.raises(SpecError, match="not valid XML"):
+        TransferSpec(file=str(bad)).transfer_function()
+
+
+def test_describe_gives_back_presets_and_inlines_the_rest():
+    tf = transfer.preset("mri_t1_head", (12.5, 187.25))
+    described = TransferSpec.describe(tf, opacity_scale=2.0)
+    assert described.preset == "mri_t1_head" and described.window == pytest.approx((12.5, 187.25))
+    assert described.transfer_function() == tf and described.opacity_scale == 2.0
+    assert TransferSpec.describe(transfer.preset("ct_bone")).window is None
+    shells = transfer.preset("potential_shells", (-3.0, 3.0))
+    assert TransferSpec.describe(shells).window == pytest.approx((-3.0, 3.0))
+    edited = transfer.TransferFunction(tf.name, tf.color_points, tf.opacity_points * [1, 0.5], units=tf.units,
+                                       metadata=dict(tf.metadata, edited=True))
+    inline = TransferSpec.describe(edited)
+    assert inline.preset is None and transfer.TransferFunction.from_dict(inline.inline) == edited
+    renamed = copy.deepcopy(tf)
+    renamed.opacity_points = renamed.opacity_points * [1, 0.9]
+    assert TransferSpec.describe(renamed).inline is not None  # not what the preset gives: inline
+
+
+def test_spec_lists_agree_with_core():
+    assert set(core_spec.MODES) == {"EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT", "MIP", "MINIP", "AVERAGE",
+                                    "SHADED", "ISOSURFACE"}
+    assert core_spec.ENGINES == ("CYCLES", "EEVEE", "OSL")
+    assert set(core_spec.ENGINE_CLASSIFICATIONS) == set(core_spec.ENGINES)
+    for name in transfer.PRESETS:
+        RenderSpec.from_dict(minimal(transfer_function={"preset": name}))
