@@ -33,7 +33,8 @@ demo: build
 	$(PY) tools/demo.py
 
 bench: build
-	$(PY) -m pip install --quiet --disable-pip-version-check -r deps/bench.txt -r deps/bench-vtk.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check -r deps/bench.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -r deps/bench-vtk.txt
 	$(PY) -m bench
 
 clean:
