@@ -12,10 +12,10 @@ from ..core.volume import Volume
 from ..nodes import modes
 
 
-def vdb_path_for(volume, cache_dir, scene_units_per_mm):
+def vdb_path_for(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
     """A cache file name unique to the volume's content and scale (never beside the user's data)."""
     digest = core_vdb.content_hash(volume, scene_units_per_mm=scene_units_per_mm,
-                                   background=volume.outside_value())[:16]
+                                   background=volume.outside_value(), prune_tolerance=prune_tolerance)[:16]
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in volume.name)[:40] or "volume"
     return os.path.join(cache_dir, f"{safe}-{digest}.vdb")
 
@@ -28,7 +28,7 @@ def _frames(volume):
                    modality=volume.modality, metadata=volume.metadata) for t in range(volume.data.shape[3])]
 
 
-def _write_frames(volume, cache_dir, scene_units_per_mm):
+def _write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
     """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …
 
     Grids store value − offset, the offset being the scan's outside value (core.volume.Volume.outside_value):
@@ -37,14 +37,14 @@ def _write_frames(volume, cache_dir, scene_units_per_mm):
     """
     frames = _frames(volume)
     offset = frames[0].outside_value()
-    base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm)[:-4]
+    base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm, prune_tolerance)[:-4]
     paths = [base + ".vdb"] if len(frames) == 1 else [f"{base}_{t + 1:04d}.vdb" for t in range(len(frames))]
     written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames), "value_offset": offset}
     try:
         for frame, path in zip(frames, paths):
             if not os.path.exists(path):
                 frame_report = core_vdb.write_vdb(frame, path, scene_units_per_mm=scene_units_per_mm,
-                                                  value_offset=offset,
+                                                  value_offset=offset, prune_tolerance=prune_tolerance,
                                                   metadata={"value_offset": offset, "value_units": frame.units})
                 written.append(path)
                 report["cached"] = False
@@ -57,7 +57,7 @@ def _write_frames(volume, cache_dir, scene_units_per_mm):
     return paths[0], written, report
 
 
-def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, tf=None):
+def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, tf=None, prune_tolerance=0.0):
     """Write the .vdb (if not cached), make the Volume datablock and object, link, select; returns (object, report).
 
     A 4D series becomes a VDB sequence whose frame range is the series. On any failure, everything
@@ -65,7 +65,7 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
     """
     os.makedirs(cache_dir, exist_ok=True)
     data = obj = None
-    path, written, report = _write_frames(volume, cache_dir, scene_units_per_mm)
+    path, written, report = _write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance)
     try:
         data = bpy.data.volumes.new(volume.name)
         data.filepath = path

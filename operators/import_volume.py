@@ -61,6 +61,8 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
     raw_offset: IntProperty(name="Header Bytes", default=0, min=0)
     raw_spacing: FloatVectorProperty(name="Raw Spacing (mm)", size=3, default=(1.0, 1.0, 1.0), min=1e-9)
     series_uid: StringProperty(name="DICOM Series UID", description="Empty: the largest series")
+    prune_tolerance: FloatProperty(name="Prune Tolerance", default=0.0, min=0.0,
+                                   description="Voxels within this of the outside value become inactive (data units)")
 
     def reader_options(self):
         options = {}
@@ -97,7 +99,8 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
                     scale = self.scene_units_per_mm
                 else:
                     scale = UNIT_SCALE[self.unit_scale]
-                obj, report = create_volume_object(context, volume, cache_dir(context), scene_units_per_mm=scale)
+                obj, report = create_volume_object(context, volume, cache_dir(context), scene_units_per_mm=scale,
+                                                   prune_tolerance=self.prune_tolerance)
                 progress.step("converted to OpenVDB")
                 _frame_view(context)
                 progress.step("done")
@@ -106,8 +109,12 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         nan = report.get("nan_count", 0)
         note = f"; {nan} NaN/Inf voxels set to the background" if nan else ""
-        for message in volume.metadata.get("notes", []):
-            self.report({"INFO"}, message)
+        others = volume.metadata.get("other_series") or []
+        if others:
+            chosen = "the one asked for" if self.series_uid else "the largest"
+            self.report({"WARNING"}, f"{os.path.basename(path)} holds {len(others) + 1} DICOM series; imported "
+                        f"{chosen} ({volume.shape}); others: "
+                        + ", ".join(f"{o['series_uid']} ({o['images']} images, {o['description']!r})" for o in others))
         self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{note}")
         return {"FINISHED"}
 

@@ -180,3 +180,37 @@ def test_importing_the_chest_ct_holds_about_three_copies_at_peak(clean_scene):
     copies = peak / array_bytes
     print(f"peak {peak / 1e6:.1f} MB = {copies:.2f} copies of the int16 array")
     assert copies <= 3.6, copies
+
+
+def test_folder_with_several_dicom_series_imports_the_largest_and_says_so(clean_scene, tmp_path, capfd):
+    import pydicom
+    from pydicom.dataset import FileMetaDataset
+    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+
+    folder = tmp_path / "two series"
+    folder.mkdir()
+    for series, count in (("1.2.3.4.1", 3), ("1.2.3.4.2", 5)):
+        for z in range(count):
+            meta = FileMetaDataset()
+            meta.MediaStorageSOPClassUID = "1.2.840.10008.5.1.4.1.1.2"
+            meta.MediaStorageSOPInstanceUID = generate_uid()
+            meta.TransferSyntaxUID = ExplicitVRLittleEndian
+            ds = pydicom.Dataset()
+            ds.file_meta = meta
+            ds.SOPClassUID, ds.SOPInstanceUID = meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID
+            ds.SeriesInstanceUID, ds.StudyInstanceUID, ds.Modality = series, "1.2.3", "CT"
+            ds.Rows = ds.Columns = 4
+            ds.PixelSpacing, ds.SliceThickness = [0.5, 0.5], 2.0
+            ds.ImageOrientationPatient, ds.ImagePositionPatient = [1, 0, 0, 0, 1, 0], [0, 0, 2.0 * z]
+            ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 1
+            ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+            ds.RescaleSlope, ds.RescaleIntercept = 1, -1024
+            ds.PixelData = (np.full((4, 4), 1000 + z, np.int16)).tobytes()
+            ds.save_as(str(folder / f"{series}_{z}.dcm"), enforce_file_format=True)
+    bpy.ops.voxel_optics.import_volume(filepath=str(folder))
+    obj = bpy.context.active_object
+    assert obj is not None and obj.type == "VOLUME"
+    grid = _read_grid(obj, (4, 4, 6))
+    assert np.any(grid[:, :, 4] != 0) and np.all(grid[:, :, 5] == 0)  # five slices: the larger series
+    printed = capfd.readouterr()
+    assert "holds 2 DICOM series" in printed.out + printed.err and "1.2.3.4.1" in printed.out + printed.err
