@@ -41,9 +41,12 @@ ENGINE_MODES = {
     "CYCLES": ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT"),
     "EEVEE": ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT"),
     "OSL": ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP", "AVERAGE", "SHADED", "ISOSURFACE"),
+    "VOXEL_OPTICS": ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP", "AVERAGE", "SHADED", "ISOSURFACE",
+                     "SHADOWS"),
 }
 ENGINE_CLASSIFICATIONS = {"CYCLES": ("POST", "PRE"), "EEVEE": ("POST", "PRE"),
-                          "OSL": ("POST", "PREINTEGRATED", "PARTIAL")}  # operators/set_mode.apply_mode's rules
+                          "OSL": ("POST", "PREINTEGRATED", "PARTIAL"),
+                          "VOXEL_OPTICS": ("POST", "PREINTEGRATED", "PARTIAL")}  # operators/set_mode.apply_mode's rules
 ENGINE_MAX_SAMPLES = {"OSL": 4}  # nodes.osl_material.MAX_SAMPLES: the ray-marcher is exact per ray
 ENGINES = tuple(ENGINE_MODES)
 MODES = tuple(dict.fromkeys(m for modes in ENGINE_MODES.values() for m in modes))

@@ -92,6 +92,9 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
             tf = core_transfer.default_for(volume.modality, volume.value_range, volume.data)
         settings.transfer_function_json = json.dumps(tf.to_dict())
         obj = bpy.data.objects.new(volume.name, data)
+        from .classify import store_histogram  # the Classify panel draws it
+
+        store_histogram(obj, volume.data)
         context.collection.objects.link(obj)
         for other in context.view_layer.objects.selected:
             other.select_set(False)

@@ -57,6 +57,10 @@ def apply_mode(context, obj, mode, engine, quality, classification="POST", phase
     if classification not in ("POST", "PRE"):
         raise modes.ModeError(f"{engine} classifies POST or PRE; {classification} needs engine OSL")
     osl_material.remove_osl(obj)
+    if mode == "LIT" and scene.camera is not None and not any(ob.type == "LIGHT" for ob in scene.objects):
+        from .presentation import build_light_rig
+
+        build_light_rig(scene, obj, "THREE_POINT")  # key, fill and back, placed from the camera's view
     camera = core_camera(scene) if scene.camera is not None else None
     prepared = use_prepared(obj, tf, mode, cache_dir(context), camera=camera, quality=quality,
                             classification=classification.lower())

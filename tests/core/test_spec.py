@@ -300,9 +300,11 @@ def test_describe_gives_back_presets_and_inlines_the_rest():
 
 
 def test_spec_lists_agree_with_core():
-    assert set(core_spec.MODES) == {"EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT", "MIP", "MINIP", "AVERAGE",
-                                    "SHADED", "ISOSURFACE"}
-    assert core_spec.ENGINES == ("CYCLES", "EEVEE", "OSL")
+    from voxel_optics.engine import kernel
+
+    assert set(core_spec.MODES) == set(kernel.MODES) | {"LIT"}  # the engine renders all but Blender's lit mode
+    assert core_spec.ENGINES == ("CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS")
+    assert set(core_spec.ENGINE_MODES["VOXEL_OPTICS"]) == set(kernel.MODES)
     assert set(core_spec.ENGINE_CLASSIFICATIONS) == set(core_spec.ENGINES)
     for name in transfer.PRESETS:
         RenderSpec.from_dict(minimal(transfer_function={"preset": name}))

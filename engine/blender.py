@@ -1,0 +1,212 @@
+"""The "Voxel Optics" RenderEngine: renders the scene's Voxel Optics volume with the compiled kernel (engine.kernel).
+
+F12, `blender --background -f N` and the batch CLI all go through `render()`; the viewport draws
+a half-resolution pass, then the full one, where a window exists (Blender's `gpu` module is not
+available in background mode). The kernel's JIT compile is cached on disk in the extension's
+user folder, so it is paid once per install; the first render reports it.
+"""
+import json
+import sys
+import time
+
+import bpy
+import numpy as np
+
+from ..addon.preferences import ADDON_ID
+from ..addon.scene_camera import core_camera
+from ..core import vdb as core_vdb
+from ..core.camera import Camera
+from ..core.transfer import TransferFunction
+from . import kernel
+
+STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
+CLASSIFICATION = {"POST": "post", "PREINTEGRATED": "preintegrated", "PARTIAL": "partial"}
+_prepared = {}  # (vdb path, TF JSON, offset) → KernelScene: the grid is read and prepared once per TF
+_jit_seconds = None
+
+
+class EngineError(ValueError):
+    """The scene cannot be rendered by the Voxel Optics engine (what is missing, what to do)."""
+
+
+def _cache_dir():
+    try:
+        return bpy.utils.extension_path_user(ADDON_ID, path="numba-cache", create=True)
+    except (ValueError, AttributeError):
+        return None
+
+
+def target_volume(scene):
+    """The scene's one renderable Voxel Optics volume (the active one if several)."""
+    volumes = [ob for ob in scene.objects if ob.type == "VOLUME" and ob.data.voxel_optics.is_voxel_optics
+               and not ob.hide_render]
+    if not volumes:
+        raise EngineError("the Voxel Optics engine found no Voxel Optics volume to render: import one first")
+    active = bpy.context.view_layer.objects.active if bpy.context.view_layer else None
+    return active if active in volumes else volumes[0]
+
+
+def prepared_scene(obj):
+    """The kernel's prepared grid and tables for `obj` (cached while its file, TF and offset stay)."""
+    global _jit_seconds
+    settings = obj.data.voxel_optics
+    path = bpy.path.abspath(settings.values_path or obj.data.filepath)
+    key = (path, settings.transfer_function_json, settings.value_offset)
+    if key not in _prepared:
+        if _jit_seconds is None:
+            kernel.configure_cache_dir(_cache_dir())
+            _jit_seconds = kernel.warm_up()
+        grid = core_vdb.read_vdb(path, grid_name="density")
+        data = grid.data + np.float32(settings.value_offset)  # the imported values file's offset
+        tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+        index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
+        _prepared.clear()  # one volume's tables at a time: memory stays bounded
+        _prepared[key] = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
+    return _prepared[key]
+
+
+def scene_planes(scene):
+    """Cutting planes (and crop boxes as six planes) as (point, normal) in scene space."""
+    from ..nodes.osl_material import scene_planes as expand
+    from ..operators._volume_object import cutting_planes
+
+    return expand(cutting_planes(scene))
+
+
+def sun_direction(scene):
+    """The direction the scene's first visible Sun light travels (its local −Z in world space), or None: a headlight."""
+    for ob in scene.objects:
+        if ob.type == "LIGHT" and ob.data.type == "SUN" and not ob.hide_render:
+            direction = -np.array(ob.matrix_world, dtype=np.float64)[:3, 2]
+            return direction / np.linalg.norm(direction)
+    return None
+
+
+def render_volume(scene, camera, obj, tile_callback=None):
+    """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report)."""
+    settings = obj.data.voxel_optics
+    if settings.mode not in kernel.MODES:
+        raise EngineError(f"the Voxel Optics engine renders {', '.join(kernel.MODES)}; "
+                          f"mode {settings.mode!r} needs Cycles or EEVEE")
+    prepared = prepared_scene(obj)
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
+        inverse = np.linalg.inv(matrix)
+        camera = Camera.from_dict({**camera.to_dict(), "matrix_world": (inverse @ camera.matrix_world).tolist()})
+    planes = [(np.linalg.inv(matrix) @ np.append(p, 1.0))[:3] for p, _ in scene_planes(scene)]
+    normals = [np.linalg.inv(matrix[:3, :3]).T @ n for _, n in scene_planes(scene)]
+    world = scene.world
+    background = (1.0, 1.0, 1.0) if settings.mode == "XRAY" else (0.0, 0.0, 0.0)
+    if world is not None and world.node_tree and "Background" in world.node_tree.nodes:
+        background = tuple(world.node_tree.nodes["Background"].inputs["Color"].default_value[:3])
+    tf = prepared.tf
+    light_direction = sun_direction(scene)
+    if light_direction is not None:
+        light_direction = np.linalg.inv(matrix[:3, :3]) @ light_direction
+    iso = settings.iso_value if settings.use_iso_value else 0.5 * sum(tf.value_range)
+    image, alpha, stats = kernel.render(
+        prepared, camera, settings.mode, step_voxels=STEP_VOXELS[settings.quality],
+        cutting_planes=list(zip(planes, normals)), background=background, jitter=settings.jitter,
+        early_termination=0.99, empty_space_skipping=True,
+        classification=CLASSIFICATION.get(settings.classification, "post"),
+        iso_value=iso, light_direction=light_direction, tile_callback=tile_callback)
+    report = {"engine": "VOXEL_OPTICS", "mode": settings.mode, "quality": settings.quality,
+              "classification": stats.get("classification"), "step_voxels": stats.get("step_voxels"),
+              "samples": stats.get("samples"), "seconds": stats.get("seconds"), "threads": stats.get("threads"),
+              "jit_seconds_first_render": _jit_seconds}
+    return image, alpha, report
+
+
+class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "VOXEL_OPTICS"
+    bl_label = "Voxel Optics"
+    bl_use_preview = False
+    bl_use_shading_nodes_custom = False
+
+    def render(self, depsgraph):
+        scene = depsgraph.scene
+        width = int(scene.render.resolution_x * scene.render.resolution_percentage / 100)
+        height = int(scene.render.resolution_y * scene.render.resolution_percentage / 100)
+        try:
+            camera = core_camera(scene, scene.camera.evaluated_get(depsgraph) if scene.camera else None)
+            obj = target_volume(scene).evaluated_get(depsgraph)
+            started = time.perf_counter()
+
+            def progress(row_start, row_stop, image, alpha):
+                self.update_progress(row_stop / height)
+                if bpy.app.background:
+                    print(f"Voxel Optics: rendering rows {row_stop}/{height}", file=sys.stderr, flush=True)
+                return self.test_break()
+
+            image, alpha, report = render_volume(scene, camera, obj, tile_callback=progress)
+        except (EngineError, ValueError, ImportError) as error:
+            self.report({"ERROR"}, str(error))
+            return
+        result = self.begin_result(0, 0, width, height)
+        rgba = np.empty((height, width, 4), dtype=np.float32)
+        rgba[..., :3], rgba[..., 3] = image, 1.0 if not scene.render.film_transparent else alpha
+        result.layers[0].passes["Combined"].rect.foreach_set(np.ascontiguousarray(rgba[::-1]).reshape(-1))
+        self.end_result(result)
+        report["wall_seconds"] = round(time.perf_counter() - started, 4)
+        scene["voxel_optics_last_render"] = json.dumps(report)
+
+    def view_update(self, context, depsgraph):
+        self._needs_full = True
+
+    def view_draw(self, context, depsgraph):
+        """Draw the kernel's image of the viewport (half resolution first, then full)."""
+        import gpu
+        from gpu_extras.presets import draw_texture_2d
+
+        region, view = context.region, context.region_data
+        full = getattr(self, "_needs_full", True)
+        scale = 0.5 if full else 1.0
+        width, height = max(1, int(region.width * scale)), max(1, int(region.height * scale))
+        try:
+            camera = viewport_camera(context, width, height)
+            image, alpha, _ = render_volume(depsgraph.scene, camera, target_volume(depsgraph.scene))
+        except (EngineError, ValueError, ImportError):
+            return
+        rgba = np.empty((height, width, 4), dtype=np.float32)
+        rgba[..., :3], rgba[..., 3] = image, 1.0
+        buffer = gpu.types.Buffer("FLOAT", width * height * 4, np.ascontiguousarray(rgba[::-1]).ravel())
+        texture = gpu.types.GPUTexture((width, height), format="RGBA32F", data=buffer)
+        draw_texture_2d(texture, (0, 0), region.width, region.height)
+        if full:
+            self._needs_full = False
+            self.tag_redraw()
+
+
+def viewport_camera(context, width, height):
+    """A core Camera for the 3D View (the scene camera in camera view; else the view with a 72 mm sensor)."""
+    view = context.region_data
+    if view.view_perspective == "CAMERA" and context.scene.camera is not None:
+        camera = core_camera(context.scene)
+        return Camera.from_dict({**camera.to_dict(), "resolution_x": width, "resolution_y": height})
+    space = context.space_data
+    fields = dict(matrix_world=np.array(view.view_matrix.inverted(), dtype=np.float64), resolution_x=width,
+                  resolution_y=height, lens_mm=space.lens, sensor_width_mm=72.0, sensor_height_mm=72.0,
+                  clip_start=space.clip_start, clip_end=space.clip_end)
+    if view.is_perspective:
+        return Camera(type="PERSP", **fields)
+    return Camera(type="ORTHO", ortho_scale=view.view_distance * 72.0 / space.lens, **fields)
+
+
+def _panels():
+    """Blender's own panels that make sense with this engine (render dimensions, output, colour management)."""
+    names = ("RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output", "RENDER_PT_color_management",
+             "RENDER_PT_film", "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display")
+    return [getattr(bpy.types, name) for name in names if hasattr(bpy.types, name)]
+
+
+def register():
+    bpy.utils.register_class(VoxelOpticsRenderEngine)
+    for panel in _panels():
+        panel.COMPAT_ENGINES.add(VoxelOpticsRenderEngine.bl_idname)
+
+
+def unregister():
+    for panel in _panels():
+        panel.COMPAT_ENGINES.discard(VoxelOpticsRenderEngine.bl_idname)
+    bpy.utils.unregister_class(VoxelOpticsRenderEngine)
+    _prepared.clear()
