@@ -175,23 +175,15 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
              "times)")
 
     steps = (SHARED_STEP,) + tuple(settings["extra_steps"])
-    vtk_result = None
+    vtk_job = None
     if vtk_version is not None:
         data_path = os.path.join(ctx.work_dir, f"vtk-{label}.npy")
         np.save(data_path, inputs.data)
-        job = {"label": label, "data": data_path, "index_to_world": inputs.index_to_world.tolist(),
-               "voxel_size": inputs.voxel_size, "tf": inputs.tf.to_dict(), "camera": camera.to_dict(),
-               "modes": list(MODES), "steps": list(steps), "repeats": settings["repeats"],
-               "shading": {"ambient": shading.ambient, "diffuse": shading.diffuse, "specular": shading.specular,
-                           "shininess": shading.shininess},
-               "images": os.path.join(ctx.work_dir, f"vtk-{label}.npz"),
-               "result": os.path.join(ctx.work_dir, f"vtk-{label}.json")}
-        vtk_result = _run_vtk(ctx, job)
-        vtk_images = np.load(job["images"])
-        os.remove(data_path)
-        if label == DATASETS[0][0]:
-            ctx.note(f"VTK: {vtk_result['window']}, {vtk_result['threads']} threads, data as {vtk_result['dtype']} "
-                     f"{vtk_result['shape']} (padded by one edge voxel, cropped to the cell box)")
+        vtk_job = {"label": label, "data": data_path, "index_to_world": inputs.index_to_world.tolist(),
+                   "voxel_size": inputs.voxel_size, "tf": inputs.tf.to_dict(), "camera": camera.to_dict(),
+                   "steps": list(steps), "repeats": settings["repeats"],
+                   "shading": {"ambient": shading.ambient, "diffuse": shading.diffuse, "specular": shading.specular,
+                               "shininess": shading.shininess}}
 
     rows = []
     for mode in MODES:
@@ -222,7 +214,7 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
             rows.append({
                 "case": case, "dataset": label, "resolution": resolution, "mode": mode, "renderer": "engine",
                 "curve": label,
-                "setting": f"step={step:g} voxel", "params": {"step_voxels": step, "early_termination": 0.99,
+                "setting": f"{label} step={step:g} voxel", "params": {"step_voxels": step, "early_termination": 0.99,
                                                                "empty_space_skipping": True, "jitter": False},
                 "seconds": wall, "cpu_seconds": cpu, "seconds_all": walls, **err,
                 "rmse_8bit": ctx.errors(_quantized(image), truth)["rmse"], "samples": stats["samples"],
@@ -240,15 +232,24 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
                               and r["params"]["step_voxels"] == SHARED_STEP)
             engine_row.update(xfast_seconds=wall, xfast_cpu_seconds=cpu,
                               xfast_max_difference=float(np.abs(image - best["engine"]).max()))
-        if vtk_result is not None:
-            for render in (r for r in vtk_result["renders"] if r["mode"] == mode):
+        if vtk_job is not None:  # VTK right after the engine, so that both see the same load
+            job = dict(vtk_job, modes=[mode], label=f"{label}-{mode.lower()}",
+                       images=os.path.join(ctx.work_dir, f"vtk-{label}-{mode.lower()}.npz"),
+                       result=os.path.join(ctx.work_dir, f"vtk-{label}-{mode.lower()}.json"))
+            vtk_result = _run_vtk(ctx, job)
+            vtk_images = np.load(job["images"])
+            if label == DATASETS[0][0] and mode == MODES[0]:
+                ctx.note(f"VTK: {vtk_result['window']}, {vtk_result['threads']} threads, data as "
+                         f"{vtk_result['dtype']} {vtk_result['shape']} (padded by one edge voxel, cropped to the cell "
+                         "box); one subprocess per volume and mode, right after the engine's renders")
+            for render in vtk_result["renders"]:
                 image = vtk_images[render["key"]]
                 err = ctx.errors(image, truth)
                 step = render["step_voxels"]
                 rows.append({
                     "case": case, "dataset": label, "resolution": resolution, "mode": mode, "renderer": "vtk",
                     "curve": label,
-                    "setting": f"sample distance={step:g} voxel", "params": {"step_voxels": step},
+                    "setting": f"{label} sample distance={step:g} voxel", "params": {"step_voxels": step},
                     "seconds": render["seconds"], "cpu_seconds": render["cpu_seconds"],
                     "seconds_all": render["seconds_all"], "first_render_seconds": render["first_seconds"], **err,
                     "rmse_8bit": err["rmse"], "vtk_version": vtk_result["version"],
@@ -271,6 +272,8 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
         for row in rows:
             if row["mode"] == mode:
                 row.setdefault("picture", picture)
+    if vtk_job is not None:
+        os.remove(vtk_job["data"])
     return rows
 
 

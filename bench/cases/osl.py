@@ -150,8 +150,10 @@ def _sweep(ctx, obj, inputs, camera, label, mode, steps):
     overhead = marcher.overhead()
     accelerations = [a for a in ACCELERATIONS if mode != "MIP" or a[0] in MIP_ACCELERATIONS]
     rows, best = [], {}
-    for accel, termination, skipping in accelerations:
-        for step in steps:
+    rows_order = {a[0]: i for i, a in enumerate(ACCELERATIONS)}
+    # the accelerations of one step are measured one after the other, so that their ratio sees the same load
+    for step in steps:
+        for accel, termination, skipping in accelerations:
             marcher.set(step, termination, skipping)
             image, seconds, cpu, first = marcher.render(REPEATS["quick" if ctx.quick else "full"])
             ref_image, samples = _reference(ctx, inputs, camera, mode, step, termination, skipping)
@@ -174,6 +176,7 @@ def _sweep(ctx, obj, inputs, camera, label, mode, steps):
                     f"vs reference same settings {row['osl_vs_reference_rmse']:.1e}")
             if accel == accelerations[0][0] and (label not in best or step == 1.0):
                 best[label] = (image, err["rmse"], row["setting"])
+    rows.sort(key=lambda r: (rows_order[r["params"]["acceleration"]], -r["params"]["step_voxels"]))  # curves
     image, rmse, setting = best[label]
     error = np.abs(np.clip(image, 0, 1) - np.clip(truth, 0, 1)).max(axis=2)
     picture = ctx.save_strip(f"{NAME}_{label}_{mode.lower()}_renders", [
