@@ -169,7 +169,7 @@ def gradient_world(data, affine_mm):
 def light_grid(data, index_to_scene, tf, light_travel, cutting_planes=(), classification="post", step_voxels=0.5):
     """T_light at every voxel centre (float32), exactly as core.reference's SHADOWS first pass computes it."""
     COMPUTED["light"] += 1
-    planes = [reference._plane_tuple(plane) for plane in cutting_planes]
+    planes = [reference.plane_point_normal(plane) for plane in cutting_planes]
     renderer = reference._Renderer(data, index_to_scene, tf, "SHADOWS", step_voxels, planes, classification,
                                    reference.ShadingParams(), light_travel, None, None, True, 8, None, 256)
     renderer.prepare_light(np.asarray(light_travel, dtype=np.float64))

@@ -99,7 +99,7 @@ def voxel_size_of(index_to_world):
     return float(np.mean(np.linalg.norm(np.asarray(index_to_world, dtype=np.float64)[:3, :3], axis=0)))
 
 
-def _plane_tuple(plane):
+def plane_point_normal(plane):
     """(point, unit normal) of a cutting plane given as (point, normal[, inverted]), a dict or an object."""
     if isinstance(plane, dict):
         point, normal, inverted = plane["point"], plane["normal"], plane.get("inverted", False)
@@ -640,7 +640,7 @@ def render(volume_data, index_to_world, tf, camera, mode, step_voxels=0.5, cutti
     started = time.perf_counter()
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a core.camera.Camera, found {type(camera).__name__}")
-    planes = [_plane_tuple(plane) for plane in cutting_planes]
+    planes = [plane_point_normal(plane) for plane in cutting_planes]
     renderer = _Renderer(volume_data, index_to_world, tf, mode, step_voxels, planes, classification,
                          shading, light_direction, iso_value, voxel_size, empty_space_skipping, macrocell,
                          early_termination, preintegration_table_size)

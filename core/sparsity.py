@@ -393,11 +393,11 @@ def half_spaces(cutting_planes=(), crop=None):
     the normal points to is kept. ``crop`` is the 4×4 matrix of a crop-box Empty (its local cube
     |x|, |y|, |z| ≤ 1 is kept, as nodes.clip.box_mask) or None.
     """
-    from .reference import _plane_tuple
+    from .reference import plane_point_normal
 
     result = []
     for plane in cutting_planes:
-        point, normal = _plane_tuple(plane)
+        point, normal = plane_point_normal(plane)
         result.append((normal, -float(normal @ point)))
     if crop is not None:
         inverse = np.linalg.inv(np.asarray(crop, dtype=np.float64))

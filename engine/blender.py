@@ -93,8 +93,10 @@ def render_volume(scene, camera, obj, tile_callback=None):
     if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
         inverse = np.linalg.inv(matrix)
         camera = Camera.from_dict({**camera.to_dict(), "matrix_world": (inverse @ camera.matrix_world).tolist()})
-    planes = [(np.linalg.inv(matrix) @ np.append(p, 1.0))[:3] for p, _ in scene_planes(scene)]
-    normals = [np.linalg.inv(matrix[:3, :3]).T @ n for _, n in scene_planes(scene)]
+    to_object = np.linalg.inv(matrix)
+    planes_scene = scene_planes(scene)
+    planes = [(to_object @ np.append(p, 1.0))[:3] for p, _ in planes_scene]
+    normals = [matrix[:3, :3].T @ n for _, n in planes_scene]  # n·(M x − M p) = (Mᵀ n)·(x − p)
     world = scene.world
     background = (1.0, 1.0, 1.0) if settings.mode == "XRAY" else (0.0, 0.0, 0.0)
     if world is not None and world.node_tree and "Background" in world.node_tree.nodes:

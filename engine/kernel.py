@@ -68,6 +68,7 @@ from ..core import preintegrate
 from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.optics import extinction_from_opacity
+from ..core.reference import plane_point_normal, voxel_size_of
 
 MODES = ("MIP", "MINIP", "AVERAGE", "XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "ISOSURFACE")
 CLASSIFICATIONS = ("post", "preintegrated", "partial")
@@ -284,11 +285,6 @@ def _empty_cells(scene):
     return np.ascontiguousarray(~touched, dtype=np.uint8)
 
 
-def voxel_size_of(index_to_world):
-    """Mean voxel spacing in scene units (mean length of the columns of index_to_world[:3, :3])."""
-    return float(np.mean(np.linalg.norm(np.asarray(index_to_world, dtype=np.float64)[:3, :3], axis=0)))
-
-
 def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *, macrocell=DEFAULT_MACROCELL,
             lut_size=DEFAULT_LUT_SIZE, preintegration_table_size=256):
     """A :class:`KernelScene` for ``volume_data`` (nx, ny, nz) seen through ``index_to_world`` with ``tf``.
@@ -331,23 +327,8 @@ def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *
 
 def _plane_rows(cutting_planes):
     """(k, 6) float64 rows (point, unit normal) of cutting planes given as core.reference accepts them."""
-    rows = []
-    for plane in cutting_planes:
-        if isinstance(plane, dict):
-            point, normal, inverted = plane["point"], plane["normal"], plane.get("inverted", False)
-        elif hasattr(plane, "point") and hasattr(plane, "normal"):
-            point, normal, inverted = plane.point, plane.normal, getattr(plane, "inverted", False)
-        else:
-            point, normal, *rest = plane
-            inverted = bool(rest[0]) if rest else False
-        normal = np.asarray(normal, dtype=np.float64).reshape(3)
-        length = np.linalg.norm(normal)
-        if not length > 0:
-            raise ValueError(f"a cutting plane needs a non-zero normal, found {normal.tolist()}")
-        normal = normal / length
-        if inverted:
-            normal = -normal
-        rows.append(np.concatenate([np.asarray(point, dtype=np.float64).reshape(3), normal]))
+    rows = [np.concatenate([point.reshape(3), normal.reshape(3)])
+            for point, normal in map(plane_point_normal, cutting_planes)]
     if len(rows) > 8:
         raise ValueError(f"at most 8 cutting planes, found {len(rows)}")
     return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 6))
