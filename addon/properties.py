@@ -42,6 +42,9 @@ class VolumeSettings(bpy.types.PropertyGroup):
 
     is_voxel_optics: BoolProperty(name="Voxel Optics Volume", default=False)
     source_path: StringProperty(name="Source", subtype="FILE_PATH")
+    import_options_json: StringProperty(
+        name="Import Options", description="The options the volume was imported with (core.spec.InputSpec's "
+        "fields but path, JSON; empty for a sample volume): what Save Spec writes into the spec's input")
     units: StringProperty(name="Units")
     modality: StringProperty(name="Modality")
     value_min: FloatProperty(name="Minimum Value")

@@ -12,6 +12,7 @@ the three give the same image. The format, field by field, is in docs/batch.md; 
       "camera": {"orbit": {"azimuth_deg": 30, "elevation_deg": 20, "distance_factor": 1.15}, "type": "PERSP"},
       "resolution": [512, 512],
       "cutting_planes": [{"point": [0.5, 0.5, 0.5], "normal": [1, 0, 0], "space": "VOLUME"}],
+      "crop_boxes": [{"center": [0.5, 0.5, 0.5], "size": [0.8, 0.8, 0.5], "space": "VOLUME"}],
       "light_rig": "THREE_POINT",
       "background": {"color": [0, 0, 0], "transparent": false},
       "animation": {"kind": "TURNTABLE", "frames": 36, "degrees": 360},
@@ -659,6 +660,86 @@ class PlaneSpec:
         return point, normal / np.linalg.norm(normal)
 
 
+def euler_xyz_matrix(angles_rad):
+    """3×3 rotation of Euler angles (x, y, z) in radians, order XYZ as Blender's: x first, then y, then z."""
+    cx, cy, cz = np.cos(angles_rad)
+    sx, sy, sz = np.sin(angles_rad)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+    ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+    rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ ry @ rx
+
+
+def matrix_euler_xyz(rotation):
+    """The XYZ Euler angles (radians) of a 3×3 rotation: the inverse of :func:`euler_xyz_matrix` (at y = ±90°,
+    where only x ± z is fixed, z is 0)."""
+    r = np.asarray(rotation, dtype=np.float64)
+    sin_y = float(np.clip(-r[2, 0], -1.0, 1.0))
+    y = math.asin(sin_y)
+    if math.hypot(r[0, 0], r[1, 0]) > 1e-9:
+        return (math.atan2(r[2, 1], r[2, 2]), y, math.atan2(r[1, 0], r[0, 0]))
+    return (math.atan2(math.copysign(1.0, sin_y) * r[0, 1], r[1, 1]), y, 0.0)
+
+
+@dataclass
+class BoxSpec:
+    """A crop box: keeps what lies inside it, as the Empty of Cut › Crop Box (its local cube |x|, |y|, |z| ≤ 1).
+
+    space "VOLUME": center as fractions (0…1) of the volume's voxel-cell box along i, j, k, size as fractions of
+    that box's extent along i, j, k (1: all of it), the box's edges along the volume's axes; space "SCENE": center
+    in scene units, size the box's edge lengths in scene units, rotation_deg its XYZ Euler angles in degrees (as
+    Blender's Rotation of an object in XYZ Euler mode). Only SCENE boxes turn: in VOLUME space a turned box would
+    not stay a box where the voxels are not cubes.
+    """
+
+    center: tuple = (0.5, 0.5, 0.5)
+    size: tuple = (1.0, 1.0, 1.0)
+    rotation_deg: tuple = (0.0, 0.0, 0.0)
+    space: str = "VOLUME"
+
+    @classmethod
+    def parse(cls, f):
+        space = f.choice("space", SPACES, "VOLUME")
+        center = f.vector("center", 3, (0.5, 0.5, 0.5) if space == "VOLUME" else None, required=True)
+        size = f.vector("size", 3, required=True)
+        if min(size) <= 0:
+            raise f.error("size", "a list of 3 numbers > 0 (" + ("fractions of the volume's extent along i, j, k)"
+                                                              if space == "VOLUME" else "edge lengths in scene units)"),
+                          list(size))
+        rotation = f.vector("rotation_deg", 3, (0.0, 0.0, 0.0))
+        if space == "VOLUME" and any(rotation):
+            raise f.error("rotation_deg", "no rotation in space VOLUME (the box's edges follow the volume's i, j, k "
+                                          "axes; use space SCENE to turn it)", list(rotation))
+        f.done()
+        return cls(center, size, rotation, space)
+
+    def to_dict(self):
+        d = {"center": list(self.center), "size": list(self.size), "space": self.space}
+        if self.space == "SCENE":
+            d["rotation_deg"] = list(self.rotation_deg)
+        return d
+
+    def scene_box(self, index_to_scene, shape, name="crop_box", source=None):
+        """(center, XYZ Euler angles in radians, half edge lengths) in scene space, given the volume's 4×4
+        index→scene matrix and (nx, ny, nz): the crop box Empty's location, rotation and scale. A VOLUME box on a
+        volume whose axes are not perpendicular would be sheared, which an Empty cannot be: SpecError ``name``."""
+        if self.space == "SCENE":
+            return (np.asarray(self.center, dtype=np.float64), tuple(math.radians(a) for a in self.rotation_deg),
+                    0.5 * np.asarray(self.size, dtype=np.float64))
+        m = np.asarray(index_to_scene, dtype=np.float64)
+        n = np.asarray(shape, dtype=np.float64)
+        center = (m @ np.append(-0.5 + np.asarray(self.center) * n, 1.0))[:3]
+        edges = m[:3, :3] @ np.diag(0.5 * np.asarray(self.size) * n)
+        half = np.linalg.norm(edges, axis=0)
+        rotation = edges / half
+        if np.linalg.det(rotation) < 0:  # a mirrored volume: the box is the same with one axis turned round
+            rotation[:, 0] = -rotation[:, 0]
+        if not np.allclose(rotation.T @ rotation, np.eye(3), rtol=0.0, atol=1e-6):
+            raise SpecError(f"{name}.space", "SCENE for a volume whose i, j, k axes are not perpendicular (a VOLUME "
+                            "box would be sheared, which a crop box Empty cannot be)", self.space, source)
+        return center, matrix_euler_xyz(rotation), half
+
+
 @dataclass
 class AnimationSpec:
     """STILL (one frame), TURNTABLE (``frames`` views turning ``degrees`` about the volume's vertical axis),
@@ -787,6 +868,7 @@ class RenderSpec:
     camera: CameraSpec = field(default_factory=CameraSpec)
     resolution: tuple = (512, 512)
     cutting_planes: list = field(default_factory=list)
+    crop_boxes: list = field(default_factory=list)
     light_rig: str = "NONE"
     background_color: Optional[tuple] = None
     transparent: bool = False
@@ -834,6 +916,10 @@ class RenderSpec:
         if not isinstance(planes, list):
             raise f.error("cutting_planes", "a list of planes [{point, normal, space, inverted}, …]", planes)
         spec.cutting_planes = [PlaneSpec.parse(_Fields(p, f"cutting_planes[{i}]", source)) for i, p in enumerate(planes)]
+        boxes = f.raw("crop_boxes", [])
+        if not isinstance(boxes, list):
+            raise f.error("crop_boxes", "a list of crop boxes [{center, size, rotation_deg, space}, …]", boxes)
+        spec.crop_boxes = [BoxSpec.parse(_Fields(b, f"crop_boxes[{i}]", source)) for i, b in enumerate(boxes)]
         spec.light_rig = f.choice("light_rig", LIGHT_RIGS, "NONE")
         background = f.sub("background")
         if background is not None:
@@ -908,6 +994,8 @@ class RenderSpec:
         d["resolution"] = list(self.resolution)
         if self.cutting_planes:
             d["cutting_planes"] = [p.to_dict() for p in self.cutting_planes]
+        if self.crop_boxes:
+            d["crop_boxes"] = [b.to_dict() for b in self.crop_boxes]
         d["light_rig"] = self.light_rig
         d["background"] = _drop_none({"color": None if self.background_color is None else list(self.background_color),
                                       "transparent": self.transparent})
@@ -991,6 +1079,14 @@ class RenderSpec:
         if self.overlays.font is not None and not os.path.isfile(self.resolve(self.overlays.font)):
             raise SpecError("overlays.font", "an existing font file (.ttf, .otf, .woff2)",
                             found_text=f"{self.resolve(self.overlays.font)!r}, which does not exist", source=self.source)
+
+
+def float32_decimal(value):
+    """The shortest decimal that reads back as the same float32 as ``value`` (1.1 for 1.100000023841858).
+
+    The UI holds a spec's numbers in single-precision properties; the scene a spec builds uses them as the UI
+    would, and a saved spec writes them this way, so that UI, spec and saved spec place things identically."""
+    return float(str(np.float32(value)))
 
 
 def frame_path(path, frame):

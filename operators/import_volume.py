@@ -1,4 +1,5 @@
 """Operator: import a volume file (any format core.io reads) as a Blender Volume object with a default transfer function."""
+import json
 import os
 
 import bpy
@@ -10,6 +11,7 @@ from bpy_extras.io_utils import ImportHelper
 from ..addon.preferences import cache_dir
 from ..core import io as core_io
 from ..core.io._common import crop_and_downsample
+from ..core.spec import float32_decimal
 from ._progress import Progress
 from ._volume_object import create_volume_object
 
@@ -74,6 +76,22 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
             options["series_uid"] = self.series_uid
         return options
 
+    def recorded_options(self):
+        """The options this import used, as core.spec.InputSpec's fields (but path): what Save Spec writes back.
+
+        Float properties are single precision: each is recorded as core.spec.float32_decimal, so that a spec
+        re-imports with the very same value."""
+        reader = self.reader_options()
+        options = {"unit_scale": self.unit_scale, "scene_units_per_mm": float32_decimal(self.scene_units_per_mm),
+                   "max_voxels": self.max_voxels, "downsample": self.downsample, "crop": None, "raw": None,
+                   "series_uid": self.series_uid}
+        if self.use_crop:
+            options["crop"] = [[int(lo), int(hi)] for lo, hi in zip(self.crop_min, self.crop_max)]
+        if "raw_shape" in reader:
+            options["raw"] = {"shape": list(self.raw_shape), "dtype": self.raw_dtype, "byte_order": self.raw_byte_order,
+                              "offset": self.raw_offset, "spacing": [float32_decimal(v) for v in self.raw_spacing]}
+        return options
+
     def level_of_detail(self, volume):
         """Apply the crop box, then the downsample factor (or the one that meets max_voxels)."""
         crop = None
@@ -101,6 +119,7 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
                     scale = UNIT_SCALE[self.unit_scale]
                 obj, report = create_volume_object(context, volume, cache_dir(context), scene_units_per_mm=scale,
                                                    prune_tolerance=self.prune_tolerance)
+                obj.data.voxel_optics.import_options_json = json.dumps(self.recorded_options())
                 progress.step("converted to OpenVDB")
                 _frame_view(context)
                 progress.step("done")

@@ -83,9 +83,10 @@ def place_camera(scene, obj, camera_spec, camera=None):
     lens.lens = camera_spec.lens_mm
     lens.sensor_width, lens.sensor_height, lens.sensor_fit = 36.0, 24.0, "AUTO"
     lens.shift_x = lens.shift_y = 0.0
-    if camera_spec.kind == "ORBIT":
-        frame_camera(scene, obj, camera_spec.azimuth_deg, camera_spec.elevation_deg,
-                     margin=camera_spec.distance_factor, orthographic=camera_spec.type == "ORTHO")
+    if camera_spec.kind == "ORBIT":  # as the Render panel holds the orbit (single precision): UI = spec = saved spec
+        f32 = core_spec.float32_decimal
+        frame_camera(scene, obj, f32(camera_spec.azimuth_deg), f32(camera_spec.elevation_deg),
+                     margin=f32(camera_spec.distance_factor), orthographic=camera_spec.type == "ORTHO")
     else:
         camera.matrix_world = Matrix([list(row) for row in camera_spec.matrix_world])
         if camera_spec.type == "ORTHO":
@@ -148,6 +149,7 @@ def keyframe_turntable(scene, camera, obj, frames, degrees, first_frame=1):
     camera.animation_data_clear()
     base = camera.matrix_world.copy()
     previous = None
+    degrees = core_spec.float32_decimal(degrees)  # as the Render panel holds it (see place_camera)
     for i, angle in enumerate(core_spec.turntable_angles_deg(frames, degrees)):
         turn = Matrix.Translation(centre) @ Matrix.Rotation(math.radians(angle), 4, "Z") @ Matrix.Translation(-centre)
         camera.matrix_world = turn @ base
@@ -170,6 +172,7 @@ def keyframe_sweep(scene, plane, obj, frames, start, end, first_frame=1):
     distances = cell_box_corners(obj) @ normal
     low, high = float(distances.min()), float(distances.max())
     base = np.array(plane.matrix_world.translation)
+    start, end = core_spec.float32_decimal(start), core_spec.float32_decimal(end)  # as the Render panel holds them
     for i, t in enumerate(core_spec.sweep_fractions(frames, start, end)):
         target = low + t * (high - low)
         location = base + (target - float(base @ normal)) * normal

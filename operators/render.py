@@ -1,6 +1,6 @@
 """Render a RenderSpec (batch and UI), load a spec into the scene, save the scene as a spec: one code path for all three.
 
-    build_scene(context, spec)          the scene a spec describes (import, TF, planes, camera, mode, lights, …)
+    build_scene(context, spec)          the scene a spec describes (import, TF, cuts, camera, mode, lights, …)
     prepare_render(context, obj, spec)  render settings a spec fixes (mode settings, baseline, output format)
     render_frames(context, spec, obj)   each frame → image (+ legend, scale bar) + a JSON report beside it
     render_spec_file(context, path)     all three, for `blender -c voxel_optics render` and voxel_optics.render_spec
@@ -59,7 +59,8 @@ def _set(owner, values):
 # -- the scene ------------------------------------------------------------------------------------
 
 def remove_voxel_optics_objects(scene):
-    """Remove what a spec builds: Voxel Optics volumes, cutting planes and rig lights (the camera is reused)."""
+    """Remove what a spec builds: Voxel Optics volumes, cutting planes and crop boxes, and rig lights (the camera is
+    reused)."""
     for name in [ob.name for ob in scene.objects]:
         ob = bpy.data.objects.get(name)
         if ob is None:  # already gone with its parent
@@ -122,6 +123,23 @@ def _add_planes(context, spec, obj):
     return planes
 
 
+def _add_boxes(context, spec, obj):
+    """The spec's crop boxes as the Empties Cut › Crop Box makes, placed, turned and sized as the spec says."""
+    boxes = []
+    world = index_to_world(obj)
+    shape = grid_facts(obj)["shape"]
+    for index, box_spec in enumerate(spec.crop_boxes):
+        center, rotation, half = box_spec.scene_box(world, shape, f"crop_boxes[{index}]", spec.source)
+        before = {ob.name for ob in context.scene.objects}
+        bpy.ops.voxel_optics.add_cutting_plane(kind="BOX")
+        empty = next(ob for ob in context.scene.objects if ob.name not in before)
+        empty.rotation_mode = "XYZ"
+        empty.location, empty.rotation_euler, empty.scale = Vector(center), rotation, Vector(half)
+        empty.name = f"VO Crop Box {index}"
+        boxes.append(empty)
+    return boxes
+
+
 def build_scene(context, spec, with_histogram=False, replace=True):
     """Build the scene ``spec`` describes in ``context.scene``; returns the volume object. The mode (its
     material and render settings) is applied by :func:`prepare_render`, once everything it depends on is there:
@@ -175,6 +193,7 @@ def _build(context, spec, tf, with_histogram):
     if with_histogram:
         store_histogram(obj, data)
     planes = _add_planes(context, spec, obj)
+    _add_boxes(context, spec, obj)
     camera = presentation.place_camera(scene, obj, spec.camera)
     settings = obj.data.voxel_optics
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
@@ -420,21 +439,14 @@ def render_spec_file(context, path, output=None, clear_scene=False, output_dir=N
 # -- the UI state as a spec ---------------------------------------------------------------------------
 
 def _import_options(obj):
-    """The options the volume was imported with, where Blender still remembers them (last import of that file)."""
-    props = bpy.context.window_manager.operator_properties_last("voxel_optics.import_volume")
-    source = obj.data.voxel_optics.source_path
-    if props is None or not props.filepath:
+    """The options the volume was imported with (core.spec.InputSpec's fields but path), as voxel_optics.import_volume
+    recorded them on it; none for a sample volume, or for one imported before they were recorded (the defaults)."""
+    settings = obj.data.voxel_optics
+    if settings.source_path.startswith(core_spec.SAMPLE_PREFIX) or not settings.import_options_json:
         return {}
-    if os.path.abspath(bpy.path.abspath(props.filepath)) != os.path.abspath(source):
-        return {}
-    options = {"unit_scale": props.unit_scale, "scene_units_per_mm": props.scene_units_per_mm,
-               "max_voxels": props.max_voxels, "downsample": props.downsample, "series_uid": props.series_uid}
-    if props.use_crop:
-        options["crop"] = tuple((int(a), int(b)) for a, b in zip(props.crop_min, props.crop_max))
-    if source.lower().endswith(".raw") or any(props.raw_shape):
-        options["raw"] = {"shape": list(props.raw_shape), "dtype": props.raw_dtype,
-                          "byte_order": props.raw_byte_order, "offset": props.raw_offset,
-                          "spacing": list(props.raw_spacing)}
+    options = json.loads(settings.import_options_json)
+    if options.get("crop") is not None:
+        options["crop"] = tuple((int(lo), int(hi)) for lo, hi in options["crop"])
     return options
 
 
@@ -445,8 +457,8 @@ def _abspath(path, base_dir):
 
 
 def spec_from_scene(context, base_dir=None, obj=None):
-    """The UI state (active volume, its classification and mode, the scene's camera, planes and render job) as a
-    validated RenderSpec with absolute paths; ``base_dir`` resolves '//' paths of an unsaved file."""
+    """The UI state (active volume, its classification and mode, the scene's camera, planes, crop boxes and render
+    job) as a validated RenderSpec with absolute paths; ``base_dir`` resolves '//' paths of an unsaved file."""
     scene = context.scene
     base_dir = base_dir or (os.path.dirname(bpy.data.filepath) if bpy.data.filepath else os.getcwd())
     obj = obj or active_volume(context) or next(iter(voxel_optics_volumes(scene)), None)
@@ -459,24 +471,27 @@ def spec_from_scene(context, base_dir=None, obj=None):
     is_sample = source.startswith(core_spec.SAMPLE_PREFIX)
     input_spec = core_spec.InputSpec(path=source if is_sample else os.path.abspath(source), **_import_options(obj))
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.density_scale)
+    f32 = core_spec.float32_decimal  # single-precision properties, written as the numbers they hold
     animation = core_spec.AnimationSpec(s.animation)
     if s.animation == "STILL":
         animation.frame = scene.frame_current
     elif s.animation == "TURNTABLE":
-        animation.frames, animation.degrees = s.turntable_frames, s.turntable_degrees
+        animation.frames, animation.degrees = s.turntable_frames, f32(s.turntable_degrees)
     elif s.animation == "SWEEP":
-        animation.frames, animation.start, animation.end = s.sweep_frames, s.sweep_start, s.sweep_end
+        animation.frames, animation.start, animation.end = s.sweep_frames, f32(s.sweep_start), f32(s.sweep_end)
     else:
         animation.first, animation.last = scene.frame_start, scene.frame_end
     frame = scene.frame_current
     if s.animation in ("TURNTABLE", "SWEEP"):
         scene.frame_set(scene.frame_start)  # the base pose the keyframes start from
+    context.view_layer.update()  # world matrices of Empties moved since the last update
     try:
         camera_spec = _camera_spec(scene, s)
-        planes, plane_objects = [], []
+        planes, plane_objects, boxes = [], [], []
         for empty, kind, inverted in cutting_planes(scene):
-            if kind != "PLANE":
-                continue  # crop boxes are not in RenderSpec/1
+            if kind == "BOX":
+                boxes.append(_box_spec(empty))
+                continue
             normal = empty.matrix_world.to_3x3().col[2].normalized()
             planes.append(core_spec.PlaneSpec(tuple(float(v) for v in empty.matrix_world.translation),
                                               tuple(float(v) for v in normal), "SCENE", inverted))
@@ -497,10 +512,30 @@ def spec_from_scene(context, base_dir=None, obj=None):
         classification=settings.classification, quality=settings.quality, samples=s.samples or None,
         phase=classify.phase, anisotropy=classify.anisotropy, camera=camera_spec,
         resolution=(max(1, int(render.resolution_x * scale)), max(1, int(render.resolution_y * scale))),
-        cutting_planes=planes, light_rig=s.light_rig,
+        cutting_planes=planes, crop_boxes=boxes, light_rig=s.light_rig,
         background_color=tuple(s.background_color) if s.use_background_color else None, transparent=s.transparent,
         animation=animation, overlays=overlays, output=_abspath(s.output_path, base_dir), base_dir=base_dir)
     return core_spec.RenderSpec.from_dict(spec.to_dict(), base_dir)  # validated as a loaded spec would be
+
+
+def _box_spec(empty):
+    """A crop box Empty as a SCENE BoxSpec: its world location, XYZ Euler rotation and edge lengths (2 × |scale|:
+    the box is the Empty's local cube |x|, |y|, |z| ≤ 1, whatever its display size)."""
+    location, rotation, scale = empty.matrix_world.decompose()
+    euler = rotation.to_euler("XYZ")
+    own = Matrix.LocRotScale(empty.location, empty.rotation_euler, empty.scale)
+    if empty.rotation_mode == "XYZ" and _close(empty.matrix_world, own):  # no parent, constraint or delta moves it
+        location, euler, scale = empty.location, empty.rotation_euler, empty.scale  # exactly what a spec sets again
+    elif not _close(empty.matrix_world, Matrix.LocRotScale(location, euler, scale)):
+        raise RenderError(f"crop box {empty.name} is sheared (by its parent's scale): a spec holds a box as centre, "
+                          "size and rotation; unparent it (Alt P › Clear and Keep Transformation)")
+    return core_spec.BoxSpec(tuple(float(v) for v in location), tuple(2.0 * abs(float(v)) for v in scale),
+                             tuple(math.degrees(float(a)) for a in euler), "SCENE")
+
+
+def _close(a, b):
+    a, b = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
+    return np.allclose(a, b, rtol=0.0, atol=1e-6 * max(1.0, np.abs(a).max()))
 
 
 def _camera_spec(scene, s):
@@ -513,8 +548,9 @@ def _camera_spec(scene, s):
     matrix = np.array(camera.matrix_world, dtype=np.float64)
     same_lens = lens.type == s.camera_type and (lens.type == "ORTHO" or abs(lens.lens - s.camera_lens) < 1e-6)
     if s.camera_orbit_json and same_lens and np.allclose(np.array(json.loads(s.camera_orbit_json)), matrix, atol=1e-6):
-        return core_spec.CameraSpec("ORBIT", s.camera_azimuth, s.camera_elevation, s.camera_distance_factor,
-                                    type=lens.type, lens_mm=lens.lens)
+        f32 = core_spec.float32_decimal  # as presentation.place_camera orbits
+        return core_spec.CameraSpec("ORBIT", f32(s.camera_azimuth), f32(s.camera_elevation),
+                                    f32(s.camera_distance_factor), type=lens.type, lens_mm=f32(lens.lens))
     return core_spec.CameraSpec("MATRIX", matrix_world=tuple(tuple(r) for r in matrix.tolist()), type=lens.type,
                                 lens_mm=lens.lens, ortho_scale=lens.ortho_scale if lens.type == "ORTHO" else None,
                                 clip_start=lens.clip_start, clip_end=lens.clip_end)

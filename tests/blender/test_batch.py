@@ -128,6 +128,31 @@ def test_operator_and_batch_entry_render_the_same_pixels(vo_scene, tmp_path):
         assert report["spec"]["transfer_function"] == {"preset": "grey_ramp", "window": [0.05, 1.0]}
 
 
+def test_scene_with_a_crop_box_saved_as_a_spec_renders_the_same_pixels_in_batch(vo_scene, tmp_path):
+    start = write_spec(tmp_path, "start.json", resolution=[32, 32], output={"path": "uncut.exr"})
+    assert bpy.ops.voxel_optics.render_spec(filepath=start) == {"FINISHED"}  # builds the scene, renders it uncut
+    vo_scene.voxel_optics.output_path = str(tmp_path / "ui.exr")
+    assert bpy.ops.voxel_optics.add_cutting_plane(kind="BOX") == {"FINISHED"}
+    box = next(ob for ob in vo_scene.objects if ob.type == "EMPTY")
+    box.location, box.rotation_euler, box.scale = (0.02, -0.01, 0.03), (0.3, -0.2, 0.5), (0.06, 0.08, 0.05)
+    assert bpy.ops.voxel_optics.render() == {"FINISHED"}  # the scene as it stands → ui.exr
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    saved = json.loads((tmp_path / "saved.json").read_text())
+    assert "cutting_planes" not in saved and len(saved["crop_boxes"]) == 1
+    (written,) = saved["crop_boxes"]
+    assert written["space"] == "SCENE" and written["center"] == pytest.approx([0.02, -0.01, 0.03], abs=1e-7)
+    assert written["size"] == pytest.approx([0.12, 0.16, 0.1], abs=1e-7)
+    assert written["rotation_deg"] == pytest.approx([math.degrees(a) for a in (0.3, -0.2, 0.5)], abs=1e-5)
+    result = run_batch(tmp_path / "saved.json", "--output", tmp_path / "batch.exr", user_dir=tmp_path / "user")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    a, b = read_pixels(tmp_path / "ui.exr"), read_pixels(tmp_path / "batch.exr")
+    uncut = read_pixels(tmp_path / "uncut.exr")
+    assert a.shape == b.shape == uncut.shape == (32, 32, 4)
+    assert a[..., :3].max() > 0.05, "the box keeps part of the volume"
+    assert a[..., :3].sum() < 0.9 * uncut[..., :3].sum(), "the box cuts the rest away"
+    assert np.array_equal(a, b), f"max difference {np.abs(a - b).max()}"
+
+
 def test_every_example_spec_renders_through_the_batch_entry(tmp_path):
     out = tmp_path / "out"
     result = run_batch(*SPECS, "--resolution", 32, 32, "--samples", 1, "--frames", 1, "--output-dir", out,

@@ -298,5 +298,77 @@ def test_ui_render_equals_the_spec_render(vo_scene, tmp_path):
     assert a[..., :3].max() > 0.05 and np.array_equal(a, b), np.abs(a - b).max()
 
 
+def _saved_input(obj, path):
+    """The input part of the spec Save Spec writes with ``obj`` active."""
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(path)) == {"FINISHED"}
+    return json.loads(path.read_text())["input"]
+
+
+def test_each_volume_saves_the_import_options_it_was_imported_with(vo_scene, tmp_path, mod):
+    first, second = tmp_path / "first.npy", tmp_path / "second.npy"
+    np.save(first, np.linspace(0.0, 1.0, 20 * 16 * 12, dtype=np.float32).reshape(20, 16, 12))
+    np.save(second, np.ones((10, 10, 10), dtype=np.float32))
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(first), unit_scale="CUSTOM", scene_units_per_mm=0.25,
+                                              max_voxels=300, downsample=2, use_crop=True, crop_min=(2, 0, 1),
+                                              crop_max=(18, 0, 11)) == {"FINISHED"}
+    a = bpy.context.active_object
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(second), unit_scale="MM") == {"FINISHED"}
+    b = bpy.context.active_object
+    assert bpy.ops.voxel_optics.orbit_camera() == {"FINISHED"}
+    grid_facts = mod("operators.classify").grid_facts
+    shape = grid_facts(a)["shape"]
+    assert shape == (6, 6, 4), "cropped to 16 × 16 × 10, then every third voxel (max_voxels wins over downsample)"
+    expected = {"path": "first.npy", "unit_scale": "CUSTOM", "scene_units_per_mm": 0.25, "max_voxels": 300,
+                "downsample": 2, "crop": {"min": [2, 0, 1], "max": [18, 0, 11]}}
+    assert _saved_input(a, tmp_path / "a.json") == expected, "the first volume's own options, after a second import"
+    assert _saved_input(b, tmp_path / "b.json") == {"path": "second.npy", "unit_scale": "MM"}
+    assert bpy.ops.voxel_optics.load_spec(filepath=str(tmp_path / "a.json")) == {"FINISHED"}
+    loaded = bpy.context.active_object
+    assert grid_facts(loaded)["shape"] == shape, "the spec imported it with the same options"
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(second), downsample=3) == {"FINISHED"}
+    assert _saved_input(loaded, tmp_path / "again.json") == expected, "a volume loaded from a spec keeps its options"
+    sample = bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=8, size_mm=50.0)
+    assert sample == {"FINISHED"}
+    assert _saved_input(bpy.context.active_object, tmp_path / "sample.json") == {
+        "path": "sample:HEAD_PHANTOM:8:50.0", "unit_scale": "AUTO"}, "a sample volume has no import options"
+
+
+def test_crop_box_from_a_spec_is_the_box_the_cut_panel_makes(vo_scene, tmp_path, mod):
+    spec = write_spec(tmp_path, crop_boxes=[{"center": [0.25, 0.5, 0.75], "size": [0.5, 0.25, 1.0]}])
+    assert bpy.ops.voxel_optics.load_spec(filepath=spec) == {"FINISHED"}
+    volume = bpy.context.active_object
+    empties = [ob for ob in vo_scene.objects if ob.type == "EMPTY"]
+    assert [ob.name for ob in empties] == ["VO Crop Box 0"]
+    box = empties[0]
+    assert bpy.ops.voxel_optics.add_cutting_plane(kind="BOX") == {"FINISHED"}
+    made = next(ob for ob in vo_scene.objects if ob.type == "EMPTY" and ob is not box)
+    for name in ("empty_display_type", "empty_display_size"):
+        assert getattr(box, name) == getattr(made, name), name
+    assert box.voxel_optics_plane.is_cutting_plane and not box.voxel_optics_plane.inverted
+    kinds = {ob.name: kind for ob, kind, _ in mod("operators._volume_object").cutting_planes(vo_scene)}
+    assert kinds == {box.name: "BOX", made.name: "BOX"}
+    bpy.data.objects.remove(made)
+    world = mod("operators.classify").index_to_world(volume)
+    lo = -0.5 + np.array([0.0, 0.375, 0.25]) * 24  # center ∓ size / 2 of the phantom's 24³ voxel cells
+    hi = -0.5 + np.array([0.5, 0.625, 1.25]) * 24
+    matrix = np.array(box.matrix_world)
+    for local, index in (((-1, -1, -1), lo), ((1, 1, 1), hi)):
+        assert np.allclose(matrix @ [*local, 1.0], world @ [*index, 1.0], atol=1e-6), local
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    saved = json.loads((tmp_path / "saved.json").read_text())["crop_boxes"]
+    assert len(saved) == 1 and saved[0]["space"] == "SCENE" and saved[0]["rotation_deg"] == [0.0, 0.0, 0.0]
+    assert saved[0]["center"] == pytest.approx(list(world[:3] @ [*(0.5 * (lo + hi)), 1.0]), abs=1e-7)
+    assert saved[0]["size"] == pytest.approx(list(np.diag(world)[:3] * (hi - lo)), abs=1e-7)
+    assert bpy.ops.voxel_optics.load_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    again = next(ob for ob in vo_scene.objects if ob.type == "EMPTY")
+    assert np.allclose(np.array(again.matrix_world), matrix, atol=1e-7), "the saved box loads where it was"
+    from mathutils import Euler
+
+    angles = (0.3, -0.4, 1.1)  # core.spec's Euler angles are Blender's (XYZ mode), as a turned VOLUME box needs
+    assert np.allclose(np.array(Euler(angles, "XYZ").to_matrix()), mod("core.spec").euler_xyz_matrix(angles),
+                       atol=1e-6)
+
+
 def test_render_without_a_volume_is_refused(vo_scene):
     assert not bpy.ops.voxel_optics.render.poll()

@@ -9,8 +9,8 @@ import pytest
 
 from voxel_optics.core import spec as core_spec
 from voxel_optics.core import transfer
-from voxel_optics.core.spec import (PlaneSpec, RenderSpec, SpecError, TransferSpec, frame_path, sweep_fractions,
-                                    turntable_angles_deg)
+from voxel_optics.core.spec import (BoxSpec, PlaneSpec, RenderSpec, SpecError, TransferSpec, euler_xyz_matrix,
+                                    frame_path, matrix_euler_xyz, sweep_fractions, turntable_angles_deg)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SPECS = sorted(glob.glob(os.path.join(ROOT, "sample_data", "specs", "*.json")))
@@ -115,6 +115,24 @@ def test_round_trip_of_a_full_spec(tmp_path):
     ({"anisotropy": 1.5}, "anisotropy", "[-1, 1]", "1.5"),
     ({"cutting_planes": [{"normal": [0, 0, 0]}]}, "cutting_planes[0].normal", "non-zero", "[0.0, 0.0, 0.0]"),
     ({"cutting_planes": {"normal": [0, 0, 1]}}, "cutting_planes", "a list", '{"normal"'),
+    ({"crop_boxes": {"size": [1, 1, 1]}}, "crop_boxes", "a list of crop boxes", '{"size"'),
+    ({"crop_boxes": [{"center": [0.5, 0.5, 0.5]}]}, "crop_boxes[0].size", "a list of 3 numbers", "null"),
+    ({"crop_boxes": [{"size": [0.5, 0.5]}]}, "crop_boxes[0].size", "a list of 3 numbers", "[0.5, 0.5]"),
+    ({"crop_boxes": [{"size": [0.5, 0, 0.5]}]}, "crop_boxes[0].size", "3 numbers > 0 (fractions of the volume's",
+     "[0.5, 0.0, 0.5]"),
+    ({"crop_boxes": [{"size": [1, 1, -2], "center": [0, 0, 0], "space": "SCENE"}]}, "crop_boxes[0].size",
+     "3 numbers > 0 (edge lengths in scene units)", "[1.0, 1.0, -2.0]"),
+    ({"crop_boxes": [{"size": [1, 1, 1], "space": "SCENE"}]}, "crop_boxes[0].center", "a list of 3 numbers", "null"),
+    ({"crop_boxes": [{"size": [1, 1, 1], "center": [0, "x", 0]}]}, "crop_boxes[0].center", "a list of 3 numbers",
+     '[0, "x", 0]'),
+    ({"crop_boxes": [{"size": [1, 1, 1], "rotation_deg": [0, 0, 30]}]}, "crop_boxes[0].rotation_deg",
+     "no rotation in space VOLUME", "[0.0, 0.0, 30.0]"),
+    ({"crop_boxes": [{"size": [1, 1, 1], "center": [0, 0, 0], "space": "SCENE", "rotation_deg": [0, True, 0]}]},
+     "crop_boxes[0].rotation_deg", "a list of 3 numbers", "[0, true, 0]"),
+    ({"crop_boxes": [{"size": [1, 1, 1], "space": "OBJECT"}]}, "crop_boxes[0].space", "VOLUME, SCENE", '"OBJECT"'),
+    ({"crop_boxes": [{"size": [1, 1, 1]}, {"size": [1, 1, 1], "inverted": True}]}, "crop_boxes[1].inverted",
+     "known fields (center, rotation_deg, size, space)", "unknown field 'inverted'"),
+    ({"crop_boxes": ["box"]}, "crop_boxes[0]", "a JSON object", '"box"'),
     ({"animation": {"kind": "TURNTABLE", "frames": 0}}, "animation.frames", "[1, 10000]", "0"),
     ({"animation": {"kind": "SWEEP"}}, "animation.plane", "add one", "0"),
     ({"animation": {"kind": "SPIN"}}, "animation.kind", "STILL, TURNTABLE, SWEEP, FRAMES", '"SPIN"'),
@@ -239,6 +257,86 @@ def test_volume_relative_plane_in_scene_space():
     scene_plane = PlaneSpec((1, 2, 3), (0, 0, 2), "SCENE", True)
     point, normal = scene_plane.scene_point_normal(affine, (10, 20, 30))
     assert np.allclose(point, (1, 2, 3)) and np.allclose(normal, (0, 0, 1))
+
+
+def test_crop_boxes_parse_with_defaults_and_round_trip(tmp_path):
+    d = minimal(crop_boxes=[{"size": [0.5, 0.25, 1]},
+                            {"center": [0.01, -0.02, 0.03], "size": [0.1, 0.2, 0.3], "rotation_deg": [10, -20, 200],
+                             "space": "scene"}])
+    spec = RenderSpec.from_dict(d, tmp_path)
+    volume_box, scene_box = spec.crop_boxes
+    assert volume_box == BoxSpec((0.5, 0.5, 0.5), (0.5, 0.25, 1.0), (0.0, 0.0, 0.0), "VOLUME")
+    assert scene_box == BoxSpec((0.01, -0.02, 0.03), (0.1, 0.2, 0.3), (10.0, -20.0, 200.0), "SCENE")
+    written = spec.to_dict()["crop_boxes"]
+    assert written == [{"center": [0.5, 0.5, 0.5], "size": [0.5, 0.25, 1.0], "space": "VOLUME"},
+                       {"center": [0.01, -0.02, 0.03], "size": [0.1, 0.2, 0.3], "space": "SCENE",
+                        "rotation_deg": [10.0, -20.0, 200.0]}]
+    again = RenderSpec.from_dict(json.loads(spec.dumps()), tmp_path)
+    assert again.crop_boxes == spec.crop_boxes and again.to_dict() == spec.to_dict()
+    assert "crop_boxes" not in RenderSpec.from_dict(minimal(), tmp_path).to_dict()
+    zero = RenderSpec.from_dict(minimal(crop_boxes=[{"size": [1, 1, 1], "rotation_deg": [0, 0, 0]}]))
+    assert zero.crop_boxes[0].rotation_deg == (0.0, 0.0, 0.0), "a zero rotation is no rotation, in any space"
+
+
+def _box_corners(center, euler, half):
+    """The 8 corners of the crop box Empty's local cube |x|, |y|, |z| ≤ 1 (location, XYZ Euler, scale), sorted."""
+    rotation = euler_xyz_matrix(euler)
+    signs = np.array(np.meshgrid([-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], indexing="ij")).reshape(3, -1).T
+    return _sorted_points(np.asarray(center) + (rotation @ (signs * half).T).T)
+
+
+def _index_box_corners(affine, lo, hi):
+    """The 8 corners of the index-space box lo…hi, in scene space, sorted."""
+    corners = np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T
+    return _sorted_points((affine @ np.c_[corners, np.ones(8)].T).T[:, :3])
+
+
+def _sorted_points(points):
+    return points[np.lexsort(np.round(points, 9).T[::-1])]
+
+
+def test_volume_box_in_scene_space_is_the_fraction_box_of_the_voxel_cells():
+    shape = (10, 20, 30)
+    affine = np.eye(4)
+    affine[:3, :3] = euler_xyz_matrix((0.3, -0.4, 1.1)) @ np.diag([0.002, 0.003, 0.004])
+    affine[:3, 3] = (1.0, 2.0, 3.0)
+    box = BoxSpec((0.25, 0.5, 0.75), (0.5, 0.2, 0.1))
+    lo = -0.5 + np.array([0.0, 0.4, 0.7]) * shape  # center ∓ size / 2, as fractions of the cells' box
+    hi = -0.5 + np.array([0.5, 0.6, 0.8]) * shape
+    center, euler, half = box.scene_box(affine, shape)
+    assert np.allclose(_box_corners(center, euler, half), _index_box_corners(affine, lo, hi), atol=1e-12)
+    assert np.allclose(half, [0.5 * 0.5 * 10 * 0.002, 0.5 * 0.2 * 20 * 0.003, 0.5 * 0.1 * 30 * 0.004])
+    assert np.allclose(euler, (0.3, -0.4, 1.1)), "the box turns with the volume"
+    mirrored = affine @ np.diag([-1.0, 1.0, 1.0, 1.0])  # i runs the other way: one of the box's axes turns round
+    center, euler, half = box.scene_box(mirrored, shape)
+    assert np.allclose(_box_corners(center, euler, half), _index_box_corners(mirrored, lo, hi), atol=1e-12)
+    assert np.isclose(np.linalg.det(euler_xyz_matrix(euler)), 1.0)
+
+
+def test_scene_box_and_a_sheared_volume():
+    center, euler, half = BoxSpec((1, 2, 3), (0.2, 0.4, 0.6), (90, 0, -45), "SCENE").scene_box(np.eye(4), (2, 2, 2))
+    assert np.allclose(center, (1, 2, 3)) and np.allclose(half, (0.1, 0.2, 0.3))
+    assert np.allclose(euler, (np.pi / 2, 0, -np.pi / 4))
+    sheared = np.eye(4)
+    sheared[0, 1] = 0.5  # j leans toward i: an oblique acquisition
+    with pytest.raises(SpecError) as caught:
+        BoxSpec(size=(0.5, 0.5, 0.5)).scene_box(sheared, (8, 8, 8), "crop_boxes[2]", "s.json")
+    message = str(caught.value)
+    assert message.startswith("s.json: crop_boxes[2].space: expected SCENE") and "not perpendicular" in message
+    assert message.endswith('found "VOLUME"')
+    center, _, _ = BoxSpec((1, 2, 3), (1, 1, 1), space="SCENE").scene_box(sheared, (8, 8, 8))
+    assert np.allclose(center, (1, 2, 3)), "a SCENE box does not depend on the volume"
+
+
+@pytest.mark.parametrize("euler", [(0.3, -0.4, 1.1), (-3.0, 1.2, 2.9), (0.7, np.pi / 2, 0.0), (-0.2, -np.pi / 2, 0.0)])
+def test_euler_angles_of_a_rotation_give_it_back(euler):
+    rotation = euler_xyz_matrix(euler)
+    assert np.allclose(rotation.T @ rotation, np.eye(3)) and np.isclose(np.linalg.det(rotation), 1.0)
+    assert np.allclose(euler_xyz_matrix(matrix_euler_xyz(rotation)), rotation, atol=1e-12)
+    x = euler_xyz_matrix((np.pi / 2, 0, 0))
+    assert np.allclose(x @ [0, 1, 0], [0, 0, 1]), "+90° about X turns +Y to +Z (right-handed, as Blender)"
+    xz = euler_xyz_matrix((np.pi / 2, 0, np.pi / 2))
+    assert np.allclose(xz @ [0, 1, 0], [0, 0, 1]) and np.allclose(xz @ [1, 0, 0], [0, 1, 0]), "X first, then Z"
 
 
 # -- transfer functions from a spec -----------------------------------------------------------------
