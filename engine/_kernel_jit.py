@@ -22,7 +22,7 @@ import numpy as np
 
 # fastmath without 'nnan'/'ninf': NaN marks void samples and must survive comparisons.
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
-_JIT = dict(fastmath=FASTMATH, cache=True, nogil=True)
+_JIT = dict(fastmath=FASTMATH, cache=True, nogil=True, error_model="numpy")
 
 # -- modes and classifications ---------------------------------------------------------------------
 
@@ -43,45 +43,63 @@ P_CAM_LOC = 45      # 3
 P_W2I = 48          # 12: world→index, rows 0..2 of the 4×4 inverse, row-major
 P_G2W = 60          # 9: inv(A) row-major; ∇_world[j] = Σ_i ∇_index[i]·inv(A)[i, j]
 P_I2W = 69          # 12: index→world rows 0..2 (light pass origins)
-P_COUNT = 81
+P_OFFSET = 81       # value = stored + offset (grids of whole numbers are stored as int16)
+P_COUNT = 82
 
 # -- int64 settings ----------------------------------------------------------------------------------
 
-(I_MODE, I_CLASS, I_SKIP, I_JITTER, I_MACRO, I_SEED, I_WIDTH, I_HEIGHT, I_PERSP, I_HEADLIGHT,
- I_USE_GMAX, I_PIECES, I_PASS, I_SHINE_INT) = range(14)
-I_COUNT = 14
+(I_MODE, I_CLASS, I_SKIP, I_JITTER, I_MACRO_X, I_MACRO_Y, I_MACRO_Z, I_SEED, I_WIDTH, I_HEIGHT, I_PERSP,
+ I_HEADLIGHT, I_USE_GMAX, I_PIECES, I_PASS, I_SHINE_INT, I_CHUNK) = range(17)
+I_COUNT = 17
 
 _STEP_TOL = 1e-9
 
 
 # -- sampling ---------------------------------------------------------------------------------------
 
-@njit(**_JIT)
-def _trilinear_clamped(flat, nx, ny, nz, x, y, z):
-    """core.march.trilinear at one point: clamp to 0 … n − 1, lower corner at most n − 2, NaN spreads."""
-    x = min(max(x, 0.0), nx - 1.0)
-    y = min(max(y, 0.0), ny - 1.0)
-    z = min(max(z, 0.0), nz - 1.0)
-    ix = min(int(x), max(nx - 2, 0))
-    iy = min(int(y), max(ny - 2, 0))
-    iz = min(int(z), max(nz - 2, 0))
-    fx = x - ix
-    fy = y - iy
-    fz = z - iz
-    sy = nz
-    sx = ny * nz
-    ox = sx if ix + 1 < nx else 0
-    oy = sy if iy + 1 < ny else 0
-    oz = 1 if iz + 1 < nz else 0
-    b = ix * sx + iy * sy + iz
-    c000 = flat[b]
-    c001 = flat[b + oz]
-    c010 = flat[b + oy]
-    c011 = flat[b + oy + oz]
-    c100 = flat[b + ox]
-    c101 = flat[b + ox + oz]
-    c110 = flat[b + ox + oy]
-    c111 = flat[b + ox + oy + oz]
+@njit(inline="always", **_JIT)
+def _corner(x, n):
+    """(lower corner i, fraction f) of a position on an axis of n voxels: x clamped to 0 … n − 1, i at most n − 2
+    (core.march.trilinear's stencil, so that a NaN voids the same samples)."""
+    x = min(max(x, 0.0), n - 1.0)
+    i = min(int(x), max(n - 2, 0))
+    return i, x - i
+
+
+@njit(inline="always", **_JIT)
+def _trilinear(flat, ax, ay, az, x, y, z):
+    """Trilinear value of the stored grid at index point (x, y, z), clamp-to-edge (core.march.trilinear).
+
+    ``flat`` holds the grid in bricks (see :func:`address_tables`); voxel (i, j, k) sits at
+    flat[ax[i + 1] + ay[j + 1] + az[k + 1]], the tables repeating the edge voxel one place beyond
+    each end. NaN anywhere in the 8-voxel stencil gives NaN. Values are the stored ones (the
+    caller adds the grid's value offset).
+    """
+    if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
+        ix = int(x)  # interior (the vast majority): no clamping
+        iy = int(y)
+        iz = int(z)
+        fx = x - ix
+        fy = y - iy
+        fz = z - iz
+    else:
+        ix, fx = _corner(x, ax.shape[0] - 3)
+        iy, fy = _corner(y, ay.shape[0] - 3)
+        iz, fz = _corner(z, az.shape[0] - 3)
+    x0 = ax[ix + 1]
+    x1 = ax[ix + 2]
+    y0 = ay[iy + 1]
+    y1 = ay[iy + 2]
+    z0 = az[iz + 1]
+    z1 = az[iz + 2]
+    c000 = float(flat[x0 + y0 + z0])
+    c001 = float(flat[x0 + y0 + z1])
+    c010 = float(flat[x0 + y1 + z0])
+    c011 = float(flat[x0 + y1 + z1])
+    c100 = float(flat[x1 + y0 + z0])
+    c101 = float(flat[x1 + y0 + z1])
+    c110 = float(flat[x1 + y1 + z0])
+    c111 = float(flat[x1 + y1 + z1])
     c00 = c000 + fz * (c001 - c000)
     c01 = c010 + fz * (c011 - c010)
     c10 = c100 + fz * (c101 - c100)
@@ -91,103 +109,54 @@ def _trilinear_clamped(flat, nx, ny, nz, x, y, z):
     return c0 + fx * (c1 - c0)
 
 
-@njit(**_JIT)
-def _trilinear(flat, nx, ny, nz, x, y, z):
-    """Trilinear value of the (nx, ny, nz) grid ``flat`` (raveled, C order) at index (x, y, z), clamp-to-edge.
+@njit(inline="always", **_JIT)
+def _line(flat, a0, a1, a2, a3, rest, f):
+    """Central difference along one grid line at fraction f past voxel i (addresses a0 … a3 of voxels
+    i − 1 … i + 2, ``rest`` the other two axes' address): (1 − f)·(c[i+1] − c[i−1]) + f·(c[i+2] − c[i])."""
+    return ((1.0 - f) * (float(flat[a2 + rest]) - float(flat[a0 + rest]))
+            + f * (float(flat[a3 + rest]) - float(flat[a1 + rest])))
 
-    Positions are clamped to 0 … n − 1; the lower corner to n − 2 (core.march.trilinear). NaN
-    anywhere in the 8-voxel stencil gives NaN. Interior points (0 ≤ p < n − 1 on every axis, the
-    vast majority) take a branch-free path with the same result.
+
+@njit(inline="always", **_JIT)
+def _gradient_index(flat, ax, ay, az, x, y, z):
+    """Index-space gradient of the grid at (x, y, z): central differences of the voxels, trilinearly interpolated.
+
+    Equal to core.march.GridField.gradient (clamp-to-edge differences at the borders): with the
+    position clamped to 0 … n − 1 first, 0.5·(F(p + e) − F(p − e)) of the clamped trilinear field F
+    is the trilinear interpolation of g[i] = (c[i + 1] − c[i − 1])/2 over the edge-extended grid,
+    which the address tables provide; it reads the 32 voxels around the cell once.
     """
-    if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < nx - 1.0 and y < ny - 1.0 and z < nz - 1.0:
-        ix = int(x)
-        iy = int(y)
-        iz = int(z)
-        fx = x - ix
-        fy = y - iy
-        fz = z - iz
-        sy = nz
-        sx = ny * nz
-        b = ix * sx + iy * sy + iz
-        c000 = flat[b]
-        c001 = flat[b + 1]
-        c010 = flat[b + sy]
-        c011 = flat[b + sy + 1]
-        c100 = flat[b + sx]
-        c101 = flat[b + sx + 1]
-        c110 = flat[b + sx + sy]
-        c111 = flat[b + sx + sy + 1]
-        c00 = c000 + fz * (c001 - c000)
-        c01 = c010 + fz * (c011 - c010)
-        c10 = c100 + fz * (c101 - c100)
-        c11 = c110 + fz * (c111 - c110)
-        c0 = c00 + fy * (c01 - c00)
-        c1 = c10 + fy * (c11 - c10)
-        return c0 + fx * (c1 - c0)
-    return _trilinear_clamped(flat, nx, ny, nz, x, y, z)
-
-
-@njit(**_JIT)
-def _line(flat, q, stride, f):
-    """Central difference along one grid line at fraction f past voxel q: (1 − f)·(f₊₁ − f₋₁) + f·(f₊₂ − f₀)."""
-    return (1.0 - f) * (flat[q + stride] - flat[q - stride]) + f * (flat[q + 2 * stride] - flat[q])
-
-
-@njit(**_JIT)
-def _gradient_interior(flat, sx, sy, x, y, z):
-    """Interpolated central differences at an interior point (1 ≤ p < n − 2 on every axis): the trilinear
-    interpolation of g[i] = (f[i + 1] − f[i − 1])/2 from the 32 voxels around the cell (no clamping)."""
-    ix = int(x)
-    iy = int(y)
-    iz = int(z)
-    fx = x - ix
-    fy = y - iy
-    fz = z - iz
-    b = ix * sx + iy * sy + iz
-    l00 = _line(flat, b, sx, fx)
-    l01 = _line(flat, b + 1, sx, fx)
-    l10 = _line(flat, b + sy, sx, fx)
-    l11 = _line(flat, b + sy + 1, sx, fx)
+    ix, fx = _corner(x, ax.shape[0] - 3)
+    iy, fy = _corner(y, ay.shape[0] - 3)
+    iz, fz = _corner(z, az.shape[0] - 3)
+    xm, x0, x1, x2 = ax[ix], ax[ix + 1], ax[ix + 2], ax[ix + 3]
+    ym, y0, y1, y2 = ay[iy], ay[iy + 1], ay[iy + 2], ay[iy + 3]
+    zm, z0, z1, z2 = az[iz], az[iz + 1], az[iz + 2], az[iz + 3]
+    l00 = _line(flat, xm, x0, x1, x2, y0 + z0, fx)
+    l01 = _line(flat, xm, x0, x1, x2, y0 + z1, fx)
+    l10 = _line(flat, xm, x0, x1, x2, y1 + z0, fx)
+    l11 = _line(flat, xm, x0, x1, x2, y1 + z1, fx)
     l0 = l00 + fz * (l01 - l00)
     l1 = l10 + fz * (l11 - l10)
     gx = l0 + fy * (l1 - l0)
-    m00 = _line(flat, b, sy, fy)
-    m01 = _line(flat, b + 1, sy, fy)
-    m10 = _line(flat, b + sx, sy, fy)
-    m11 = _line(flat, b + sx + 1, sy, fy)
+    m00 = _line(flat, ym, y0, y1, y2, x0 + z0, fy)
+    m01 = _line(flat, ym, y0, y1, y2, x0 + z1, fy)
+    m10 = _line(flat, ym, y0, y1, y2, x1 + z0, fy)
+    m11 = _line(flat, ym, y0, y1, y2, x1 + z1, fy)
     m0 = m00 + fz * (m01 - m00)
     m1 = m10 + fz * (m11 - m10)
     gy = m0 + fx * (m1 - m0)
-    n00 = _line(flat, b, 1, fz)
-    n01 = _line(flat, b + sy, 1, fz)
-    n10 = _line(flat, b + sx, 1, fz)
-    n11 = _line(flat, b + sx + sy, 1, fz)
+    n00 = _line(flat, zm, z0, z1, z2, x0 + y0, fz)
+    n01 = _line(flat, zm, z0, z1, z2, x0 + y1, fz)
+    n10 = _line(flat, zm, z0, z1, z2, x1 + y0, fz)
+    n11 = _line(flat, zm, z0, z1, z2, x1 + y1, fz)
     n0 = n00 + fy * (n01 - n00)
     n1 = n10 + fy * (n11 - n10)
     gz = n0 + fx * (n1 - n0)
     return 0.5 * gx, 0.5 * gy, 0.5 * gz
 
 
-@njit(**_JIT)
-def _gradient_index(flat, nx, ny, nz, x, y, z):
-    """Index-space gradient of the grid at (x, y, z): central differences of the voxels, trilinearly interpolated.
-
-    Equal to core.march.GridField.gradient (clamp-to-edge differences at the borders): with the
-    position clamped to 0 … n − 1 first, 0.5·(F(p + e) − F(p − e)) of the clamped trilinear field F
-    is exactly the interpolated central difference. Interior points read the 32 voxels once.
-    """
-    if x >= 1.0 and y >= 1.0 and z >= 1.0 and x < nx - 2.0 and y < ny - 2.0 and z < nz - 2.0:
-        return _gradient_interior(flat, ny * nz, nz, x, y, z)
-    x = min(max(x, 0.0), nx - 1.0)
-    y = min(max(y, 0.0), ny - 1.0)
-    z = min(max(z, 0.0), nz - 1.0)
-    gx = 0.5 * (_trilinear_clamped(flat, nx, ny, nz, x + 1.0, y, z) - _trilinear_clamped(flat, nx, ny, nz, x - 1.0, y, z))
-    gy = 0.5 * (_trilinear_clamped(flat, nx, ny, nz, x, y + 1.0, z) - _trilinear_clamped(flat, nx, ny, nz, x, y - 1.0, z))
-    gz = 0.5 * (_trilinear_clamped(flat, nx, ny, nz, x, y, z + 1.0) - _trilinear_clamped(flat, nx, ny, nz, x, y, z - 1.0))
-    return gx, gy, gz
-
-
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _lut_pos(v, lo, scale, n):
     """(index, fraction) of value ``v`` in a table whose node i sits at lo + i/scale (clamped)."""
     u = (v - lo) * scale
@@ -196,13 +165,13 @@ def _lut_pos(v, lo, scale, n):
     return i, u - i
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _lut1(table, i, f):
     a = table[i]
     return a + f * (table[i + 1] - a)
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _lut_rgb(table, i, f):
     r = table[i, 0] + f * (table[i + 1, 0] - table[i, 0])
     g = table[i, 1] + f * (table[i + 1, 1] - table[i, 1])
@@ -211,12 +180,12 @@ def _lut_rgb(table, i, f):
 
 
 @njit(**_JIT)
-def _lighting(params, ints, flat, nx, ny, nz, x, y, z, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
+def _lighting(params, ints, flat, ax, ay, az, x, y, z, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
     """Blinn–Phong (factor, highlight) at index point (x, y, z): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
 
     n = −∇f/|∇f| (scene space) where |∇f| > ε, else 0; ``two_sided`` flips n toward the viewer v.
     """
-    gi, gj, gk = _gradient_index(flat, nx, ny, nz, x, y, z)
+    gi, gj, gk = _gradient_index(flat, ax, ay, az, x, y, z)
     m = params
     gx = gi * m[P_G2W + 0] + gj * m[P_G2W + 3] + gk * m[P_G2W + 6]
     gy = gi * m[P_G2W + 1] + gj * m[P_G2W + 4] + gk * m[P_G2W + 7]
@@ -333,28 +302,28 @@ def _phase(ints, pixel):
     return ((h >> 8) + 1) / 16777216.0
 
 
-@njit(**_JIT)
-def _cell_exit(ox, oy, oz, dx, dy, dz, rx, ry, rz, cx, cy, cz, size):
-    """t at which an index-space ray leaves macrocell (cx, cy, cz) (core.march.Macrocells.exit_distance).
+@njit(inline="always", **_JIT)
+def _box_exit(o, d, r, lo, hi, t):
+    """min(t, the ray's exit of [lo, hi] on one axis); r = 1/d (unused where d = 0)."""
+    if d > 0.0:
+        return min(t, (hi - o) * r)
+    if d < 0.0:
+        return min(t, (lo - o) * r)
+    return t
 
-    (rx, ry, rz) = 1/d per axis (any value where d = 0, which is never used).
+
+@njit(inline="always", **_JIT)
+def _cell_exit(ox, oy, oz, dx, dy, dz, rx, ry, rz, cx, cy, cz, sx, sy, sz, reach):
+    """t at which an index-space ray leaves the box of macrocells within ``reach`` cells of (cx, cy, cz).
+
+    Macrocell (cx, cy, cz) spans index c·s − 0.5 … (c + 1)·s − 0.5 per axis (s = sx, sy, sz voxels);
+    reach 0 is the cell itself (core.march.Macrocells.exit_distance), reach r the (2r + 1)³ cells
+    around it. (rx, ry, rz) = 1/d per axis (any value where d = 0, which is never used).
     """
     t = math.inf
-    lo = cx * size - 0.5
-    if dx > 0.0:
-        t = min(t, (lo + size - ox) * rx)
-    elif dx < 0.0:
-        t = min(t, (lo - ox) * rx)
-    lo = cy * size - 0.5
-    if dy > 0.0:
-        t = min(t, (lo + size - oy) * ry)
-    elif dy < 0.0:
-        t = min(t, (lo - oy) * ry)
-    lo = cz * size - 0.5
-    if dz > 0.0:
-        t = min(t, (lo + size - oz) * rz)
-    elif dz < 0.0:
-        t = min(t, (lo - oz) * rz)
+    t = _box_exit(ox, dx, rx, (cx - reach) * sx - 0.5, (cx + reach + 1) * sx - 0.5, t)
+    t = _box_exit(oy, dy, ry, (cy - reach) * sy - 0.5, (cy + reach + 1) * sy - 0.5, t)
+    t = _box_exit(oz, dz, rz, (cz - reach) * sz - 0.5, (cz + reach + 1) * sz - 0.5, t)
     return t
 
 
@@ -463,12 +432,115 @@ def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_tabl
     return r, g, b, opacity, depth
 
 
+@njit(**_JIT)
+def _sample_t(t0, t1, u, step, k):
+    """t of sample k (the midpoint of segment k: [t0, t0 + u·Δ], then Δ apart, the last ending at t1)."""
+    t_front = t0 if k == 0 else t0 + (k - 1 + u) * step
+    t_back = min(t0 + (k + u) * step, t1)
+    return 0.5 * (t_front + t_back)
+
+
+@njit(**_JIT)
+def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz, dix, diy, diz, t0, t1, u, step,
+                   nseg, sign, stop_at, scratch):
+    """MIP (sign 1) or MINIP (sign −1) of one ray, brightest macrocell first: (extremum, samples, stopped).
+
+    The ray's macrocells are listed by a 3D DDA with their t intervals and taken in the order of the
+    best value they can hold (max, or −min); each cell's samples (the same segment midpoints as the march) are
+    taken in that order until no remaining cell can beat the running extremum, or it reaches
+    ``stop_at`` (the volume's max/min; NaN: no stop). The max of a set does not depend on the order
+    it is taken in, so the result is the march's exactly, from fewer samples (a cell is only skipped
+    when no value in it can change the result).
+    """
+    ccx, ccy, ccz = cmin.shape
+    rix = 1.0 / dix if dix != 0.0 else 0.0
+    riy = 1.0 / diy if diy != 0.0 else 0.0
+    riz = 1.0 / diz if diz != 0.0 else 0.0
+    px = oix + t0 * dix
+    py = oiy + t0 * diy
+    pz = oiz + t0 * diz
+    cx = min(max(int(math.floor((px + 0.5) / sx)), 0), ccx - 1)
+    cy = min(max(int(math.floor((py + 0.5) / sy)), 0), ccy - 1)
+    cz = min(max(int(math.floor((pz + 0.5) / sz)), 0), ccz - 1)
+    tmx = _box_exit(oix, dix, rix, cx * sx - 0.5, (cx + 1) * sx - 0.5, math.inf)
+    tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
+    tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
+    stx = 1 if dix > 0.0 else -1
+    sty = 1 if diy > 0.0 else -1
+    stz = 1 if diz > 0.0 else -1
+    tdx = sx * abs(rix) if dix != 0.0 else math.inf
+    tdy = sy * abs(riy) if diy != 0.0 else math.inf
+    tdz = sz * abs(riz) if diz != 0.0 else math.inf
+    # 1. the cells along the ray: (best value, t in, t out); the first from −inf, the last to +inf, so
+    #    that every sample falls in one interval whatever the rounding at the box faces
+    n = 0
+    t_in = -math.inf
+    while n < scratch.shape[0]:
+        t_out = min(tmx, min(tmy, tmz))
+        last = t_out >= t1
+        best = cmax[cx, cy, cz] if sign > 0 else -cmin[cx, cy, cz]
+        if best > -math.inf:  # (−inf: no finite voxel, every sample void)
+            scratch[n, 0] = best
+            scratch[n, 1] = t_in
+            scratch[n, 2] = math.inf if last else t_out
+            n += 1
+        if last:
+            break
+        if tmx <= tmy and tmx <= tmz:
+            cx += stx
+            tmx += tdx
+        elif tmy <= tmz:
+            cy += sty
+            tmy += tdy
+        else:
+            cz += stz
+            tmz += tdz
+        if cx < 0 or cy < 0 or cz < 0 or cx >= ccx or cy >= ccy or cz >= ccz:
+            if n > 0:
+                scratch[n - 1, 2] = math.inf  # rounding left the grid: the last cell takes the rest
+            break
+        t_in = t_out
+    # 2. brightest cell first, each picked by a scan (a ray usually needs only its first few cells)
+    w = -math.inf
+    samples = 0
+    target = sign * stop_at
+    while True:
+        pick = -1
+        best = w
+        for i in range(n):
+            if scratch[i, 0] > best:
+                best = scratch[i, 0]
+                pick = i
+        if pick < 0:
+            break  # no cell left can beat the running extremum
+        scratch[pick, 0] = -math.inf
+        t_in = scratch[pick, 1]
+        t_out = scratch[pick, 2]
+        k = 0
+        if t_in > t0:
+            k = max(int(math.floor((t_in - t0) / step - u + 0.5)) - 1, 0)
+        while k < nseg:
+            ts = _sample_t(t0, t1, u, step, k)
+            k += 1
+            if ts < t_in:
+                continue
+            if ts >= t_out:
+                break
+            v = off + _trilinear(flat, ax, ay, az, oix + ts * dix, oiy + ts * diy, oiz + ts * diz)
+            samples += 1
+            if v == v and sign * v > w:
+                w = sign * v
+                if w >= target:
+                    return sign * w, samples, True
+    return sign * w, samples, False
+
+
 # -- the ray loop -------------------------------------------------------------------------------------
 
 @njit(**_JIT)
-def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
+def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
            lut_color, lut_sigma, lut_step, table, s_table, psi_table, light,
-           oix, oiy, oiz, dix, diy, diz, dwx, dwy, dwz, t0, t1, u):
+           oix, oiy, oiz, dix, diy, diz, dwx, dwy, dwz, t0, t1, u, scratch):
     """March one clipped ray: returns (r, g, b, alpha, stopped, samples).
 
     Segment boundaries b_0 = t0, b_j = t0 + (j − 1 + u)·Δ, the last ending at t1 (core.march.walk);
@@ -481,7 +553,9 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
     optical = mode == M_XRAY or mode == M_EMISSION or mode == M_EA or mode == M_SHADED or mode == M_SHADOWS
     ends = mode == M_ISO or (optical and classification != C_POST)
     skip = ints[I_SKIP] != 0
-    size = ints[I_MACRO]
+    sx = ints[I_MACRO_X]
+    sy = ints[I_MACRO_Y]
+    sz = ints[I_MACRO_Z]
     step = params[P_STEP]
     t_stop = params[P_T_STOP]
     depth_stop = params[P_DEPTH_STOP]
@@ -489,6 +563,7 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
     lut_scale = params[P_LUT_SCALE]
     nlut = lut_sigma.shape[0]
     iso = params[P_ISO]
+    off = params[P_OFFSET]
 
     # lighting vectors (scene space), constant along the ray
     vx, vy, vz = -dwx, -dwy, -dwz
@@ -522,11 +597,13 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
 
     vf = 0.0
     if ends:
-        vf = _trilinear(flat, nx, ny, nz, oix + t0 * dix, oiy + t0 * diy, oiz + t0 * diz)
+        vf = off + _trilinear(flat, ax, ay, az, oix + t0 * dix, oiy + t0 * diy, oiz + t0 * diz)
         samples += 1
 
     cell_exit = -math.inf
-    inv_size = 1.0 / size
+    inv_sx = 1.0 / sx
+    inv_sy = 1.0 / sy
+    inv_sz = 1.0 / sz
     inv_step = 1.0 / step
     rix = 1.0 / dix if dix != 0.0 else 0.0
     riy = 1.0 / diy if diy != 0.0 else 0.0
@@ -534,6 +611,31 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
     cell_lo = 0.0
     cell_hi = 0.0
     cell_void = False
+    # 3D DDA over the macrocells (Amanatides & Woo): the current cell (cx, cy, cz), the t at which the
+    # ray crosses into the next cell along each axis (tmx, tmy, tmz) and the t between crossings (tdx, …)
+    walking = False
+    cx = 0
+    cy = 0
+    cz = 0
+    tmx = math.inf
+    tmy = math.inf
+    tmz = math.inf
+    stx = 1 if dix > 0.0 else -1
+    sty = 1 if diy > 0.0 else -1
+    stz = 1 if diz > 0.0 else -1
+    tdx = sx * abs(rix) if dix != 0.0 else math.inf
+    tdy = sy * abs(riy) if diy != 0.0 else math.inf
+    tdz = sz * abs(riz) if diz != 0.0 else math.inf
+
+    if skip and (mode == M_MIP or mode == M_MINIP):
+        sign = 1.0 if mode == M_MIP else -1.0
+        stop_at = (params[P_GMAX] if mode == M_MIP else params[P_GMIN]) if ints[I_USE_GMAX] != 0 else math.nan
+        if stop_at != stop_at:
+            stop_at = sign * math.inf
+        vext, taken, stopped = _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz,
+                                              dix, diy, diz, t0, t1, u, step, nseg, sign, stop_at, scratch)
+        samples += taken
+        nseg = 0  # (the march below is not needed)
 
     k = 0
     while k < nseg:
@@ -544,16 +646,46 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
         if skip:
             t_probe = t_front if ends else t_sample
             if t_probe >= cell_exit:
-                px = oix + t_probe * dix
-                py = oiy + t_probe * diy
-                pz = oiz + t_probe * diz
-                cx = min(max(int(math.floor((px + 0.5) * inv_size)), 0), ccx - 1)
-                cy = min(max(int(math.floor((py + 0.5) * inv_size)), 0), ccy - 1)
-                cz = min(max(int(math.floor((pz + 0.5) * inv_size)), 0), ccz - 1)
-                cell_exit = _cell_exit(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, cx, cy, cz, size)
+                if walking:
+                    # step to the cell that holds t_probe (usually the next one)
+                    for _ in range(64):
+                        if tmx <= tmy and tmx <= tmz:
+                            cx += stx
+                            tmx += tdx
+                        elif tmy <= tmz:
+                            cy += sty
+                            tmy += tdy
+                        else:
+                            cz += stz
+                            tmz += tdz
+                        if tmx > t_probe and tmy > t_probe and tmz > t_probe:
+                            break
+                    walking = (tmx > t_probe and tmy > t_probe and tmz > t_probe and 0 <= cx < ccx
+                               and 0 <= cy < ccy and 0 <= cz < ccz)
+                if not walking:
+                    # (re)start the walk at the probe: after a leap, or where rounding took it off the grid
+                    px = oix + t_probe * dix
+                    py = oiy + t_probe * diy
+                    pz = oiz + t_probe * diz
+                    cx = min(max(int(math.floor((px + 0.5) * inv_sx)), 0), ccx - 1)
+                    cy = min(max(int(math.floor((py + 0.5) * inv_sy)), 0), ccy - 1)
+                    cz = min(max(int(math.floor((pz + 0.5) * inv_sz)), 0), ccz - 1)
+                    tmx = _box_exit(oix, dix, rix, cx * sx - 0.5, (cx + 1) * sx - 0.5, math.inf)
+                    tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
+                    tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
+                    walking = True
+                # leap[c] > 0: every cell within leap[c] − 1 cells of c is empty (static skipping);
+                # the ray leaves that whole box in one jump
+                reach = int(leap[cx, cy, cz])
+                cell_void = reach != 0
+                if reach > 1:
+                    cell_exit = _cell_exit(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, cx, cy, cz, sx, sy, sz,
+                                           reach - 1)
+                    walking = False
+                else:
+                    cell_exit = min(tmx, min(tmy, tmz))
                 cell_lo = cmin[cx, cy, cz]
                 cell_hi = cmax[cx, cy, cz]
-                cell_void = cempty[cx, cy, cz] != 0
             if mode == M_MIP:
                 skipping = cell_hi <= vext
             elif mode == M_MINIP:
@@ -576,14 +708,14 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
                         break
                     if ends:
                         tn = t0 + (k - 1 + u) * step
-                        vf = _trilinear(flat, nx, ny, nz, oix + tn * dix, oiy + tn * diy, oiz + tn * diz)
+                        vf = off + _trilinear(flat, ax, ay, az, oix + tn * dix, oiy + tn * diy, oiz + tn * diz)
                         samples += 1
                     continue
 
         px = oix + t_sample * dix
         py = oiy + t_sample * diy
         pz = oiz + t_sample * diz
-        v = _trilinear(flat, nx, ny, nz, px, py, pz)
+        v = off + _trilinear(flat, ax, ay, az, px, py, pz)
         samples += 1
         seg = t_back - t_front
         valid = v == v
@@ -614,7 +746,7 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
                 below = v_lo < iso
                 for _ in range(24):
                     t_mid = 0.5 * (t_lo + t_hi)
-                    v_mid = _trilinear_clamped(flat, nx, ny, nz, oix + t_mid * dix, oiy + t_mid * diy, oiz + t_mid * diz)
+                    v_mid = off + _trilinear(flat, ax, ay, az, oix + t_mid * dix, oiy + t_mid * diy, oiz + t_mid * diz)
                     samples += 1
                     if v_mid == v_mid and ((v_mid < iso) == below):
                         t_lo = t_mid
@@ -682,13 +814,13 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
                 elif a > 0.0 or r != 0.0 or g != 0.0 or b != 0.0:
                     # (a pre-integrated table colour counts even where τ_k = 0, as in core.reference)
                     if mode == M_SHADED:
-                        factor, highlight = _lighting(params, ints, flat, nx, ny, nz, mx, my, mz,
+                        factor, highlight = _lighting(params, ints, flat, ax, ay, az, mx, my, mz,
                                                       lx, ly, lz, hx, hy, hz, vx, vy, vz, False)
                         r = r * factor + highlight * a
                         g = g * factor + highlight * a
                         b = b * factor + highlight * a
                     elif mode == M_SHADOWS:
-                        tl = _trilinear_clamped(light, nx, ny, nz, mx, my, mz)
+                        tl = _trilinear(light, ax, ay, az, mx, my, mz)
                         r *= tl
                         g *= tl
                         b *= tl
@@ -723,7 +855,7 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
         return cr + bg_r, cg + bg_g, cb + bg_b, -math.expm1(-depth), stopped, samples
     if mode == M_ISO:
         if t_hit == t_hit:
-            factor, highlight = _lighting(params, ints, flat, nx, ny, nz, oix + t_hit * dix, oiy + t_hit * diy,
+            factor, highlight = _lighting(params, ints, flat, ax, ay, az, oix + t_hit * dix, oiy + t_hit * diy,
                                           oiz + t_hit * diz, lx, ly, lz, hx, hy, hz, vx, vy, vz, True)
             return (params[P_ISO_R] * factor + highlight, params[P_ISO_G] * factor + highlight,
                     params[P_ISO_B] * factor + highlight, 1.0, stopped, samples)
@@ -732,7 +864,7 @@ def _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
 
 
 @njit(parallel=True, **_JIT)
-def run(params, ints, data, cmin, cmax, cempty, lut_color, lut_sigma, lut_step, table, s_table,
+def run(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, lut_step, table, s_table,
         psi_table, light, planes, start, stop, image, alpha, samples, stopped):
     """The one parallel entry point: the view pass (``ints[I_PASS]`` 0) or SHADOWS' light pass (1).
 
@@ -745,58 +877,65 @@ def run(params, ints, data, cmin, cmax, cempty, lut_color, lut_sigma, lut_step, 
     step, classification, clipping and skipping, no termination (core.reference's prepare_light),
     into ``light`` (nx, ny, nz) float32 (written); ``samples`` (nx, ny·nz) int32.
     """
-    nx, ny, nz = data.shape
-    flat = data.reshape(-1)
-    light_flat = light.reshape(-1)
+    nx = ax.shape[0] - 3
+    ny = ay.shape[0] - 3
+    nz = az.shape[0] - 3
     ccx, ccy, ccz = cmin.shape
     width = ints[I_WIDTH]
     mode = ints[I_MODE]
     light_pass = ints[I_PASS] != 0
     a2w = P_I2W
-    for index in prange(stop - start):
-        item = start + index
-        row = 0
-        col = 0
-        if light_pass:
-            i = item // (ny * nz)
-            j = (item // nz) % ny
-            kk = item % nz
-            ox = params[a2w + 0] * i + params[a2w + 1] * j + params[a2w + 2] * kk + params[a2w + 3]
-            oy = params[a2w + 4] * i + params[a2w + 5] * j + params[a2w + 6] * kk + params[a2w + 7]
-            oz = params[a2w + 8] * i + params[a2w + 9] * j + params[a2w + 10] * kk + params[a2w + 11]
-            dx, dy, dz, t_max = params[P_LX], params[P_LY], params[P_LZ], math.inf
-            u = 1.0
-        else:
-            row = item // width
-            col = item - row * width
-            ox, oy, oz, dx, dy, dz, t_max = _camera_ray(params, ints, row, col)
-            u = _phase(ints, item) if ints[I_JITTER] != 0 else 1.0
-        oix, oiy, oiz, dix, diy, diz, t0, t1 = _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max)
-        r, g, b, a, ended, n = 1.0, 1.0, 1.0, 0.0, False, 0
-        if t1 > t0:
-            r, g, b, a, ended, n = _trace(params, ints, flat, nx, ny, nz, cmin, cmax, cempty, ccx, ccy, ccz,
-                                          lut_color, lut_sigma, lut_step, table, s_table, psi_table, light_flat,
-                                          oix, oiy, oiz, dix, diy, diz, dx, dy, dz, t0, t1, u)
-        elif mode != M_XRAY:
-            r, g, b = params[P_BG_R], params[P_BG_G], params[P_BG_B]
-        if light_pass:
-            light_flat[item] = r
-            samples[item // (ny * nz), item % (ny * nz)] = n
-        else:
-            image[row, col, 0] = r
-            image[row, col, 1] = g
-            image[row, col, 2] = b
-            alpha[row, col] = a
-            samples[row, col] = n
-            stopped[row, col] = 0 if t1 <= t0 else (1 if ended else 2)
+    chunk = max(ints[I_CHUNK], 1)
+    total = stop - start
+    for c in prange((total + chunk - 1) // chunk):  # work items of `chunk` pixels (dynamic scheduling)
+        scratch = np.empty((ccx + ccy + ccz + 4, 3))  # MIP/MINIP's list of cells along a ray
+        for index in range(c * chunk, min(total, (c + 1) * chunk)):
+            item = start + index
+            row = 0
+            col = 0
+            i = 0
+            j = 0
+            kk = 0
+            if light_pass:
+                i = item // (ny * nz)
+                j = (item // nz) % ny
+                kk = item % nz
+                ox = params[a2w + 0] * i + params[a2w + 1] * j + params[a2w + 2] * kk + params[a2w + 3]
+                oy = params[a2w + 4] * i + params[a2w + 5] * j + params[a2w + 6] * kk + params[a2w + 7]
+                oz = params[a2w + 8] * i + params[a2w + 9] * j + params[a2w + 10] * kk + params[a2w + 11]
+                dx, dy, dz, t_max = params[P_LX], params[P_LY], params[P_LZ], math.inf
+                u = 1.0
+            else:
+                row = item // width
+                col = item - row * width
+                ox, oy, oz, dx, dy, dz, t_max = _camera_ray(params, ints, row, col)
+                u = _phase(ints, item) if ints[I_JITTER] != 0 else 1.0
+            oix, oiy, oiz, dix, diy, diz, t0, t1 = _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max)
+            r, g, b, a, ended, n = 1.0, 1.0, 1.0, 0.0, False, 0
+            if t1 > t0:
+                r, g, b, a, ended, n = _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
+                                              lut_color, lut_sigma, lut_step, table, s_table, psi_table, light,
+                                              oix, oiy, oiz, dix, diy, diz, dx, dy, dz, t0, t1, u, scratch)
+            elif mode != M_XRAY:
+                r, g, b = params[P_BG_R], params[P_BG_G], params[P_BG_B]
+            if light_pass:
+                light[ax[i + 1] + ay[j + 1] + az[kk + 1]] = r
+                samples[item // (ny * nz), item % (ny * nz)] = n
+            else:
+                image[row, col, 0] = r
+                image[row, col, 1] = g
+                image[row, col, 2] = b
+                alpha[row, col] = a
+                samples[row, col] = n
+                stopped[row, col] = 0 if t1 <= t0 else (1 if ended else 2)
 
 
 @njit(parallel=True, **_JIT)
-def macrocells(data, size, cmin, cmax):
+def macrocells(data, sx, sy, sz, cmin, cmax):
     """Min/max of the finite voxels that can influence samples in each macrocell (core.march.Macrocells).
 
-    Macrocell m spans index m·size − 0.5 … (m + 1)·size − 0.5 and reads voxels m·size − 1 …
-    (m + 1)·size, clamped; none finite: min = +inf, max = −inf.
+    Macrocell m spans index m·s − 0.5 … (m + 1)·s − 0.5 on an axis of cell size s and reads voxels
+    m·s − 1 … (m + 1)·s, clamped; none finite: min = +inf, max = −inf.
     """
     nx, ny, nz = data.shape
     ccx, ccy, ccz = cmin.shape
@@ -806,9 +945,9 @@ def macrocells(data, size, cmin, cmax):
         cz = c % ccz
         lo = math.inf
         hi = -math.inf
-        for i in range(max(cx * size - 1, 0), min((cx + 1) * size, nx - 1) + 1):
-            for j in range(max(cy * size - 1, 0), min((cy + 1) * size, ny - 1) + 1):
-                for k in range(max(cz * size - 1, 0), min((cz + 1) * size, nz - 1) + 1):
+        for i in range(max(cx * sx - 1, 0), min((cx + 1) * sx, nx - 1) + 1):
+            for j in range(max(cy * sy - 1, 0), min((cy + 1) * sy, ny - 1) + 1):
+                for k in range(max(cz * sz - 1, 0), min((cz + 1) * sz, nz - 1) + 1):
                     v = data[i, j, k]
                     if v == v:
                         if v < lo:

@@ -18,7 +18,7 @@ last (truncated at the ray's exit); core.march):
   clip_start/clip_end as depths), computed in the kernel; clipped to the cell box −0.5 … n − 0.5
   in index space (inverse of ``index_to_world``), to [0, clip length] and to the cutting planes
   (kept side dot(x − p, n) ≥ 0) analytically, so a camera inside the volume works.
-- sampling: trilinear interpolation of the float32 grid, clamp-to-edge; a NaN/inf in the stencil
+- sampling: trilinear interpolation of the stored grid (float64 arithmetic), clamp-to-edge; a NaN/inf in the stencil
   makes the sample void (empty).
 - classification 'post': the sample's value v at the segment midpoint is looked up in the
   transfer-function table (tf.lut, texel-centre convention, placed so that texel 0 and n − 1 sit
@@ -42,14 +42,23 @@ last (truncated at the ray's exit); core.march):
   light (to the edge of the kept volume; stopped at the render's early-termination threshold),
   then C_k ← C_k·T_light(x_mid), T_light trilinear.
 
+Storage: the grid is kept in 8³ bricks (a ray in any direction reads nearby memory), as int16
+(value = stored + offset) when every value is a whole number within a span of 65 536 — scans of
+uint8/int16/uint16, and Blender's float grids of them — else float32; both read exactly the
+values given (:func:`store`, :func:`address_tables`).
+
 Accelerations: ``early_termination`` (stop once alpha ≥ threshold: error ≤ (1 − threshold) × the
 brightest colour behind; XRAY, EMISSION_ABSORPTION, SHADED, SHADOWS; SHADOWS' light rays stop at
-the same threshold, so its bound is 2·(1 − threshold)); ``empty_space_skipping``
-(macrocells of 8³ voxels whose table opacity is zero over their [min, max] — checked on the table
-nodes actually interpolated, so skipping never changes a sample's classification — are crossed
-in one jump to the first segment beyond the cell; MIP/MINIP skip cells that cannot beat the
-running max/min and stop at the volume's max/min; ISOSURFACE skips cells without a crossing);
-``jitter`` (deterministic per-pixel phase u ∈ (0, 1] from a hash of the pixel index and ``seed``).
+the same threshold, so its bound is 2·(1 − threshold)); ``empty_space_skipping``: macrocells
+(about 8 steps a side in space, so anisotropic grids get anisotropic cells: :func:`macrocell_shape`)
+whose table opacity is zero over their [min, max] — checked on the table nodes actually
+interpolated, so skipping never changes a sample's classification — are crossed in one jump to the
+first segment beyond them, and a ray in empty space leaps over the whole box of empty cells around
+it (a chessboard distance map, :func:`leap_distances`); cells are walked by a 3D DDA. MIP/MINIP take
+a ray's cells brightest (darkest) first and stop once no cell left can beat the running max (min)
+or it reaches the volume's max (min) — the same samples' extremum, so the same image, from fewer
+samples; ISOSURFACE leaps over cells without a crossing. ``jitter`` (deterministic per-pixel phase
+u ∈ (0, 1] from a hash of the pixel index and ``seed``).
 
 JIT: the compiled functions are cached on disk (numba ``cache=True``) in ``__pycache__`` beside
 this file; when that folder is read-only (an installed Blender extension) numba falls back to its
@@ -75,7 +84,7 @@ CLASSIFICATIONS = ("post", "preintegrated", "partial")
 TERMINATING_MODES = ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
 DEFAULT_TERMINATION_OPACITY = 0.99
 DEFAULT_LUT_SIZE = 4096
-DEFAULT_MACROCELL = 8
+DEFAULT_MACROCELL = 4
 PREINTEGRATION_PIECES = 32
 PSI_TABLE_SIZE = 256
 BAND_ROWS = 32
@@ -132,13 +141,17 @@ def available():
 class KernelScene:
     """Everything the kernel reads, prepared once per volume and transfer function.
 
-    data            float32 (nx, ny, nz) C-contiguous; non-finite values as NaN.
+    data            the grid in bricks, 1D (:func:`store`): int16 where every value is a whole number within
+                    a span of 65 536 (value = stored + value_offset), else float32 with non-finite values as NaN.
+    grid_shape      (nx, ny, nz); addresses the three address tables of the bricks (:func:`address_tables`).
     index_to_world  4×4 float64 index → scene matrix; world_to_index its inverse.
     voxel_size      scene units per voxel (steps and the TF's reference length).
     step_voxels     default step Δ in voxels.
     tf              the TransferFunction; lut_* its tables (see :func:`prepare`).
-    cell_min/max    float32 macrocell min/max (core.march.Macrocells), cell_size voxels a side.
+    cell_min/max    float32 macrocell min/max (core.march.Macrocells); cell_size (sx, sy, sz) voxels per axis.
     cell_empty      uint8 per macrocell: 1 where the table opacity is 0 over [min, max] ('post', 'partial').
+    cell_leap       uint8 per macrocell: 0 where not empty, else the Chebyshev distance (in cells, at most 255)
+                    to the nearest cell that is not: every cell within leap − 1 of it is empty too.
     """
 
     data: np.ndarray
@@ -152,19 +165,30 @@ class KernelScene:
     lut_color: np.ndarray
     lut_sigma: np.ndarray
     lut_alpha: np.ndarray
-    cell_size: int
+    cell_size: tuple
     cell_min: np.ndarray
     cell_max: np.ndarray
     cell_empty: np.ndarray
     value_range: tuple
     preintegration_table_size: int = 256
+    cell_leap: np.ndarray = None
+    grid_shape: tuple = None
+    addresses: tuple = None
+    value_offset: float = 0.0
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
 
     @property
     def shape(self):
-        return self.data.shape
+        return self.grid_shape
+
+    def unbrick(self, flat):
+        """A bricked 1D array laid out as :attr:`data` (e.g. the light pass) as an (nx, ny, nz) array."""
+        ax, ay, az = self.addresses
+        nx, ny, nz = self.grid_shape
+        index = ax[1:nx + 1, None, None] + ay[None, 1:ny + 1, None] + az[None, None, 1:nz + 1]
+        return flat[index]
 
     def step(self, step_voxels=None):
         """Δ in scene units."""
@@ -176,9 +200,43 @@ class KernelScene:
         lut = _tf_tables(tf, self.voxel_size, lut_size)
         scene = KernelScene(self.data, self.index_to_world, self.world_to_index, self.voxel_size, self.step_voxels,
                             tf, *lut, self.cell_size, self.cell_min, self.cell_max, None, self.value_range,
-                            self.preintegration_table_size)
+                            self.preintegration_table_size, grid_shape=self.grid_shape,
+                            addresses=self.addresses, value_offset=self.value_offset)
         scene.cell_empty = _empty_cells(scene)
+        scene.cell_leap = leap_distances(scene.cell_empty)
         return scene
+
+    def no_leap(self):
+        """All-zero leap map (modes whose skipping test is per cell and dynamic: AVERAGE)."""
+        found = getattr(self, "_no_leap", None)
+        if found is None:
+            found = self._no_leap = np.zeros(self.cell_min.shape, dtype=np.uint8)
+        return found
+
+    def coarse_cells(self):
+        """(min, max, cell size, all-zero leap map) of cells twice the macrocells' size a side, for MIP and MINIP.
+
+        Their brightest-first walk pays per cell along a ray, and gains little from finer cells; a coarse cell's
+        min/max are those of the 2³ macrocells it covers (their voxel aprons make up its own).
+        """
+        found = getattr(self, "_coarse", None)
+        if found is None:
+            counts = [-(-n // 2) for n in self.cell_min.shape]
+            pad = [(0, 2 * c - n) for c, n in zip(counts, self.cell_min.shape)]
+            low = np.pad(self.cell_min, pad, constant_values=np.inf).reshape(
+                counts[0], 2, counts[1], 2, counts[2], 2).min(axis=(1, 3, 5))
+            high = np.pad(self.cell_max, pad, constant_values=-np.inf).reshape(
+                counts[0], 2, counts[1], 2, counts[2], 2).max(axis=(1, 3, 5))
+            found = self._coarse = (np.ascontiguousarray(low, dtype=np.float32),
+                                    np.ascontiguousarray(high, dtype=np.float32),
+                                    tuple(2 * v for v in self.cell_size), np.zeros(counts, dtype=np.uint8))
+        return found
+
+    def iso_leap(self, iso_value):
+        """Leap map of the cells without a crossing of ``iso_value`` (ISOSURFACE's static skipping)."""
+        iso = np.float32(iso_value)
+        blank = (self.cell_max < iso) | (self.cell_min >= iso) | (self.cell_min > self.cell_max)
+        return leap_distances(blank)
 
     # -- step-dependent tables (cached)
 
@@ -230,22 +288,70 @@ class KernelScene:
         empty &= ~_touches_nonzero(grid_sigma > 0, lo, found["table_scale"], self.cell_min, self.cell_max)
         empty &= ~_touches_nonzero(sigma > 0, lo, found["s_scale"], self.cell_min, self.cell_max)
         found["empty"] = np.ascontiguousarray(empty, dtype=np.uint8)
+        found["leap"] = leap_distances(empty)
         if len(self._preintegration) > 4:
             self._preintegration.clear()
         self._preintegration[key] = found
         return found
 
 
-def _finite_float32(volume_data):
+BRICK = 8
+"""Edge of the bricks the grid is stored in (voxels): a ray in any direction reads neighbouring memory."""
+INT16_SPAN = 65535
+
+
+def store(volume_data):
+    """(stored (nx, ny, nz) array, value offset): the grid in the smallest form the kernel reads exactly.
+
+    Whole numbers spanning at most 65 536 values (uint8/int16/uint16 scans, and float grids holding
+    them, as Blender's grids of such scans do) become int16 with value = stored + offset; anything
+    else float32, non-finite values as NaN (void).
+    """
     data = np.asarray(volume_data)
     if data.ndim != 3:
         raise ValueError(f"the kernel renders 3D grids (nx, ny, nz), found shape {data.shape}")
     if data.dtype.kind not in "fiub":
         raise ValueError(f"the volume must hold numbers, found dtype {data.dtype}")
-    data = np.ascontiguousarray(data, dtype=np.float32)
-    if data.dtype.kind == "f" and not np.isfinite(data).all():
-        data = np.where(np.isfinite(data), data, np.float32(np.nan)).astype(np.float32)
-    return data
+    if data.size and data.dtype.kind in "iub":
+        lo, hi = int(data.min()), int(data.max())
+    elif data.size and data.dtype.kind == "f" and np.isfinite(lo_hi := (data.min(), data.max())).all():
+        lo, hi = lo_hi
+        whole = float(lo) == math.floor(lo) and np.array_equal(data, np.floor(data))
+        lo, hi = (int(lo), int(hi)) if whole else (None, None)
+    else:
+        lo = hi = None
+    if lo is not None and hi - lo <= INT16_SPAN:
+        offset = 0 if (lo >= -32768 and hi <= 32767) else lo + 32768
+        return np.ascontiguousarray(data - offset, dtype=np.int16), float(offset)
+    stored = np.ascontiguousarray(data, dtype=np.float32)
+    if not np.isfinite(stored).all():
+        stored = np.where(np.isfinite(stored), stored, np.float32(np.nan)).astype(np.float32)
+    return stored, 0.0
+
+
+def address_tables(shape, brick=BRICK):
+    """(ax, ay, az) int64: voxel (i, j, k) of a grid stored in brick³ bricks sits at ax[i + 1] + ay[j + 1] + az[k + 1].
+
+    Bricks are in C order, voxels within a brick too; each table has n + 3 entries for indices
+    −1 … n + 1, the ends repeating the edge voxel (clamp-to-edge without a branch).
+    """
+    counts = [-(-n // brick) for n in shape]
+    brick_volume = brick ** 3
+    strides = (counts[1] * counts[2] * brick_volume, counts[2] * brick_volume, brick_volume)
+    inner = (brick * brick, brick, 1)
+    tables = []
+    for n, stride, step in zip(shape, strides, inner):
+        index = np.clip(np.arange(-1, n + 2), 0, n - 1)
+        tables.append(np.ascontiguousarray((index // brick) * stride + (index % brick) * step, dtype=np.int64))
+    return tuple(tables)
+
+
+def to_bricks(stored, brick=BRICK):
+    """``stored`` (nx, ny, nz) as one 1D array in the layout of :func:`address_tables` (edge-padded bricks)."""
+    counts = [-(-n // brick) for n in stored.shape]
+    padded = np.pad(stored, [(0, c * brick - n) for c, n in zip(counts, stored.shape)], mode="edge")
+    bricks = padded.reshape(counts[0], brick, counts[1], brick, counts[2], brick).transpose(0, 2, 4, 1, 3, 5)
+    return np.ascontiguousarray(bricks).reshape(-1)
 
 
 def _tf_tables(tf, voxel_size, n):
@@ -280,12 +386,65 @@ def _touches_nonzero(nonzero, lo, scale, cell_min, cell_max):
     return valid & (prefix[i1 + 1] - prefix[i0] > 0)
 
 
+LEAP_CAP = 255
+
+
+def leap_distances(empty):
+    """uint8 per cell: 0 where ``empty`` is False, else the Chebyshev distance (in cells) to the nearest
+    cell that is not empty, capped at LEAP_CAP (also where no cell is non-empty).
+
+    A cell at distance d has only empty cells within d − 1 of it, so a ray may leave that (2d − 1)³ box
+    of cells in one jump ("proximity clouds", Cohen & Sheffer 1994; chessboard distance, exact by
+    dilating the non-empty cells one ring at a time).
+    """
+    empty = np.asarray(empty, dtype=bool)
+    leap = np.where(empty, LEAP_CAP, 0).astype(np.uint8)
+    covered = ~empty
+    if not covered.any():
+        return leap
+    for ring in range(1, LEAP_CAP):
+        grown = covered.copy()
+        for axis in range(3):  # the cube dilation is separable: one cell along each axis in turn
+            moved = np.zeros_like(grown)
+            front = [slice(None)] * 3
+            back = [slice(None)] * 3
+            front[axis], back[axis] = slice(1, None), slice(None, -1)
+            moved[tuple(front)] |= grown[tuple(back)]
+            moved[tuple(back)] |= grown[tuple(front)]
+            grown |= moved
+        new = grown & ~covered
+        if not new.any():
+            break
+        leap[new] = ring
+        covered = grown
+    return np.ascontiguousarray(leap)
+
+
+def macrocell_shape(index_to_world, voxel_size, macrocell=None):
+    """(sx, sy, sz) voxels per macrocell axis.
+
+    ``macrocell`` an int: that many voxels on every axis; a 3-sequence: per axis; None: about
+    DEFAULT_MACROCELL voxel sizes (steps) along each axis in scene units, so that cells of an
+    anisotropic grid (the chest CT: 0.57 × 0.57 × 5 mm) are near cubes in space, which a ray crosses
+    in as many steps whatever its direction.
+    """
+    if macrocell is None:
+        spacing = np.linalg.norm(np.asarray(index_to_world, dtype=np.float64)[:3, :3], axis=0)
+        spacing = np.where(spacing > 0, spacing, voxel_size)
+        sizes = np.maximum(1, np.rint(DEFAULT_MACROCELL * voxel_size / spacing)).astype(int)
+        return tuple(int(v) for v in sizes)
+    sizes = np.broadcast_to(np.asarray(macrocell), (3,))
+    if not np.all(np.asarray(sizes) == np.round(sizes)) or np.any(sizes < 1):
+        raise ValueError(f"macrocell must be a whole number of voxels >= 1 (or three of them), found {macrocell}")
+    return tuple(int(v) for v in sizes)
+
+
 def _empty_cells(scene):
     touched = _touches_nonzero(scene.lut_alpha > 0, scene.lut_lo, scene.lut_scale, scene.cell_min, scene.cell_max)
     return np.ascontiguousarray(~touched, dtype=np.uint8)
 
 
-def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *, macrocell=DEFAULT_MACROCELL,
+def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *, macrocell=None,
             lut_size=DEFAULT_LUT_SIZE, preintegration_table_size=256):
     """A :class:`KernelScene` for ``volume_data`` (nx, ny, nz) seen through ``index_to_world`` with ``tf``.
 
@@ -294,31 +453,35 @@ def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *
     tf              core.transfer.TransferFunction.
     voxel_size      scene units per voxel (default: mean spacing of index_to_world).
     step_voxels     default step in voxels (render may override it).
-    macrocell       macrocell edge in voxels for empty-space skipping.
+    macrocell       macrocell edge in voxels for empty-space skipping: an int, three ints, or None (about
+                    DEFAULT_MACROCELL steps a side in scene units; :func:`macrocell_shape`).
     lut_size        texels of the transfer-function table (4096: table error ≪ 1e-4 for usual TFs).
     preintegration_table_size  n of the n × n full pre-integration table (core.reference's default 256).
     """
-    data = _finite_float32(volume_data)
+    stored, value_offset = store(volume_data)
     index_to_world = np.asarray(index_to_world, dtype=np.float64)
     if index_to_world.shape != (4, 4):
         raise ValueError(f"index_to_world must be 4×4, found {index_to_world.shape}")
     voxel_size = voxel_size_of(index_to_world) if voxel_size is None else float(voxel_size)
     if not step_voxels > 0:
         raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
-    macrocell = int(macrocell)
-    if macrocell < 1:
-        raise ValueError(f"macrocell must be >= 1 voxel, found {macrocell}")
+    cell_size = macrocell_shape(index_to_world, voxel_size, macrocell)
     jit = _jit()
-    counts = tuple(-(-n // macrocell) for n in data.shape)
+    counts = tuple(-(-n // s) for n, s in zip(stored.shape, cell_size))
     cell_min = np.empty(counts, dtype=np.float32)
     cell_max = np.empty(counts, dtype=np.float32)
-    jit.macrocells(data, macrocell, cell_min, cell_max)
+    jit.macrocells(stored, *cell_size, cell_min, cell_max)
+    if value_offset:
+        cell_min += np.float32(value_offset)
+        cell_max += np.float32(value_offset)
     finite = cell_min <= cell_max
     value_range = (float(cell_min[finite].min()), float(cell_max[finite].max())) if finite.any() else (0.0, 0.0)
-    scene = KernelScene(data, index_to_world, np.linalg.inv(index_to_world), voxel_size, float(step_voxels), tf,
-                        *_tf_tables(tf, voxel_size, int(lut_size)), macrocell, cell_min, cell_max, None,
-                        value_range, int(preintegration_table_size))
+    scene = KernelScene(to_bricks(stored), index_to_world, np.linalg.inv(index_to_world), voxel_size,
+                        float(step_voxels), tf, *_tf_tables(tf, voxel_size, int(lut_size)), cell_size, cell_min,
+                        cell_max, None, value_range, int(preintegration_table_size), grid_shape=stored.shape,
+                        addresses=address_tables(stored.shape), value_offset=value_offset)
     scene.cell_empty = _empty_cells(scene)
+    scene.cell_leap = leap_distances(scene.cell_empty)
     return scene
 
 
@@ -381,8 +544,10 @@ def _base_arrays(scene, step):
     params[jit.P_G2W:jit.P_G2W + 9] = np.linalg.inv(scene.index_to_world[:3, :3]).reshape(-1)
     params[jit.P_GMAX] = scene.value_range[1]
     params[jit.P_GMIN] = scene.value_range[0]
-    ints[jit.I_MACRO] = scene.cell_size
+    params[jit.P_OFFSET] = scene.value_offset
+    ints[jit.I_MACRO_X], ints[jit.I_MACRO_Y], ints[jit.I_MACRO_Z] = scene.cell_size
     ints[jit.I_PIECES] = PREINTEGRATION_PIECES
+    ints[jit.I_CHUNK] = CHUNK_PIXELS
     return params, ints
 
 
@@ -393,12 +558,12 @@ def _dummies():
     if not _DUMMY:
         _DUMMY["table"] = np.zeros((2, 2, 4), dtype=np.float32)
         _DUMMY["s_table"] = np.zeros(2, dtype=np.float64)
-        _DUMMY["light"] = np.ones((1, 1, 1), dtype=np.float32)
+        _DUMMY["light"] = np.ones(1, dtype=np.float32)
     return _DUMMY
 
 
 def _classification_arrays(scene, step, classification, params):
-    """(table, s_table, psi_table, cell_empty) for ``classification``, filling its params."""
+    """(table, s_table, psi_table, leap map of the empty cells) for ``classification``, filling its params."""
     jit = _jit()
     dummies = _dummies()
     if classification == "preintegrated":
@@ -411,18 +576,14 @@ def _classification_arrays(scene, step, classification, params):
         params[jit.P_SIG_LO] = pre["sigma_lo"]
         params[jit.P_SIG_HI] = pre["sigma_hi"]
         params[jit.P_CLOSE] = 1e-9 * (pre["hi"] - pre["lo"])
-        return pre["table"], pre["s_table"], scene.psi_table(), pre["empty"]
+        return pre["table"], pre["s_table"], scene.psi_table(), pre["leap"]
     psi = scene.psi_table() if classification == "partial" else np.zeros((2, 2), dtype=np.float64)
-    return dummies["table"], dummies["s_table"], psi, scene.cell_empty
+    return dummies["table"], dummies["s_table"], psi, scene.cell_leap
 
 
-def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classification="post",
-                 empty_space_skipping=True, early_termination=None, threads=None):
-    """SHADOWS' light pass: (T_light float32 (nx, ny, nz), samples). ``to_light`` points toward the light.
-
-    ``early_termination`` (an opacity threshold, True for 0.99, None: off as in core.reference) stops a
-    light ray once 1 − T_light reaches it: T_light is then off by at most 1 − threshold.
-    """
+def _light_pass(scene, to_light, *, step_voxels=None, cutting_planes=(), classification="post",
+                empty_space_skipping=True, early_termination=None, threads=None):
+    """The light pass into a bricked array laid out as scene.data: (T_light, samples)."""
     jit = _jit()
     step = scene.step(step_voxels)
     params, ints = _base_arrays(scene, step)
@@ -435,18 +596,29 @@ def light_volume(scene, to_light, *, step_voxels=None, cutting_planes=(), classi
     ints[jit.I_SKIP] = 1 if empty_space_skipping else 0
     ints[jit.I_PASS] = 1
     planes = _plane_rows(cutting_planes)
-    table, s_table, psi, empty = _classification_arrays(scene, step, classification, params)
+    table, s_table, psi, leap = _classification_arrays(scene, step, classification, params)
     nx, ny, nz = scene.shape
-    out = np.empty(scene.shape, dtype=np.float32)
+    out = np.ones(scene.data.shape, dtype=np.float32)  # bricked, as the grid
     counts = np.zeros((nx, ny * nz), dtype=np.int32)
     image = np.empty((1, 1, 3), dtype=np.float32)
     alpha = np.empty((1, 1), dtype=np.float32)
     stopped = np.empty((1, 1), dtype=np.uint8)
     with _chunks(CHUNK_PIXELS, threads):
-        jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color, scene.lut_sigma,
-                scene.step_table(step), table, s_table, psi, out, planes, 0, nx * ny * nz, image, alpha, counts,
-                stopped)
+        jit.run(params, ints, scene.data, *scene.addresses, scene.cell_min, scene.cell_max, leap,
+                scene.lut_color, scene.lut_sigma, scene.step_table(step), table, s_table, psi, out, planes, 0,
+                nx * ny * nz, image, alpha, counts, stopped)
     return out, int(counts.sum(dtype=np.int64))
+
+
+def light_volume(scene, to_light, **options):
+    """SHADOWS' light pass: (T_light float32 (nx, ny, nz), samples). ``to_light`` points toward the light.
+
+    ``early_termination`` (an opacity threshold, True for 0.99, None: off as in core.reference) stops a
+    light ray once 1 − T_light reaches it: T_light is then off by at most 1 − threshold. Other
+    options as :func:`render` (step_voxels, cutting_planes, classification, empty_space_skipping, threads).
+    """
+    bricked, samples = _light_pass(scene, to_light, **options)
+    return scene.unbrick(bricked), samples
 
 
 class _chunks:
@@ -458,7 +630,7 @@ class _chunks:
     def __enter__(self):
         import numba
         self.previous = numba.get_parallel_chunksize()
-        numba.set_parallel_chunksize(self.size)
+        numba.set_parallel_chunksize(1)  # (run() hands out work items of ints[I_CHUNK] pixels itself)
         self.previous_threads = numba.get_num_threads()
         if self.threads is not None:
             numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
@@ -546,14 +718,22 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
         params[jit.P_ISO] = float(iso_value)
         params[jit.P_ISO_R:jit.P_ISO_B + 1] = scene.tf.color(np.array([float(iso_value)]))[0]
     planes = _plane_rows(cutting_planes)
-    table, s_table, psi, empty = _classification_arrays(scene, step, classification_used, params)
+    table, s_table, psi, leap = _classification_arrays(scene, step, classification_used, params)
+    cell_min, cell_max = scene.cell_min, scene.cell_max
+    if mode in ("MIP", "MINIP"):
+        cell_min, cell_max, cell_size, leap = scene.coarse_cells()
+        ints[jit.I_MACRO_X], ints[jit.I_MACRO_Y], ints[jit.I_MACRO_Z] = cell_size
+    elif mode == "AVERAGE":
+        leap = scene.no_leap()
+    elif mode == "ISOSURFACE":
+        leap = scene.iso_leap(iso_value)
 
     light = _dummies()["light"]
     light_samples, light_seconds = 0, 0.0
     if mode == "SHADOWS":
         light_started = time.perf_counter()
         to_light = -(camera.forward if travel is None else travel)
-        light, light_samples = light_volume(scene, to_light, threads=threads, step_voxels=step_voxels,
+        light, light_samples = _light_pass(scene, to_light, threads=threads, step_voxels=step_voxels,
                                             cutting_planes=cutting_planes,
                                             classification=classification_used,
                                             empty_space_skipping=empty_space_skipping, early_termination=threshold)
@@ -571,8 +751,8 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
     with _chunks(CHUNK_PIXELS, threads):
         threads_used = kernel_threads()
         for row_start, row_stop in bands:
-            jit.run(params, ints, scene.data, scene.cell_min, scene.cell_max, empty, scene.lut_color,
-                    scene.lut_sigma, step_table, table, s_table, psi, light, planes, row_start * width,
+            jit.run(params, ints, scene.data, *scene.addresses, cell_min, cell_max, leap,
+                    scene.lut_color, scene.lut_sigma, step_table, table, s_table, psi, light, planes, row_start * width,
                     row_stop * width, image, alpha, samples, stopped)
             if tile_callback is not None and tile_callback(row_start, row_stop, image, alpha):
                 cancelled = True

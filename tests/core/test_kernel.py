@@ -192,7 +192,7 @@ def test_skipping_tables_never_skip_a_visible_value():
     data = np.zeros((24, 24, 24))
     data[6:11, 6:11, 6:11] = 0.6  # a visible cube, read by macrocells 0 and 1 on each axis
     tf = TransferFunction("t", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [0.199, 0.0], [1.0, 1.0]])
-    scene = kernel.prepare(data, np.eye(4), tf, lut_size=64)
+    scene = kernel.prepare(data, np.eye(4), tf, lut_size=64, macrocell=8)
     cells = march.Macrocells(data, 8)
     np.testing.assert_array_equal(scene.cell_min, cells.minimum.reshape(cells.counts).astype(np.float32))
     np.testing.assert_array_equal(scene.cell_max, cells.maximum.reshape(cells.counts).astype(np.float32))
@@ -216,6 +216,86 @@ def test_macrocells_match_core_march_with_void_voxels():
     cells = march.Macrocells(data, 4)
     np.testing.assert_array_equal(scene.cell_min, cells.minimum.reshape(cells.counts).astype(np.float32))
     np.testing.assert_array_equal(scene.cell_max, cells.maximum.reshape(cells.counts).astype(np.float32))
+
+
+def test_leap_map_is_the_chessboard_distance_to_the_nearest_cell_that_is_not_empty():
+    rng = np.random.default_rng(5)
+    empty = rng.random((9, 7, 11)) > 0.04
+    leap = kernel.leap_distances(empty)
+    full = np.argwhere(~empty)
+    assert len(full) > 0
+    for cell in np.ndindex(empty.shape):
+        expected = 0 if not empty[cell] else int(np.abs(full - np.array(cell)).max(axis=1).min())
+        assert leap[cell] == expected, cell
+    assert (kernel.leap_distances(np.ones((3, 4, 5), dtype=bool)) == kernel.LEAP_CAP).all()
+    assert (kernel.leap_distances(np.zeros((3, 4, 5), dtype=bool)) == 0).all()
+
+
+@pytest.mark.parametrize("values, dtype, offset", [
+    (np.arange(0, 256, dtype=np.uint8), np.int16, 0.0),              # MRI-like bytes
+    (np.arange(-1024, 3072, dtype=np.int16), np.int16, 0.0),         # CT Hounsfield units
+    (np.arange(0, 65536, 7, dtype=np.uint16), np.int16, 32768.0),    # 16-bit microscopy above 32767
+    (np.arange(-3, 90, dtype=np.float32), np.int16, 0.0),            # a float grid of whole numbers (Blender's)
+    (np.array([0.0, 0.5, 2.0], dtype=np.float64), np.float32, 0.0),  # fractions
+    (np.array([0, 70000], dtype=np.int32), np.float32, 0.0),         # a span int16 cannot hold
+    (np.array([1.0, np.nan, np.inf], dtype=np.float32), np.float32, 0.0),
+])
+def test_grids_are_stored_exactly_in_the_smallest_form(values, dtype, offset):
+    data = np.resize(values, (3, 4, len(values)))
+    stored, value_offset = kernel.store(data)
+    assert stored.dtype == dtype and value_offset == offset
+    finite = np.isfinite(data.astype(np.float64))
+    np.testing.assert_array_equal(stored.astype(np.float64)[finite] + value_offset, data.astype(np.float64)[finite])
+    assert np.isnan(stored[~finite]).all()
+
+
+@pytest.mark.parametrize("shape", [(9, 5, 17), (1, 8, 3), (16, 16, 16)])
+def test_bricks_hold_every_voxel_and_the_tables_clamp_to_the_edge(shape):
+    data = np.arange(np.prod(shape), dtype=np.float32).reshape(shape)
+    scene = kernel.prepare(data, np.eye(4), colour_tf(0.0, float(data.max())))
+    np.testing.assert_array_equal(scene.unbrick(scene.data), data)
+    for table, n in zip(scene.addresses, shape):
+        assert len(table) == n + 3
+        assert table[0] == table[1] and table[n + 1] == table[n] and table[n + 2] == table[n]
+
+
+def test_macrocells_are_near_cubes_in_space_and_skipping_stays_exact():
+    """Auto macrocells of a CT-like grid (0.6 × 0.6 × 4 mm) span about as far on each axis; skipping keeps the image."""
+    spacing = np.array([0.6, 0.6, 4.0])
+    shape = (80, 80, 12)  # 48 mm a side
+    x, y, z = (np.arange(n) * s - 0.5 * (n - 1) * s for n, s in zip(shape, spacing))
+    r2 = x[:, None, None] ** 2 + y[None, :, None] ** 2 + z[None, None, :] ** 2
+    data = np.exp(-r2 / (2.0 * 6.0 ** 2))  # a Gaussian blob 6 mm wide: the outer cells are empty
+    affine = np.diag([0.6, 0.6, 4.0, 1.0])
+    scene = kernel.prepare(data, affine, colour_tf())
+    sizes = np.array(scene.cell_size) * spacing
+    assert scene.cell_size[0] > scene.cell_size[2] and sizes.max() / sizes.min() < 2.0
+    camera = view(centre_of(data.shape, affine), 60.0, "PERSP", resolution=(24, 20))
+    for mode in ("MIP", "MINIP", "EMISSION_ABSORPTION", "SHADED", "ISOSURFACE"):
+        options = dict(early_termination=None, iso_value=0.3)
+        plain = kernel.render(scene, camera, mode, empty_space_skipping=False, **options)
+        fast = kernel.render(scene, camera, mode, empty_space_skipping=True, **options)
+        assert np.max(np.abs(fast[0] - plain[0])) <= 1e-6, mode
+        assert fast[2]["samples"] < plain[2]["samples"], mode
+
+
+@pytest.mark.parametrize("mode", ("MIP", "MINIP"))
+def test_brightest_cell_first_gives_the_marched_extremum(mode):
+    """MIP/MINIP take a ray's macrocells brightest (darkest) first: the same image as every sample in order,
+    with jitter, cutting planes and a camera inside the volume, from fewer samples."""
+    data, affine, tf = gaussian_scene()
+    rng = np.random.default_rng(2)
+    data = data + 0.05 * rng.random(data.shape)  # many local maxima
+    scene = kernel.prepare(data, affine, tf, macrocell=4)
+    center = centre_of(data.shape, affine)
+    planes = [(center + [0.0, 0.0, 1.0], (0.1, 0.2, -1.0))]
+    for camera in (view(center, 50.0, "PERSP"), Camera.look_at(center + [2.0, 1.0, 0.5], center + [10.0, 3.0, -1.0],
+                                                              lens_mm=20.0, resolution_x=20, resolution_y=16)):
+        options = dict(jitter=True, seed=3, cutting_planes=planes)
+        plain = kernel.render(scene, camera, mode, empty_space_skipping=False, **options)
+        fast = kernel.render(scene, camera, mode, empty_space_skipping=True, **options)
+        np.testing.assert_array_equal(fast[0], plain[0])
+        assert fast[2]["samples"] < plain[2]["samples"]
 
 
 @pytest.mark.parametrize("mode", ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS"))
