@@ -53,6 +53,8 @@ P_COUNT = 82
 I_COUNT = 17
 
 _STEP_TOL = 1e-9
+DENSE = 128
+"""Leap codes at or above it mark non-empty cells (kernel.leap_codes)."""
 
 
 # -- sampling ---------------------------------------------------------------------------------------
@@ -552,7 +554,7 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
     classification = ints[I_CLASS]
     optical = mode == M_XRAY or mode == M_EMISSION or mode == M_EA or mode == M_SHADED or mode == M_SHADOWS
     ends = mode == M_ISO or (optical and classification != C_POST)
-    skip = ints[I_SKIP] != 0
+    skip = ints[I_SKIP] != 0 and mode != M_AVERAGE  # (AVERAGE takes every sample)
     sx = ints[I_MACRO_X]
     sy = ints[I_MACRO_Y]
     sz = ints[I_MACRO_Z]
@@ -608,8 +610,6 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
     rix = 1.0 / dix if dix != 0.0 else 0.0
     riy = 1.0 / diy if diy != 0.0 else 0.0
     riz = 1.0 / diz if diz != 0.0 else 0.0
-    cell_lo = 0.0
-    cell_hi = 0.0
     cell_void = False
     # 3D DDA over the macrocells (Amanatides & Woo): the current cell (cx, cy, cz), the t at which the
     # ray crosses into the next cell along each axis (tmx, tmy, tmz) and the t between crossings (tdx, …)
@@ -674,28 +674,18 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
                     tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
                     tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
                     walking = True
-                # leap[c] > 0: every cell within leap[c] − 1 cells of c is empty (static skipping);
-                # the ray leaves that whole box in one jump
-                reach = int(leap[cx, cy, cz])
-                cell_void = reach != 0
-                if reach > 1:
+                # leap[c] (kernel.leap_codes): 1 … 127: c and the cells within leap − 1 of it are empty;
+                # 128 + d: c and the cells within d − 1 of it are not; 0: c is not (no more known)
+                code = int(leap[cx, cy, cz])
+                cell_void = 0 < code < DENSE
+                reach = code - 1 if cell_void else max(code - DENSE - 1, 0)
+                if reach > 0:  # the ray crosses the whole box in one go
                     cell_exit = _cell_exit(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, cx, cy, cz, sx, sy, sz,
-                                           reach - 1)
+                                           reach)
                     walking = False
                 else:
                     cell_exit = min(tmx, min(tmy, tmz))
-                cell_lo = cmin[cx, cy, cz]
-                cell_hi = cmax[cx, cy, cz]
-            if mode == M_MIP:
-                skipping = cell_hi <= vext
-            elif mode == M_MINIP:
-                skipping = cell_lo >= vext
-            elif mode == M_ISO:
-                skipping = cell_hi < iso or cell_lo >= iso or cell_lo > cell_hi
-            elif mode == M_AVERAGE:
-                skipping = False
-            else:
-                skipping = cell_void
+            skipping = cell_void
             if skipping:
                 to_leave = (cell_exit - t0) * inv_step - u
                 if ends:

@@ -54,7 +54,8 @@ the same threshold, so its bound is 2·(1 − threshold)); ``empty_space_skippin
 whose table opacity is zero over their [min, max] — checked on the table nodes actually
 interpolated, so skipping never changes a sample's classification — are crossed in one jump to the
 first segment beyond them, and a ray in empty space leaps over the whole box of empty cells around
-it (a chessboard distance map, :func:`leap_distances`); cells are walked by a 3D DDA. MIP/MINIP take
+it (a chessboard distance map, :func:`leap_distances`), and through the whole box of non-empty
+cells around it without a look at each; cells are walked by a 3D DDA. MIP/MINIP take
 a ray's cells brightest (darkest) first and stop once no cell left can beat the running max (min)
 or it reaches the volume's max (min) — the same samples' extremum, so the same image, from fewer
 samples; ISOSURFACE leaps over cells without a crossing. ``jitter`` (deterministic per-pixel phase
@@ -150,8 +151,8 @@ class KernelScene:
     tf              the TransferFunction; lut_* its tables (see :func:`prepare`).
     cell_min/max    float32 macrocell min/max (core.march.Macrocells); cell_size (sx, sy, sz) voxels per axis.
     cell_empty      uint8 per macrocell: 1 where the table opacity is 0 over [min, max] ('post', 'partial').
-    cell_leap       uint8 per macrocell: 0 where not empty, else the Chebyshev distance (in cells, at most 255)
-                    to the nearest cell that is not: every cell within leap − 1 of it is empty too.
+    cell_leap       uint8 per macrocell (:func:`leap_codes`): the box of cells around it that are all empty, or all
+                    not, which a ray crosses without looking at each.
     """
 
     data: np.ndarray
@@ -203,7 +204,7 @@ class KernelScene:
                             self.preintegration_table_size, grid_shape=self.grid_shape,
                             addresses=self.addresses, value_offset=self.value_offset)
         scene.cell_empty = _empty_cells(scene)
-        scene.cell_leap = leap_distances(scene.cell_empty)
+        scene.cell_leap = leap_codes(scene.cell_empty)
         return scene
 
     def no_leap(self):
@@ -236,7 +237,7 @@ class KernelScene:
         """Leap map of the cells without a crossing of ``iso_value`` (ISOSURFACE's static skipping)."""
         iso = np.float32(iso_value)
         blank = (self.cell_max < iso) | (self.cell_min >= iso) | (self.cell_min > self.cell_max)
-        return leap_distances(blank)
+        return leap_codes(blank)
 
     # -- step-dependent tables (cached)
 
@@ -288,7 +289,7 @@ class KernelScene:
         empty &= ~_touches_nonzero(grid_sigma > 0, lo, found["table_scale"], self.cell_min, self.cell_max)
         empty &= ~_touches_nonzero(sigma > 0, lo, found["s_scale"], self.cell_min, self.cell_max)
         found["empty"] = np.ascontiguousarray(empty, dtype=np.uint8)
-        found["leap"] = leap_distances(empty)
+        found["leap"] = leap_codes(empty)
         if len(self._preintegration) > 4:
             self._preintegration.clear()
         self._preintegration[key] = found
@@ -420,6 +421,20 @@ def leap_distances(empty):
     return np.ascontiguousarray(leap)
 
 
+LEAP_CODE_CAP = 127
+DENSE = 128
+
+
+def leap_codes(empty):
+    """uint8 per cell for the kernel's walk: d = 1 … 127 where ``empty`` (the cells within d − 1 of it are all
+    empty), 128 + d where not (the cells within d − 1 of it are all not empty); d is the chessboard distance to
+    the nearest cell of the other kind (:func:`leap_distances`), at most 127."""
+    empty = np.asarray(empty, dtype=bool)
+    to_full = np.minimum(leap_distances(empty), LEAP_CODE_CAP)
+    to_empty = np.minimum(leap_distances(~empty), LEAP_CODE_CAP)
+    return np.ascontiguousarray(np.where(empty, to_full, DENSE + to_empty), dtype=np.uint8)
+
+
 def macrocell_shape(index_to_world, voxel_size, macrocell=None):
     """(sx, sy, sz) voxels per macrocell axis.
 
@@ -481,7 +496,7 @@ def prepare(volume_data, index_to_world, tf, voxel_size=None, step_voxels=1.0, *
                         cell_max, None, value_range, int(preintegration_table_size), grid_shape=stored.shape,
                         addresses=address_tables(stored.shape), value_offset=value_offset)
     scene.cell_empty = _empty_cells(scene)
-    scene.cell_leap = leap_distances(scene.cell_empty)
+    scene.cell_leap = leap_codes(scene.cell_empty)
     return scene
 
 

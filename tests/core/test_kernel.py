@@ -231,6 +231,21 @@ def test_leap_map_is_the_chessboard_distance_to_the_nearest_cell_that_is_not_emp
     assert (kernel.leap_distances(np.zeros((3, 4, 5), dtype=bool)) == 0).all()
 
 
+def test_leap_codes_mark_boxes_of_empty_and_of_non_empty_cells():
+    empty = np.ones((7, 7, 7), dtype=bool)
+    empty[3, 3, 3] = False
+    empty[0, :, :] = False  # a full wall
+    codes = kernel.leap_codes(empty)
+    assert codes[3, 3, 3] == kernel.DENSE + 1  # a lone full cell: its neighbours are empty
+    assert codes[0, 3, 3] == kernel.DENSE + 1
+    assert codes[2, 5, 5] == 2  # empty, the full wall two cells away
+    for cell in np.ndindex(empty.shape):  # every cell in the box a code promises has the cell's kind
+        code = int(codes[cell])
+        reach = code - 1 if code < kernel.DENSE else code - kernel.DENSE - 1
+        box = tuple(slice(max(c - reach, 0), c + reach + 1) for c in cell)
+        assert (empty[box] == empty[cell]).all(), cell
+
+
 @pytest.mark.parametrize("values, dtype, offset", [
     (np.arange(0, 256, dtype=np.uint8), np.int16, 0.0),              # MRI-like bytes
     (np.arange(-1024, 3072, dtype=np.int16), np.int16, 0.0),         # CT Hounsfield units
