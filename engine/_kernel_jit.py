@@ -181,7 +181,7 @@ def _lut_rgb(table, i, f):
     return r, g, b
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _lighting(params, ints, flat, ax, ay, az, x, y, z, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
     """Blinn–Phong (factor, highlight) at index point (x, y, z): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
 
@@ -227,7 +227,7 @@ def _lighting(params, ints, flat, ax, ay, az, x, y, z, lx, ly, lz, hx, hy, hz, v
 
 # -- ray geometry -------------------------------------------------------------------------------------
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _camera_ray(params, ints, row, col):
     """Scene-space origin, unit direction and clip length of pixel (row, col), as core.camera.Camera.rays()."""
     size = params[P_PIXEL_SIZE]
@@ -255,7 +255,7 @@ def _camera_ray(params, ints, row, col):
     return ox, oy, oz, dx, dy, dz, t_max
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _slab(o, d, lo, hi, t_near, t_far):
     """One axis of the slab test (core.march.box_interval)."""
     if d == 0.0:
@@ -267,7 +267,7 @@ def _slab(o, d, lo, hi, t_near, t_far):
     return max(t_near, min(ta, tb)), min(t_far, max(ta, tb))
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max):
     """Index-space ray and its kept interval [t0, t1] (t1 <= t0: missed), as core.march.clip_rays."""
     w = P_W2I
@@ -295,7 +295,7 @@ def _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max):
     return oix, oiy, oiz, dix, diy, diz, t0, t1
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _phase(ints, pixel):
     """Deterministic jitter u ∈ (0, 1] of a pixel (a 32-bit integer hash of its index and the seed)."""
     h = (pixel * 747796405 + 2891336453 + ints[I_SEED] * 277803737) & 0xFFFFFFFF
@@ -331,7 +331,7 @@ def _cell_exit(ox, oy, oz, dx, dy, dz, rx, ry, rz, cx, cy, cz, sx, sy, sz, reach
 
 # -- classification of one segment ------------------------------------------------------------------
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _mean_sigma(params, s_table, vf, vb):
     """Mean extinction over values linear from vf to vb: (S(vb) − S(vf))/(vb − vf), σ(mid) when close."""
     span = vb - vf
@@ -356,7 +356,7 @@ def _mean_sigma(params, s_table, vf, vb):
     return total / span
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _psi(psi_table, tau_back_d, tau_front_d):
     """Ψ by bilinear lookup in core.preintegrate.psi_table (psi_from_table)."""
     n = psi_table.shape[0]
@@ -372,7 +372,7 @@ def _psi(psi_table, tau_back_d, tau_front_d):
             + fu * ((1.0 - fw) * psi_table[i + 1, j] + fw * psi_table[i + 1, j + 1]))
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _partial_piece(params, lut_color, lut_sigma, psi_table, vf, vb, length):
     """Moreland–Angel segment with linear c and σ between the end values: (C rgb, opacity, optical depth)."""
     n = lut_sigma.shape[0]
@@ -390,7 +390,7 @@ def _partial_piece(params, lut_color, lut_sigma, psi_table, vf, vb, length):
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, -math.expm1(-depth), depth
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_table, vf, vb, length):
     """Pre-integrated segment (core.reference._PreintegratedClassifier): (C rgb, opacity, optical depth)."""
     ms = _mean_sigma(params, s_table, vf, vb)
@@ -434,7 +434,7 @@ def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_tabl
     return r, g, b, opacity, depth
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _sample_t(t0, t1, u, step, k):
     """t of sample k (the midpoint of segment k: [t0, t0 + u·Δ], then Δ apart, the last ending at t1)."""
     t_front = t0 if k == 0 else t0 + (k - 1 + u) * step
@@ -442,7 +442,7 @@ def _sample_t(t0, t1, u, step, k):
     return 0.5 * (t_front + t_back)
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz, dix, diy, diz, t0, t1, u, step,
                    nseg, sign, stop_at, scratch):
     """MIP (sign 1) or MINIP (sign −1) of one ray, brightest macrocell first: (extremum, samples, stopped).
@@ -539,17 +539,19 @@ def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz,
 
 # -- the ray loop -------------------------------------------------------------------------------------
 
-@njit(**_JIT)
-def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
-           lut_color, lut_sigma, lut_step, table, s_table, psi_table, light,
-           oix, oiy, oiz, dix, diy, diz, dwx, dwy, dwz, t0, t1, u, scratch):
-    """March one clipped ray: returns (r, g, b, alpha, stopped, samples).
+@njit(inline="always", **_JIT)
+def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, lut_step, table, s_table,
+           psi_table, light, ray, scratch):
+    """March one clipped ray ``ray`` = (index-space origin and direction, scene-space direction, t0, t1, jitter u):
+    returns (r, g, b, alpha, stopped, samples).
 
     Segment boundaries b_0 = t0, b_j = t0 + (j − 1 + u)·Δ, the last ending at t1 (core.march.walk);
     MIDPOINT sampling, or ENDS for pre-integration and ISOSURFACE. ``stopped`` is True when the
     ray ended early (termination, a hit, MIP reaching the volume's maximum); samples counts field
     evaluations (bisections included).
     """
+    oix, oiy, oiz, dix, diy, diz, dwx, dwy, dwz, t0, t1, u = ray
+    ccx, ccy, ccz = cmin.shape
     mode = ints[I_MODE]
     classification = ints[I_CLASS]
     optical = mode == M_XRAY or mode == M_EMISSION or mode == M_EA or mode == M_SHADED or mode == M_SHADOWS
@@ -567,18 +569,19 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
     iso = params[P_ISO]
     off = params[P_OFFSET]
 
-    # lighting vectors (scene space), constant along the ray
+    # lighting vectors (scene space), constant along the ray (SHADED and ISOSURFACE)
     vx, vy, vz = -dwx, -dwy, -dwz
-    if ints[I_HEADLIGHT] != 0:
-        lx, ly, lz = vx, vy, vz
-    else:
-        lx, ly, lz = params[P_LX], params[P_LY], params[P_LZ]
-    hx, hy, hz = lx + vx, ly + vy, lz + vz
-    hl = math.sqrt(hx * hx + hy * hy + hz * hz)
-    if hl > 0.0:
-        hx, hy, hz = hx / hl, hy / hl, hz / hl
-    else:
-        hx, hy, hz = 0.0, 0.0, 0.0
+    lx, ly, lz = vx, vy, vz
+    hx, hy, hz = 0.0, 0.0, 0.0
+    if mode == M_SHADED or mode == M_ISO:
+        if ints[I_HEADLIGHT] == 0:
+            lx, ly, lz = params[P_LX], params[P_LY], params[P_LZ]
+        hx, hy, hz = lx + vx, ly + vy, lz + vz
+        hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+        if hl > 0.0:
+            hx, hy, hz = hx / hl, hy / hl, hz / hl
+        else:
+            hx, hy, hz = 0.0, 0.0, 0.0
 
     length_total = t1 - t0
     beyond = length_total / step - u
@@ -853,6 +856,59 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
     return cr + trans * bg_r, cg + trans * bg_g, cb + trans * bg_b, 1.0 - trans, stopped, samples
 
 
+@njit(**_JIT)
+def _render_items(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, lut_step, table, s_table,
+                  psi_table, light, planes, first, last, image, alpha, samples, stopped, scratch):
+    """Items (pixels, or the light pass's voxels) first … last − 1 of :func:`run`: one work item, the ray loop
+    inlined (a call per ray would pass every array again)."""
+    nx = ax.shape[0] - 3
+    ny = ay.shape[0] - 3
+    nz = az.shape[0] - 3
+    ccx, ccy, ccz = cmin.shape
+    width = ints[I_WIDTH]
+    mode = ints[I_MODE]
+    light_pass = ints[I_PASS] != 0
+    a2w = P_I2W
+    for item in range(first, last):
+        row = 0
+        col = 0
+        i = 0
+        j = 0
+        kk = 0
+        if light_pass:
+            i = item // (ny * nz)
+            j = (item // nz) % ny
+            kk = item % nz
+            ox = params[a2w + 0] * i + params[a2w + 1] * j + params[a2w + 2] * kk + params[a2w + 3]
+            oy = params[a2w + 4] * i + params[a2w + 5] * j + params[a2w + 6] * kk + params[a2w + 7]
+            oz = params[a2w + 8] * i + params[a2w + 9] * j + params[a2w + 10] * kk + params[a2w + 11]
+            dx, dy, dz, t_max = params[P_LX], params[P_LY], params[P_LZ], math.inf
+            u = 1.0
+        else:
+            row = item // width
+            col = item - row * width
+            ox, oy, oz, dx, dy, dz, t_max = _camera_ray(params, ints, row, col)
+            u = _phase(ints, item) if ints[I_JITTER] != 0 else 1.0
+        oix, oiy, oiz, dix, diy, diz, t0, t1 = _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max)
+        r, g, b, a, ended, n = 1.0, 1.0, 1.0, 0.0, False, 0
+        if t1 > t0:
+            ray = (oix, oiy, oiz, dix, diy, diz, dx, dy, dz, t0, t1, u)
+            r, g, b, a, ended, n = _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma,
+                                          lut_step, table, s_table, psi_table, light, ray, scratch)
+        elif mode != M_XRAY:
+            r, g, b = params[P_BG_R], params[P_BG_G], params[P_BG_B]
+        if light_pass:
+            light[ax[i + 1] + ay[j + 1] + az[kk + 1]] = r
+            samples[item // (ny * nz), item % (ny * nz)] = n
+        else:
+            image[row, col, 0] = r
+            image[row, col, 1] = g
+            image[row, col, 2] = b
+            alpha[row, col] = a
+            samples[row, col] = n
+            stopped[row, col] = 0 if t1 <= t0 else (1 if ended else 2)
+
+
 @njit(parallel=True, **_JIT)
 def run(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, lut_step, table, s_table,
         psi_table, light, planes, start, stop, image, alpha, samples, stopped):
@@ -867,57 +923,14 @@ def run(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, 
     step, classification, clipping and skipping, no termination (core.reference's prepare_light),
     into ``light`` (nx, ny, nz) float32 (written); ``samples`` (nx, ny·nz) int32.
     """
-    nx = ax.shape[0] - 3
-    ny = ay.shape[0] - 3
-    nz = az.shape[0] - 3
     ccx, ccy, ccz = cmin.shape
-    width = ints[I_WIDTH]
-    mode = ints[I_MODE]
-    light_pass = ints[I_PASS] != 0
-    a2w = P_I2W
     chunk = max(ints[I_CHUNK], 1)
     total = stop - start
     for c in prange((total + chunk - 1) // chunk):  # work items of `chunk` pixels (dynamic scheduling)
         scratch = np.empty((ccx + ccy + ccz + 4, 3))  # MIP/MINIP's list of cells along a ray
-        for index in range(c * chunk, min(total, (c + 1) * chunk)):
-            item = start + index
-            row = 0
-            col = 0
-            i = 0
-            j = 0
-            kk = 0
-            if light_pass:
-                i = item // (ny * nz)
-                j = (item // nz) % ny
-                kk = item % nz
-                ox = params[a2w + 0] * i + params[a2w + 1] * j + params[a2w + 2] * kk + params[a2w + 3]
-                oy = params[a2w + 4] * i + params[a2w + 5] * j + params[a2w + 6] * kk + params[a2w + 7]
-                oz = params[a2w + 8] * i + params[a2w + 9] * j + params[a2w + 10] * kk + params[a2w + 11]
-                dx, dy, dz, t_max = params[P_LX], params[P_LY], params[P_LZ], math.inf
-                u = 1.0
-            else:
-                row = item // width
-                col = item - row * width
-                ox, oy, oz, dx, dy, dz, t_max = _camera_ray(params, ints, row, col)
-                u = _phase(ints, item) if ints[I_JITTER] != 0 else 1.0
-            oix, oiy, oiz, dix, diy, diz, t0, t1 = _clip(params, planes, nx, ny, nz, ox, oy, oz, dx, dy, dz, t_max)
-            r, g, b, a, ended, n = 1.0, 1.0, 1.0, 0.0, False, 0
-            if t1 > t0:
-                r, g, b, a, ended, n = _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, ccx, ccy, ccz,
-                                              lut_color, lut_sigma, lut_step, table, s_table, psi_table, light,
-                                              oix, oiy, oiz, dix, diy, diz, dx, dy, dz, t0, t1, u, scratch)
-            elif mode != M_XRAY:
-                r, g, b = params[P_BG_R], params[P_BG_G], params[P_BG_B]
-            if light_pass:
-                light[ax[i + 1] + ay[j + 1] + az[kk + 1]] = r
-                samples[item // (ny * nz), item % (ny * nz)] = n
-            else:
-                image[row, col, 0] = r
-                image[row, col, 1] = g
-                image[row, col, 2] = b
-                alpha[row, col] = a
-                samples[row, col] = n
-                stopped[row, col] = 0 if t1 <= t0 else (1 if ended else 2)
+        _render_items(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigma, lut_step, table,
+                      s_table, psi_table, light, planes, start + c * chunk, start + min(total, (c + 1) * chunk),
+                      image, alpha, samples, stopped, scratch)
 
 
 @njit(parallel=True, **_JIT)

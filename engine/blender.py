@@ -22,7 +22,7 @@ from . import kernel
 STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 CLASSIFICATION = {"POST": "post", "PREINTEGRATED": "preintegrated", "PARTIAL": "partial"}
 _prepared = {}  # (vdb path, TF JSON, offset) → KernelScene: the grid is read and prepared once per TF
-_jit_seconds = None
+_jit_seconds = {}  # grid storage type → seconds its kernel took to compile (or load)
 
 
 class EngineError(ValueError):
@@ -46,23 +46,30 @@ def target_volume(scene):
     return active if active in volumes else volumes[0]
 
 
-def prepared_scene(obj):
-    """The kernel's prepared grid and tables for `obj` (cached while its file, TF and offset stay)."""
-    global _jit_seconds
+def prepared_scene(obj, status=None):
+    """The kernel's prepared grid and tables for `obj` (cached while its file, TF and offset stay).
+
+    ``status`` (a callable taking a line of text) hears when the kernel is compiled for this grid's type, the
+    first time after an install (tens of seconds; later renders load it from the cache)."""
     settings = obj.data.voxel_optics
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
     key = (path, settings.transfer_function_json, settings.value_offset)
     if key not in _prepared:
-        if _jit_seconds is None:
-            kernel.configure_cache_dir(_cache_dir())
-            _jit_seconds = kernel.warm_up()
         grid = core_vdb.read_vdb(path, grid_name="density")
         data = grid.data + np.float32(settings.value_offset)  # the imported values file's offset
         tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
         index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
         _prepared.clear()  # one volume's tables at a time: memory stays bounded
         _prepared[key] = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
-    return _prepared[key]
+    prepared = _prepared[key]
+    storage = prepared.data.dtype.name
+    if storage not in _jit_seconds:  # the kernel for this grid type: compiled once per install, then cached
+        if status is not None:
+            status(f"Voxel Optics: preparing the render kernel for {storage} grids (compiled once per install, "
+                   "then loaded from its cache)")
+        kernel.configure_cache_dir(_cache_dir())
+        _jit_seconds[storage] = kernel.warm_up((storage,))
+    return prepared
 
 
 def scene_planes(scene):
@@ -82,13 +89,13 @@ def sun_direction(scene):
     return None
 
 
-def render_volume(scene, camera, obj, tile_callback=None):
+def render_volume(scene, camera, obj, tile_callback=None, status=None):
     """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report)."""
     settings = obj.data.voxel_optics
     if settings.mode not in kernel.MODES:
         raise EngineError(f"the Voxel Optics engine renders {', '.join(kernel.MODES)}; "
                           f"mode {settings.mode!r} needs Cycles or EEVEE")
-    prepared = prepared_scene(obj)
+    prepared = prepared_scene(obj, status)
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
         inverse = np.linalg.inv(matrix)
@@ -115,7 +122,7 @@ def render_volume(scene, camera, obj, tile_callback=None):
     report = {"engine": "VOXEL_OPTICS", "mode": settings.mode, "quality": settings.quality,
               "classification": stats.get("classification"), "step_voxels": stats.get("step_voxels"),
               "samples": stats.get("samples"), "seconds": stats.get("seconds"), "threads": stats.get("threads"),
-              "jit_seconds_first_render": _jit_seconds}
+              "jit_seconds_first_render": dict(_jit_seconds)}
     return image, alpha, report
 
 
@@ -140,7 +147,12 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
                     print(f"Voxel Optics: rendering rows {row_stop}/{height}", file=sys.stderr, flush=True)
                 return self.test_break()
 
-            image, alpha, report = render_volume(scene, camera, obj, tile_callback=progress)
+            def status(text):
+                self.update_stats("", text)
+                if bpy.app.background:
+                    print(text, file=sys.stderr, flush=True)
+
+            image, alpha, report = render_volume(scene, camera, obj, tile_callback=progress, status=status)
         except (EngineError, ValueError, ImportError) as error:
             self.report({"ERROR"}, str(error))
             return

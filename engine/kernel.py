@@ -803,17 +803,27 @@ def kernel_rays(camera):
     return origins, directions, t_max
 
 
-def warm_up():
-    """Compile (or load from the disk cache) every kernel function once on a tiny volume; returns seconds."""
+STORAGE = ("int16", "float32")
+"""The grid types the kernel is compiled for (:func:`store`): one specialisation each, compiled on first use."""
+
+
+def warm_up(storage=STORAGE):
+    """Compile (or load from the disk cache) every kernel function for the grid types ``storage`` (names in
+    STORAGE) on a tiny volume; returns seconds. A cold compile takes tens of seconds per type; cached, well
+    under one."""
     started = time.perf_counter()
     from ..core.transfer import TransferFunction
-    data = np.zeros((6, 5, 4), dtype=np.float32)
-    data[2:4, 1:4, 1:3] = 1.0
-    tf = TransferFunction("warm_up", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [1.0, 0.5]])
-    scene = prepare(data, np.eye(4), tf, preintegration_table_size=8)
-    camera = Camera.look_at((10.0, 8.0, 6.0), (2.5, 2.0, 1.5), resolution_x=4, resolution_y=4)
-    for mode in MODES:
-        render(scene, camera, mode, iso_value=0.5)
-    render(scene, camera, "EMISSION_ABSORPTION", classification="preintegrated")
+    for kind in storage:
+        if kind not in STORAGE:
+            raise ValueError(f"unknown grid storage {kind!r}: expected some of {STORAGE}")
+        data = np.zeros((6, 5, 4), dtype=np.float32)
+        data[2:4, 1:4, 1:3] = 1.0 if kind == "int16" else 0.75  # whole numbers are stored as int16
+        tf = TransferFunction("warm_up", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [1.0, 0.5]])
+        scene = prepare(data, np.eye(4), tf, preintegration_table_size=8)
+        assert scene.data.dtype.name == kind
+        camera = Camera.look_at((10.0, 8.0, 6.0), (2.5, 2.0, 1.5), resolution_x=4, resolution_y=4)
+        for mode in MODES:
+            render(scene, camera, mode, iso_value=0.5)
+        render(scene, camera, "EMISSION_ABSORPTION", classification="preintegrated")
     kernel_rays(camera)
     return time.perf_counter() - started
