@@ -69,25 +69,30 @@ def _corner(x, n):
 
 
 @njit(inline="always", **_JIT)
-def _trilinear(flat, ax, ay, az, x, y, z):
-    """Trilinear value of the stored grid at index point (x, y, z), clamp-to-edge (core.march.trilinear).
+def _stencil(ax, ay, az, x, y, z):
+    """(ix, iy, iz, fx, fy, fz): the lower corner and fractions of index point (x, y, z), clamp-to-edge
+    (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps."""
+    if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
+        ix = int(x)
+        iy = int(y)
+        iz = int(z)
+        return ix, iy, iz, x - ix, y - iy, z - iz
+    ix, fx = _corner(x, ax.shape[0] - 3)
+    iy, fy = _corner(y, ay.shape[0] - 3)
+    iz, fz = _corner(z, az.shape[0] - 3)
+    return ix, iy, iz, fx, fy, fz
 
-    ``flat`` holds the grid in bricks (see :func:`address_tables`); voxel (i, j, k) sits at
+
+@njit(inline="always", **_JIT)
+def _trilinear_at(flat, ax, ay, az, st):
+    """Trilinear value of the stored grid on stencil ``st`` (:func:`_stencil`).
+
+    ``flat`` holds the grid in bricks (see kernel.address_tables); voxel (i, j, k) sits at
     flat[ax[i + 1] + ay[j + 1] + az[k + 1]], the tables repeating the edge voxel one place beyond
     each end. NaN anywhere in the 8-voxel stencil gives NaN. Values are the stored ones (the
     caller adds the grid's value offset).
     """
-    if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
-        ix = int(x)  # interior (the vast majority): no clamping
-        iy = int(y)
-        iz = int(z)
-        fx = x - ix
-        fy = y - iy
-        fz = z - iz
-    else:
-        ix, fx = _corner(x, ax.shape[0] - 3)
-        iy, fy = _corner(y, ay.shape[0] - 3)
-        iz, fz = _corner(z, az.shape[0] - 3)
+    ix, iy, iz, fx, fy, fz = st
     x0 = ax[ix + 1]
     x1 = ax[ix + 2]
     y0 = ay[iy + 1]
@@ -112,6 +117,12 @@ def _trilinear(flat, ax, ay, az, x, y, z):
 
 
 @njit(inline="always", **_JIT)
+def _trilinear(flat, ax, ay, az, x, y, z):
+    """Trilinear value of the stored grid at index point (x, y, z), clamp-to-edge (core.march.trilinear)."""
+    return _trilinear_at(flat, ax, ay, az, _stencil(ax, ay, az, x, y, z))
+
+
+@njit(inline="always", **_JIT)
 def _line(flat, a0, a1, a2, a3, rest, f):
     """Central difference along one grid line at fraction f past voxel i (addresses a0 … a3 of voxels
     i − 1 … i + 2, ``rest`` the other two axes' address): (1 − f)·(c[i+1] − c[i−1]) + f·(c[i+2] − c[i])."""
@@ -120,17 +131,16 @@ def _line(flat, a0, a1, a2, a3, rest, f):
 
 
 @njit(inline="always", **_JIT)
-def _gradient_index(flat, ax, ay, az, x, y, z):
-    """Index-space gradient of the grid at (x, y, z): central differences of the voxels, trilinearly interpolated.
+def _gradient_at(flat, ax, ay, az, st):
+    """Index-space gradient of the grid on stencil ``st``: central differences of the voxels, trilinearly
+    interpolated.
 
     Equal to core.march.GridField.gradient (clamp-to-edge differences at the borders): with the
     position clamped to 0 … n − 1 first, 0.5·(F(p + e) − F(p − e)) of the clamped trilinear field F
     is the trilinear interpolation of g[i] = (c[i + 1] − c[i − 1])/2 over the edge-extended grid,
     which the address tables provide; it reads the 32 voxels around the cell once.
     """
-    ix, fx = _corner(x, ax.shape[0] - 3)
-    iy, fy = _corner(y, ay.shape[0] - 3)
-    iz, fz = _corner(z, az.shape[0] - 3)
+    ix, iy, iz, fx, fy, fz = st
     xm, x0, x1, x2 = ax[ix], ax[ix + 1], ax[ix + 2], ax[ix + 3]
     ym, y0, y1, y2 = ay[iy], ay[iy + 1], ay[iy + 2], ay[iy + 3]
     zm, z0, z1, z2 = az[iz], az[iz + 1], az[iz + 2], az[iz + 3]
@@ -182,12 +192,12 @@ def _lut_rgb(table, i, f):
 
 
 @njit(inline="always", **_JIT)
-def _lighting(params, ints, flat, ax, ay, az, x, y, z, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
-    """Blinn–Phong (factor, highlight) at index point (x, y, z): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
+def _lighting(params, ints, flat, ax, ay, az, st, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
+    """Blinn–Phong (factor, highlight) on stencil ``st`` (:func:`_stencil`): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
 
     n = −∇f/|∇f| (scene space) where |∇f| > ε, else 0; ``two_sided`` flips n toward the viewer v.
     """
-    gi, gj, gk = _gradient_index(flat, ax, ay, az, x, y, z)
+    gi, gj, gk = _gradient_at(flat, ax, ay, az, st)
     m = params
     gx = gi * m[P_G2W + 0] + gj * m[P_G2W + 3] + gk * m[P_G2W + 6]
     gy = gi * m[P_G2W + 1] + gj * m[P_G2W + 4] + gk * m[P_G2W + 7]
@@ -708,7 +718,8 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
         px = oix + t_sample * dix
         py = oiy + t_sample * diy
         pz = oiz + t_sample * diz
-        v = off + _trilinear(flat, ax, ay, az, px, py, pz)
+        st = _stencil(ax, ay, az, px, py, pz)
+        v = off + _trilinear_at(flat, ax, ay, az, st)
         samples += 1
         seg = t_back - t_front
         valid = v == v
@@ -807,7 +818,9 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
                 elif a > 0.0 or r != 0.0 or g != 0.0 or b != 0.0:
                     # (a pre-integrated table colour counts even where τ_k = 0, as in core.reference)
                     if mode == M_SHADED:
-                        factor, highlight = _lighting(params, ints, flat, ax, ay, az, mx, my, mz,
+                        if ends:  # (shaded at the segment's midpoint, not at its end sample)
+                            st = _stencil(ax, ay, az, mx, my, mz)
+                        factor, highlight = _lighting(params, ints, flat, ax, ay, az, st,
                                                       lx, ly, lz, hx, hy, hz, vx, vy, vz, False)
                         r = r * factor + highlight * a
                         g = g * factor + highlight * a
@@ -848,8 +861,9 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
         return cr + bg_r, cg + bg_g, cb + bg_b, -math.expm1(-depth), stopped, samples
     if mode == M_ISO:
         if t_hit == t_hit:
-            factor, highlight = _lighting(params, ints, flat, ax, ay, az, oix + t_hit * dix, oiy + t_hit * diy,
-                                          oiz + t_hit * diz, lx, ly, lz, hx, hy, hz, vx, vy, vz, True)
+            hit = _stencil(ax, ay, az, oix + t_hit * dix, oiy + t_hit * diy, oiz + t_hit * diz)
+            factor, highlight = _lighting(params, ints, flat, ax, ay, az, hit, lx, ly, lz, hx, hy, hz, vx, vy, vz,
+                                          True)
             return (params[P_ISO_R] * factor + highlight, params[P_ISO_G] * factor + highlight,
                     params[P_ISO_B] * factor + highlight, 1.0, stopped, samples)
         return bg_r, bg_g, bg_b, 0.0, stopped, samples

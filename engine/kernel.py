@@ -85,7 +85,9 @@ CLASSIFICATIONS = ("post", "preintegrated", "partial")
 TERMINATING_MODES = ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
 DEFAULT_TERMINATION_OPACITY = 0.99
 DEFAULT_LUT_SIZE = 4096
-DEFAULT_MACROCELL = 4
+DEFAULT_MACROCELL = 3
+COARSE = 3
+"""MIP/MINIP's cells: COARSE × DEFAULT_MACROCELL steps a side."""
 PREINTEGRATION_PIECES = 32
 PSI_TABLE_SIZE = 256
 BAND_ROWS = 32
@@ -215,22 +217,24 @@ class KernelScene:
         return found
 
     def coarse_cells(self):
-        """(min, max, cell size, all-zero leap map) of cells twice the macrocells' size a side, for MIP and MINIP.
+        """(min, max, cell size, all-zero leap map) of cells COARSE times the macrocells' size a side, for MIP and
+        MINIP.
 
         Their brightest-first walk pays per cell along a ray, and gains little from finer cells; a coarse cell's
-        min/max are those of the 2³ macrocells it covers (their voxel aprons make up its own).
+        min/max are those of the COARSE³ macrocells it covers (their voxel aprons make up its own).
         """
         found = getattr(self, "_coarse", None)
         if found is None:
-            counts = [-(-n // 2) for n in self.cell_min.shape]
-            pad = [(0, 2 * c - n) for c, n in zip(counts, self.cell_min.shape)]
+            f = COARSE
+            counts = [-(-n // f) for n in self.cell_min.shape]
+            pad = [(0, f * c - n) for c, n in zip(counts, self.cell_min.shape)]
             low = np.pad(self.cell_min, pad, constant_values=np.inf).reshape(
-                counts[0], 2, counts[1], 2, counts[2], 2).min(axis=(1, 3, 5))
+                counts[0], f, counts[1], f, counts[2], f).min(axis=(1, 3, 5))
             high = np.pad(self.cell_max, pad, constant_values=-np.inf).reshape(
-                counts[0], 2, counts[1], 2, counts[2], 2).max(axis=(1, 3, 5))
+                counts[0], f, counts[1], f, counts[2], f).max(axis=(1, 3, 5))
             found = self._coarse = (np.ascontiguousarray(low, dtype=np.float32),
                                     np.ascontiguousarray(high, dtype=np.float32),
-                                    tuple(2 * v for v in self.cell_size), np.zeros(counts, dtype=np.uint8))
+                                    tuple(f * v for v in self.cell_size), np.zeros(counts, dtype=np.uint8))
         return found
 
     def iso_leap(self, iso_value):

@@ -36,6 +36,7 @@ render; VTK's renWin.Render() after one warm render (which builds VTK's gradient
 Median of REPEATS renders at the shared step; the other steps once each.
 """
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -57,9 +58,10 @@ MODES = ("MIP", "EMISSION_ABSORPTION", "SHADED")
 RESOLUTION = 512
 SHARED_STEP = 1.0
 """The sample distance both renderers get for the headline rows (voxels; 1 voxel = the mean spacing)."""
-EXTRA_STEPS = (0.5,)
-"""Further steps, one render each: a second point on each curve, for the speed-up at equal error."""
-REPEATS = 3
+EXTRA_STEPS = (0.5, 1.5, 2.0, 3.0)
+"""Further steps, one render each, for both renderers: each one's curve of time against error, on which the time
+to reach VTK's error at the shared step is read (the comparison at equal error)."""
+REPEATS = 7
 TRUTH_STEP = 0.25
 TRUTH_TERMINATION = 0.9999
 """The ground truth's early termination: changes a pixel by at most 1e-4 × the brightest colour behind it."""
@@ -161,12 +163,6 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
     started = time.perf_counter()
     scene = kernel.prepare(inputs.data, inputs.index_to_world, inputs.tf, voxel_size=inputs.voxel_size)
     prepare_seconds = time.perf_counter() - started
-    xfast = None
-    if not ctx.quick:
-        # the grid stored x-fastest (index (k, j, i)), seen through the permuted matrix: the same volume in world space
-        permute = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-        xfast = kernel.prepare(np.ascontiguousarray(inputs.data.transpose(2, 1, 0)), inputs.index_to_world @ permute,
-                               inputs.tf, voxel_size=inputs.voxel_size)
     size = "at full resolution" if not settings["max_voxels"] else f"with max_voxels={settings['max_voxels']}"
     ctx.note(f"{label}: {file_name} {size}, grid {inputs.data.shape} ({inputs.voxels / 1e6:.1f} M voxels), "
              f"voxel size {inputs.voxel_size * 1000:.3g} mm (mean spacing; spacing "
@@ -223,15 +219,6 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
             ctx.log(f"{label} {mode[:8]:8s} engine step {step:g}: {wall:.3f} s (cpu {cpu:.2f}) RMSE {err['rmse']:.2e}")
             if step == SHARED_STEP:
                 best["engine"] = image
-        if xfast is not None:  # diagnostic: the same kernel on an x-fastest copy of the grid (same image)
-            kernel.render(xfast, camera, mode, step_voxels=SHARED_STEP, shading=shading)
-            wall, cpu, (image, _, _), _ = _timed(
-                lambda: kernel.render(xfast, camera, mode, step_voxels=SHARED_STEP, shading=shading),
-                settings["repeats"])
-            engine_row = next(r for r in rows if r["mode"] == mode and r["renderer"] == "engine"
-                              and r["params"]["step_voxels"] == SHARED_STEP)
-            engine_row.update(xfast_seconds=wall, xfast_cpu_seconds=cpu,
-                              xfast_max_difference=float(np.abs(image - best["engine"]).max()))
         if vtk_job is not None:  # VTK right after the engine, so that both see the same load
             job = dict(vtk_job, modes=[mode], label=f"{label}-{mode.lower()}",
                        images=os.path.join(ctx.work_dir, f"vtk-{label}-{mode.lower()}.npz"),
@@ -292,6 +279,39 @@ def _table_rows(rows):
     return out
 
 
+def time_at_error(points, target):
+    """Time a renderer needs for RMSE ``target`` on its curve ``points`` [(seconds, rmse), …]: (seconds, how).
+
+    how 'interpolated' (log–log between the two settings around the target), 'at most' (a setting already
+    reaches it; the fastest such), or 'never' (no setting gets there; seconds None).
+    """
+    points = sorted(points)  # by time
+    good = [(t, e) for t, e in points if e <= target]
+    if not good:
+        return None, "never"
+    fastest_good = min(good)
+    cheaper = [(t, e) for t, e in points if t < fastest_good[0] and e > target]
+    if not cheaper:
+        return fastest_good[0], "at most"
+    t1, e1 = max(cheaper)  # the slowest setting that still misses the target
+    t0, e0 = fastest_good
+    w = (math.log(target) - math.log(e1)) / (math.log(e0) - math.log(e1))
+    return math.exp(math.log(t1) + w * (math.log(t0) - math.log(t1))), "interpolated"
+
+
+def equal_error(rows, label, mode):
+    """VTK's RMSE at the shared step, and each renderer's time to reach it: (target, engine (s, how), vtk (s, how))."""
+    def curve(renderer):
+        return [(r["seconds"], r["rmse"]) for r in rows
+                if r["dataset"] == label and r["mode"] == mode and r["renderer"] == renderer]
+    vtk_shared = next((r for r in rows if r["dataset"] == label and r["mode"] == mode and r["renderer"] == "vtk"
+                       and r["params"]["step_voxels"] == SHARED_STEP), None)
+    if vtk_shared is None:
+        return None
+    target = vtk_shared["rmse"]
+    return target, time_at_error(curve("engine"), target), time_at_error(curve("vtk"), target)
+
+
 def summary(rows):
     from ..metrics import markdown_table
 
@@ -302,26 +322,33 @@ def summary(rows):
         if vtk is not None:
             faster = vtk["seconds"] / engine["seconds"]
             faster_cpu = vtk["cpu_seconds"] / engine["cpu_seconds"]
-            verdict = ("yes" if faster > 1 and engine["rmse"] <= vtk["rmse"] else
-                       "faster, higher error" if faster > 1 else
-                       "slower, lower error" if engine["rmse"] <= vtk["rmse"] else "no")
             cells += [f"{vtk['seconds']:.3f} s ({vtk['cpu_seconds']:.2f})", f"{vtk['rmse']:.2e}",
-                      f"{faster:.2f}× ({faster_cpu:.2f}×)", verdict]
+                      f"{faster:.2f}× ({faster_cpu:.2f}×)"]
+            target, (engine_time, engine_how), (vtk_time, _) = equal_error(rows, label, mode)
+            if engine_time is None:
+                cells += ["never (at the steps run)", "—", "no"]
+            else:
+                ratio = vtk_time / engine_time
+                prefix = "≤ " if engine_how == "at most" else ""
+                cells += [f"{prefix}{engine_time:.3f} s", f"{'≥ ' if prefix else ''}{ratio:.2f}×",
+                          "yes" if ratio > 1 else "no"]
         else:
-            cells += ["—", "—", "—", "VTK not installed"]
-        cells.append(f"{engine['xfast_seconds']:.3f} s ({engine['xfast_cpu_seconds']:.2f})"
-                     if engine.get("xfast_seconds") is not None else "—")
+            cells += ["—", "—", "—", "—", "—", "VTK not installed"]
         table.append(cells)
     truth_step = next((r["truth"]["step_voxels"] for r in rows if r.get("truth")), TRUTH_STEP)
-    header = ["volume", "mode", "engine time (CPU s)", "engine RMSE (8-bit)", "VTK time (CPU s)", "VTK RMSE (8-bit)",
-              "VTK time / engine time (CPU)", "engine faster at ≤ error", "engine, x-fastest grid (diagnostic)"]
-    text = [f"Engine (numba kernel, step {SHARED_STEP:g} voxel, early termination 0.99, empty-space skipping) "
-            f"against VTK's vtkFixedPointVolumeRayCastMapper (sample distance {SHARED_STEP:g} voxel), "
-            f"{rows[0].get('resolution', RESOLUTION)}² px, same camera, TF and shading; RMSE against "
+    steps = sorted({r["params"]["step_voxels"] for r in rows if r["renderer"] == "engine"})
+    header = ["volume", "mode", "engine time (CPU s)", "engine RMSE (8-bit)", "VTK time (CPU s)", "VTK RMSE",
+              "VTK time / engine time, same step (CPU)", "engine time at VTK's RMSE", "VTK time / engine time, "
+              "equal error", "engine faster at equal error"]
+    text = [f"Engine (numba kernel, early termination 0.99, empty-space skipping) against VTK's "
+            f"vtkFixedPointVolumeRayCastMapper, {rows[0].get('resolution', RESOLUTION)}² px, same camera, TF and "
+            f"shading, both at sample distance {SHARED_STEP:g} voxel in the first columns; RMSE against "
             f"core.reference at step {truth_step:g} voxel. Time: median wall seconds of the render call (CPU seconds "
-            "of the process in brackets). Engine RMSE in brackets: its image rounded to 8 bits as VTK's is. Last "
-            "column: the same kernel on a copy of the grid stored x-fastest (the same image; a diagnostic of memory "
-            "layout, not what the engine does today).", "",
+            "of the process in brackets). Engine RMSE in brackets: its image rounded to 8 bits as VTK's is. Equal "
+            f"error: both renderers also ran at steps {', '.join(f'{v:g}' for v in steps)} voxel; on each one's "
+            f"curve of time against RMSE, the time to reach VTK's RMSE at step {SHARED_STEP:g} (log–log "
+            "interpolation between the settings around it; '≤' where the engine's fastest setting already does "
+            "better).", "",
             markdown_table(header, table)]
     return "\n".join(text)
 

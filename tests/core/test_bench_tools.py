@@ -99,3 +99,16 @@ def test_summary_is_written_from_the_json_files(tmp_path):
         in text
     assert ">10× (baseline never reaches)" in text  # the per-case table
     assert "f.nrrd" in text and "- how" in text and "1.0 min" in text
+
+
+def test_time_at_error_reads_each_renderers_curve():
+    from bench.cases.engine_vs_vtk import time_at_error
+    curve = [(0.1, 0.04), (0.2, 0.01), (0.4, 0.004)]  # (seconds, RMSE)
+    seconds, how = time_at_error(curve, 0.02)
+    assert how == "interpolated"
+    # log–log between (0.1, 0.04) and (0.2, 0.01): RMSE 0.02 is halfway in log error, so halfway in log time
+    assert seconds == pytest.approx(math.sqrt(0.1 * 0.2))
+    assert time_at_error(curve, 0.05) == (0.1, "at most")  # the fastest setting already does better
+    assert time_at_error(curve, 0.001) == (None, "never")
+    seconds, how = time_at_error(curve, 0.01)  # exactly a setting's error: that setting's time
+    assert how == "interpolated" and seconds == pytest.approx(0.2)

@@ -301,7 +301,7 @@ def test_brightest_cell_first_gives_the_marched_extremum(mode):
     data, affine, tf = gaussian_scene()
     rng = np.random.default_rng(2)
     data = data + 0.05 * rng.random(data.shape)  # many local maxima
-    scene = kernel.prepare(data, affine, tf, macrocell=4)
+    scene = kernel.prepare(data, affine, tf, macrocell=2)  # MIP's cells: 6 voxels a side
     center = centre_of(data.shape, affine)
     planes = [(center + [0.0, 0.0, 1.0], (0.1, 0.2, -1.0))]
     for camera in (view(center, 50.0, "PERSP"), Camera.look_at(center + [2.0, 1.0, 0.5], center + [10.0, 3.0, -1.0],
