@@ -92,7 +92,7 @@ PREINTEGRATION_PIECES = 32
 PSI_TABLE_SIZE = 256
 BAND_ROWS = 32
 """Rows per kernel call when a tile_callback is given (progress and cancellation between bands)."""
-CHUNK_PIXELS = 64
+CHUNK_PIXELS = 256
 """Pixels per work item handed to a thread (dynamic scheduling balances the load)."""
 
 _jit_module = None

@@ -33,7 +33,7 @@ How VTK is set up to render what the engine renders (docs/CONVENTIONS.md):
 
 Timing: the engine's kernel.render after kernel.warm_up() (the JIT, reported apart) and one warm
 render; VTK's renWin.Render() after one warm render (which builds VTK's gradients and tables).
-Median of REPEATS renders at the shared step; the other steps once each.
+Median of REPEATS renders at the shared step, of EXTRA_REPEATS at the other steps.
 """
 import json
 import math
@@ -62,10 +62,12 @@ EXTRA_STEPS = (0.5, 1.5, 2.0, 3.0)
 """Further steps, one render each, for both renderers: each one's curve of time against error, on which the time
 to reach VTK's error at the shared step is read (the comparison at equal error)."""
 REPEATS = 7
+EXTRA_REPEATS = 3
 TRUTH_STEP = 0.25
 TRUTH_TERMINATION = 0.9999
 """The ground truth's early termination: changes a pixel by at most 1e-4 × the brightest colour behind it."""
-QUICK = {"resolution": 128, "max_voxels": 400_000, "extra_steps": (), "repeats": 1, "truth_step": 0.5}
+QUICK = {"resolution": 128, "max_voxels": 400_000, "extra_steps": (), "repeats": 1, "extra_repeats": 1,
+         "truth_step": 0.5}
 VTK_WINDOWS = ("vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow")
 """Offscreen render windows tried in turn (VTK_DEFAULT_OPENGL_WINDOW): Mesa's EGL, then OSMesa."""
 REQUIREMENTS = "deps/bench-vtk.txt"
@@ -78,7 +80,7 @@ def _settings(ctx):
     if ctx.quick:
         return dict(QUICK)
     return {"resolution": RESOLUTION, "max_voxels": 0, "extra_steps": EXTRA_STEPS, "repeats": REPEATS,
-            "truth_step": TRUTH_STEP}
+            "extra_repeats": EXTRA_REPEATS, "truth_step": TRUTH_STEP}
 
 
 def _timed(function, repeats):
@@ -140,7 +142,8 @@ def run(ctx):
              f"load from its disk cache {cache_before or 'beside engine/kernel.py'}); excluded from the render times")
     ctx.note(f"{resolution}×{resolution} px; both renderers on the same {os.cpu_count()} cores (numba threads "
              f"{kernel.kernel_threads()}; VTK's default thread count); wall time median of {settings['repeats']} "
-             f"renders at step {SHARED_STEP:g} voxel after a warm render, other steps one render each; "
+             f"renders at step {SHARED_STEP:g} voxel after a warm render, of {settings['extra_repeats']} at the other "
+             "steps; "
              "cpu_seconds = CPU time of the rendering process (all threads), which load from other work inflates "
              "less than wall time")
     rows = []
@@ -177,7 +180,7 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
         np.save(data_path, inputs.data)
         vtk_job = {"label": label, "data": data_path, "index_to_world": inputs.index_to_world.tolist(),
                    "voxel_size": inputs.voxel_size, "tf": inputs.tf.to_dict(), "camera": camera.to_dict(),
-                   "steps": list(steps), "repeats": settings["repeats"],
+                   "steps": list(steps), "repeats": settings["repeats"], "extra_repeats": settings["extra_repeats"],
                    "shading": {"ambient": shading.ambient, "diffuse": shading.diffuse, "specular": shading.specular,
                                "shininess": shading.shininess}}
 
@@ -203,7 +206,7 @@ def _dataset(ctx, kernel, shading, settings, label, file_name, preset, vtk_versi
         best = {}
         kernel.render(scene, camera, mode, step_voxels=SHARED_STEP, shading=shading)  # warm (tables for the step)
         for step in steps:
-            repeats = settings["repeats"] if step == SHARED_STEP else 1
+            repeats = settings["repeats"] if step == SHARED_STEP else settings["extra_repeats"]
             wall, cpu, (image, _, stats), walls = _timed(
                 lambda: kernel.render(scene, camera, mode, step_voxels=step, shading=shading), repeats)
             err = ctx.errors(image, truth)
@@ -508,7 +511,8 @@ def vtk_worker(job_path):
         for index, step in enumerate(job["steps"]):
             mapper.SetSampleDistance(float(step) * voxel_size)
             first = render_timed()[0] if index == 0 else None  # warm: VTK builds its tables (gradients for shading)
-            timings = [render_timed() for _ in range(int(job["repeats"]) if index == 0 else 1)]
+            repeats = int(job["repeats"]) if index == 0 else int(job["extra_repeats"])
+            timings = [render_timed() for _ in range(repeats)]
             key = f"{mode}_{step:g}"
             images[key] = image()
             renders.append({"mode": mode, "step_voxels": float(step), "key": key,
