@@ -325,8 +325,10 @@ def summary(rows):
         if vtk is not None:
             faster = vtk["seconds"] / engine["seconds"]
             faster_cpu = vtk["cpu_seconds"] / engine["cpu_seconds"]
+            fastest = min(vtk.get("seconds_all") or [vtk["seconds"]]) / min(engine.get("seconds_all") or
+                                                                            [engine["seconds"]])
             cells += [f"{vtk['seconds']:.3f} s ({vtk['cpu_seconds']:.2f})", f"{vtk['rmse']:.2e}",
-                      f"{faster:.2f}× ({faster_cpu:.2f}×)"]
+                      f"{faster:.2f}× ({faster_cpu:.2f}×; fastest renders {fastest:.2f}×)"]
             target, (engine_time, engine_how), (vtk_time, _) = equal_error(rows, label, mode)
             if engine_time is None:
                 cells += ["never (at the steps run)", "—", "no"]
@@ -341,13 +343,15 @@ def summary(rows):
     truth_step = next((r["truth"]["step_voxels"] for r in rows if r.get("truth")), TRUTH_STEP)
     steps = sorted({r["params"]["step_voxels"] for r in rows if r["renderer"] == "engine"})
     header = ["volume", "mode", "engine time (CPU s)", "engine RMSE (8-bit)", "VTK time (CPU s)", "VTK RMSE",
-              "VTK time / engine time, same step (CPU)", "engine time at VTK's RMSE", "VTK time / engine time, "
-              "equal error", "engine faster at equal error"]
+              "VTK time / engine time, same step (CPU; fastest of each)", "engine time at VTK's RMSE",
+              "VTK time / engine time, equal error", "engine faster at equal error"]
     text = [f"Engine (numba kernel, early termination 0.99, empty-space skipping) against VTK's "
             f"vtkFixedPointVolumeRayCastMapper, {rows[0].get('resolution', RESOLUTION)}² px, same camera, TF and "
             f"shading, both at sample distance {SHARED_STEP:g} voxel in the first columns; RMSE against "
             f"core.reference at step {truth_step:g} voxel. Time: median wall seconds of the render call (CPU seconds "
-            "of the process in brackets). Engine RMSE in brackets: its image rounded to 8 bits as VTK's is. Equal "
+            "of the process in brackets; 'fastest': the ratio of each renderer's fastest render, as the engine's times in "
+            "Blender's process are bimodal, VTK's in its own steady). Engine RMSE in brackets: its image rounded to 8 "
+            "bits as VTK's is. Equal "
             f"error: both renderers also ran at steps {', '.join(f'{v:g}' for v in steps)} voxel; on each one's "
             f"curve of time against RMSE, the time to reach VTK's RMSE at step {SHARED_STEP:g} (log–log "
             "interpolation between the settings around it; '≤' where the engine's fastest setting already does "
