@@ -460,7 +460,7 @@ def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz,
     The ray's macrocells are listed by a 3D DDA with their t intervals and taken in the order of the
     best value they can hold (max, or −min); each cell's samples (the same segment midpoints as the march) are
     taken in that order until no remaining cell can beat the running extremum, or it reaches
-    ``stop_at`` (the volume's max/min; NaN: no stop). The max of a set does not depend on the order
+    ``stop_at`` (the volume's max/min; ±inf: no stop). The max of a set does not depend on the order
     it is taken in, so the result is the march's exactly, from fewer samples (a cell is only skipped
     when no value in it can change the result).
     """

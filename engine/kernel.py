@@ -18,8 +18,8 @@ last (truncated at the ray's exit); core.march):
   clip_start/clip_end as depths), computed in the kernel; clipped to the cell box −0.5 … n − 0.5
   in index space (inverse of ``index_to_world``), to [0, clip length] and to the cutting planes
   (kept side dot(x − p, n) ≥ 0) analytically, so a camera inside the volume works.
-- sampling: trilinear interpolation of the stored grid (float64 arithmetic), clamp-to-edge; a NaN/inf in the stencil
-  makes the sample void (empty).
+- sampling: trilinear interpolation of the stored grid (float64 arithmetic), clamp-to-edge; a NaN/inf
+  in the stencil makes the sample void (empty).
 - classification 'post': the sample's value v at the segment midpoint is looked up in the
   transfer-function table (tf.lut, texel-centre convention, placed so that texel 0 and n − 1 sit
   on the TF's first and last control values; linear interpolation between texels). Full segments
@@ -50,7 +50,8 @@ values given (:func:`store`, :func:`address_tables`).
 Accelerations: ``early_termination`` (stop once alpha ≥ threshold: error ≤ (1 − threshold) × the
 brightest colour behind; XRAY, EMISSION_ABSORPTION, SHADED, SHADOWS; SHADOWS' light rays stop at
 the same threshold, so its bound is 2·(1 − threshold)); ``empty_space_skipping``: macrocells
-(about 8 steps a side in space, so anisotropic grids get anisotropic cells: :func:`macrocell_shape`)
+(about 3 steps a side in space, so anisotropic grids get anisotropic cells: :func:`macrocell_shape`;
+MIP/MINIP's three times that)
 whose table opacity is zero over their [min, max] — checked on the table nodes actually
 interpolated, so skipping never changes a sample's classification — are crossed in one jump to the
 first segment beyond them, and a ray in empty space leaps over the whole box of empty cells around
