@@ -341,6 +341,38 @@ def _cell_exit(ox, oy, oz, dx, dy, dz, rx, ry, rz, cx, cy, cz, sx, sy, sz, reach
     return t
 
 
+@njit(inline="always", **_JIT)
+def _cell_at(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, t, sx, sy, sz, ccx, ccy, ccz):
+    """The macrocell holding the ray's point at t (clamped to the grid) and the t at which the ray leaves it
+    along each axis: (cx, cy, cz, tmx, tmy, tmz), the start of a 3D DDA walk."""
+    cx = min(max(int(math.floor((oix + t * dix + 0.5) / sx)), 0), ccx - 1)
+    cy = min(max(int(math.floor((oiy + t * diy + 0.5) / sy)), 0), ccy - 1)
+    cz = min(max(int(math.floor((oiz + t * diz + 0.5) / sz)), 0), ccz - 1)
+    tmx = _box_exit(oix, dix, rix, cx * sx - 0.5, (cx + 1) * sx - 0.5, math.inf)
+    tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
+    tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
+    return cx, cy, cz, tmx, tmy, tmz
+
+
+@njit(inline="always", **_JIT)
+def _dda_increments(dix, diy, diz, rix, riy, riz, sx, sy, sz):
+    """(stx, sty, stz, tdx, tdy, tdz): the cell step along each axis and the t between its cell boundaries."""
+    return (1 if dix > 0.0 else -1, 1 if diy > 0.0 else -1, 1 if diz > 0.0 else -1,
+            sx * abs(rix) if dix != 0.0 else math.inf, sy * abs(riy) if diy != 0.0 else math.inf,
+            sz * abs(riz) if diz != 0.0 else math.inf)
+
+
+@njit(inline="always", **_JIT)
+def _dda_step(cx, cy, cz, tmx, tmy, tmz, increments):
+    """One step of the 3D DDA (Amanatides & Woo): into the next cell along the axis whose boundary comes first."""
+    stx, sty, stz, tdx, tdy, tdz = increments
+    if tmx <= tmy and tmx <= tmz:
+        return cx + stx, cy, cz, tmx + tdx, tmy, tmz
+    if tmy <= tmz:
+        return cx, cy + sty, cz, tmx, tmy + tdy, tmz
+    return cx, cy, cz + stz, tmx, tmy, tmz + tdz
+
+
 # -- classification of one segment ------------------------------------------------------------------
 
 @njit(inline="always", **_JIT)
@@ -470,21 +502,8 @@ def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz,
     rix = 1.0 / dix if dix != 0.0 else 0.0
     riy = 1.0 / diy if diy != 0.0 else 0.0
     riz = 1.0 / diz if diz != 0.0 else 0.0
-    px = oix + t0 * dix
-    py = oiy + t0 * diy
-    pz = oiz + t0 * diz
-    cx = min(max(int(math.floor((px + 0.5) / sx)), 0), ccx - 1)
-    cy = min(max(int(math.floor((py + 0.5) / sy)), 0), ccy - 1)
-    cz = min(max(int(math.floor((pz + 0.5) / sz)), 0), ccz - 1)
-    tmx = _box_exit(oix, dix, rix, cx * sx - 0.5, (cx + 1) * sx - 0.5, math.inf)
-    tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
-    tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
-    stx = 1 if dix > 0.0 else -1
-    sty = 1 if diy > 0.0 else -1
-    stz = 1 if diz > 0.0 else -1
-    tdx = sx * abs(rix) if dix != 0.0 else math.inf
-    tdy = sy * abs(riy) if diy != 0.0 else math.inf
-    tdz = sz * abs(riz) if diz != 0.0 else math.inf
+    cx, cy, cz, tmx, tmy, tmz = _cell_at(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, t0, sx, sy, sz, ccx, ccy, ccz)
+    increments = _dda_increments(dix, diy, diz, rix, riy, riz, sx, sy, sz)
     # 1. the cells along the ray: (best value, t in, t out); the first from −inf, the last to +inf, so
     #    that every sample falls in one interval whatever the rounding at the box faces
     n = 0
@@ -500,15 +519,7 @@ def _extremum_walk(flat, ax, ay, az, off, cmin, cmax, sx, sy, sz, oix, oiy, oiz,
             n += 1
         if last:
             break
-        if tmx <= tmy and tmx <= tmz:
-            cx += stx
-            tmx += tdx
-        elif tmy <= tmz:
-            cy += sty
-            tmy += tdy
-        else:
-            cz += stz
-            tmz += tdz
+        cx, cy, cz, tmx, tmy, tmz = _dda_step(cx, cy, cz, tmx, tmy, tmz, increments)
         if cx < 0 or cy < 0 or cz < 0 or cx >= ccx or cy >= ccy or cz >= ccz:
             if n > 0:
                 scratch[n - 1, 2] = math.inf  # rounding left the grid: the last cell takes the rest
@@ -618,16 +629,13 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
         samples += 1
 
     cell_exit = -math.inf
-    inv_sx = 1.0 / sx
-    inv_sy = 1.0 / sy
-    inv_sz = 1.0 / sz
     inv_step = 1.0 / step
     rix = 1.0 / dix if dix != 0.0 else 0.0
     riy = 1.0 / diy if diy != 0.0 else 0.0
     riz = 1.0 / diz if diz != 0.0 else 0.0
     cell_void = False
     # 3D DDA over the macrocells (Amanatides & Woo): the current cell (cx, cy, cz), the t at which the
-    # ray crosses into the next cell along each axis (tmx, tmy, tmz) and the t between crossings (tdx, …)
+    # ray crosses into the next cell along each axis (tmx, tmy, tmz); `increments` the steps (_dda_increments)
     walking = False
     cx = 0
     cy = 0
@@ -635,12 +643,7 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
     tmx = math.inf
     tmy = math.inf
     tmz = math.inf
-    stx = 1 if dix > 0.0 else -1
-    sty = 1 if diy > 0.0 else -1
-    stz = 1 if diz > 0.0 else -1
-    tdx = sx * abs(rix) if dix != 0.0 else math.inf
-    tdy = sy * abs(riy) if diy != 0.0 else math.inf
-    tdz = sz * abs(riz) if diz != 0.0 else math.inf
+    increments = _dda_increments(dix, diy, diz, rix, riy, riz, sx, sy, sz)
 
     if skip and (mode == M_MIP or mode == M_MINIP):
         sign = 1.0 if mode == M_MIP else -1.0
@@ -664,30 +667,15 @@ def _trace(params, ints, flat, ax, ay, az, cmin, cmax, leap, lut_color, lut_sigm
                 if walking:
                     # step to the cell that holds t_probe (usually the next one)
                     for _ in range(64):
-                        if tmx <= tmy and tmx <= tmz:
-                            cx += stx
-                            tmx += tdx
-                        elif tmy <= tmz:
-                            cy += sty
-                            tmy += tdy
-                        else:
-                            cz += stz
-                            tmz += tdz
+                        cx, cy, cz, tmx, tmy, tmz = _dda_step(cx, cy, cz, tmx, tmy, tmz, increments)
                         if tmx > t_probe and tmy > t_probe and tmz > t_probe:
                             break
                     walking = (tmx > t_probe and tmy > t_probe and tmz > t_probe and 0 <= cx < ccx
                                and 0 <= cy < ccy and 0 <= cz < ccz)
                 if not walking:
                     # (re)start the walk at the probe: after a leap, or where rounding took it off the grid
-                    px = oix + t_probe * dix
-                    py = oiy + t_probe * diy
-                    pz = oiz + t_probe * diz
-                    cx = min(max(int(math.floor((px + 0.5) * inv_sx)), 0), ccx - 1)
-                    cy = min(max(int(math.floor((py + 0.5) * inv_sy)), 0), ccy - 1)
-                    cz = min(max(int(math.floor((pz + 0.5) * inv_sz)), 0), ccz - 1)
-                    tmx = _box_exit(oix, dix, rix, cx * sx - 0.5, (cx + 1) * sx - 0.5, math.inf)
-                    tmy = _box_exit(oiy, diy, riy, cy * sy - 0.5, (cy + 1) * sy - 0.5, math.inf)
-                    tmz = _box_exit(oiz, diz, riz, cz * sz - 0.5, (cz + 1) * sz - 0.5, math.inf)
+                    cx, cy, cz, tmx, tmy, tmz = _cell_at(oix, oiy, oiz, dix, diy, diz, rix, riy, riz, t_probe, sx, sy,
+                                                         sz, ccx, ccy, ccz)
                     walking = True
                 # leap[c] (kernel.leap_codes): 1 … 127: c and the cells within leap − 1 of it are empty;
                 # 128 + d: c and the cells within d − 1 of it are not; 0: c is not (no more known)
