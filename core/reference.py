@@ -360,14 +360,21 @@ def _field_of(volume_data):
                     f"(core.march.AnalyticField); found {type(volume_data).__name__}")
 
 
-def _termination_depth(early_termination):
-    """Optical depth at which a ray stops (None: never)."""
+def termination_opacity(early_termination):
+    """The opacity at which a ray stops: ``early_termination`` as given (in (0, 1)), True for the default,
+    None/False for never (None). The kernel reads the same argument."""
     if early_termination is None or early_termination is False:
         return None
     threshold = DEFAULT_TERMINATION_OPACITY if early_termination is True else float(early_termination)
     if not 0.0 < threshold < 1.0:
-        raise ValueError(f"early_termination must be an opacity in (0, 1) or True, found {early_termination}")
-    return -np.log1p(-threshold)
+        raise ValueError(f"early_termination must be an opacity in (0, 1), True or None, found {early_termination}")
+    return threshold
+
+
+def _termination_depth(early_termination):
+    """Optical depth at which a ray stops (None: never)."""
+    threshold = termination_opacity(early_termination)
+    return None if threshold is None else -np.log1p(-threshold)
 
 
 class _Renderer:

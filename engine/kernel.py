@@ -79,12 +79,11 @@ from ..core import preintegrate
 from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.optics import extinction_from_opacity
-from ..core.reference import plane_point_normal, voxel_size_of
+from ..core.reference import DEFAULT_TERMINATION_OPACITY, plane_point_normal, termination_opacity, voxel_size_of
 
 MODES = ("MIP", "MINIP", "AVERAGE", "XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS", "ISOSURFACE")
 CLASSIFICATIONS = ("post", "preintegrated", "partial")
 TERMINATING_MODES = ("XRAY", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
-DEFAULT_TERMINATION_OPACITY = 0.99
 DEFAULT_LUT_SIZE = 4096
 DEFAULT_MACROCELL = 3
 COARSE = 3
@@ -525,15 +524,6 @@ def _unit(vector, what):
     return vector / length
 
 
-def _termination_opacity(early_termination):
-    if early_termination is None or early_termination is False:
-        return None
-    threshold = DEFAULT_TERMINATION_OPACITY if early_termination is True else float(early_termination)
-    if not 0.0 < threshold < 1.0:
-        raise ValueError(f"early_termination must be an opacity in (0, 1), True or None, found {early_termination}")
-    return threshold
-
-
 def _camera_params(params, ints, camera):
     jit = _jit()
     params[jit.P_CAM_R:jit.P_CAM_R + 9] = camera.rotation.reshape(-1)
@@ -607,7 +597,7 @@ def _light_pass(scene, to_light, *, step_voxels=None, cutting_planes=(), classif
     jit = _jit()
     step = scene.step(step_voxels)
     params, ints = _base_arrays(scene, step)
-    threshold = _termination_opacity(early_termination)
+    threshold = termination_opacity(early_termination)
     if threshold is not None:
         params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
     params[jit.P_LX:jit.P_LZ + 1] = _unit(to_light, "to_light")
@@ -720,7 +710,7 @@ def render(scene, camera, mode, *, step_voxels=None, cutting_planes=(), backgrou
     ints[jit.I_SEED] = int(seed) & 0x7FFFFFFF
     background = np.asarray(background, dtype=np.float64).reshape(3)
     params[jit.P_BG_R:jit.P_BG_B + 1] = background
-    threshold = _termination_opacity(early_termination) if mode in TERMINATING_MODES else None
+    threshold = termination_opacity(early_termination) if mode in TERMINATING_MODES else None
     if threshold is not None:
         params[jit.P_T_STOP] = 1.0 - threshold
         params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
