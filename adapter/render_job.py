@@ -560,54 +560,13 @@ def spec_from_scene(context, base_dir=None, obj=None):
     is_sample = source.startswith(core_spec.SAMPLE_PREFIX)
     input_spec = core_spec.InputSpec(path=source if is_sample else os.path.abspath(source), **_import_options(obj))
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.density_scale)
-    f32 = core_spec.float32_decimal  # single-precision properties, written as the numbers they hold
-    animation = core_spec.AnimationSpec(s.animation)
-    if s.animation == "STILL":
-        animation.frame = scene.frame_current
-    elif s.animation == "TURNTABLE":
-        animation.frames, animation.degrees = s.turntable_frames, f32(s.turntable_degrees)
-    elif s.animation == "SWEEP":
-        animation.frames, animation.start, animation.end = s.sweep_frames, f32(s.sweep_start), f32(s.sweep_end)
-    else:
-        animation.first, animation.last = scene.frame_start, scene.frame_end
-    frame = scene.frame_current
-    if s.animation in ("TURNTABLE", "SWEEP"):
-        scene.frame_set(scene.frame_start)  # the base pose the keyframes start from
-    context.view_layer.update()  # world matrices of Empties moved since the last update
-    try:
-        camera_spec = _camera_spec(scene, s)
-        planes, plane_objects, boxes = [], [], []
-        for empty, kind, inverted in cutting_planes(scene):
-            if kind == "BOX":
-                boxes.append(_box_spec(empty))
-                continue
-            normal = empty.matrix_world.to_3x3().col[2].normalized()
-            planes.append(
-                core_spec.PlaneSpec(
-                    tuple(float(v) for v in empty.matrix_world.translation),
-                    tuple(float(v) for v in normal),
-                    "SCENE",
-                    inverted,
-                )
-            )
-            plane_objects.append(empty)
-    finally:
-        scene.frame_set(frame)
+    animation = _animation_spec(scene, s)
+    camera_spec, planes, plane_objects, boxes = _staged_specs(context, s)
     if s.animation == "SWEEP":
         if s.sweep_plane not in plane_objects:
             raise RenderError("the sweep's plane is not one of the scene's cutting planes: choose it in Cut › Sweep")
         animation.plane = plane_objects.index(s.sweep_plane)
-    overlays = core_spec.OverlaySpec(
-        s.legend,
-        s.legend_labels,
-        s.legend_position,
-        s.legend_units or None,
-        None,
-        s.scale_bar,
-        s.scale_bar_length_mm or None,
-        s.scale_bar_position,
-        _abspath(s.font_path, base_dir) if s.font_path else None,
-    )
+    overlays = _overlay_spec(s, base_dir)
     render = scene.render
     scale = render.resolution_percentage / 100.0
     spec = core_spec.RenderSpec(
@@ -633,6 +592,61 @@ def spec_from_scene(context, base_dir=None, obj=None):
         base_dir=base_dir,
     )
     return core_spec.RenderSpec.from_dict(spec.to_dict(), base_dir)  # validated as a loaded spec would be
+
+
+def _animation_spec(scene, s):
+    """The scene's animation settings as an AnimationSpec (single-precision properties written as the numbers
+    they hold)."""
+    f32 = core_spec.float32_decimal
+    animation = core_spec.AnimationSpec(s.animation)
+    if s.animation == "STILL":
+        animation.frame = scene.frame_current
+    elif s.animation == "TURNTABLE":
+        animation.frames, animation.degrees = s.turntable_frames, f32(s.turntable_degrees)
+    elif s.animation == "SWEEP":
+        animation.frames, animation.start, animation.end = s.sweep_frames, f32(s.sweep_start), f32(s.sweep_end)
+    else:
+        animation.first, animation.last = scene.frame_start, scene.frame_end
+    return animation
+
+
+def _staged_specs(context, s):
+    """(camera spec, plane specs, the planes' Empties, box specs) as they stand at the animation's base pose
+    (its first frame for a turntable or a sweep, whose keyframes start there; the current frame is restored)."""
+    scene = context.scene
+    frame = scene.frame_current
+    if s.animation in ("TURNTABLE", "SWEEP"):
+        scene.frame_set(scene.frame_start)
+    context.view_layer.update()  # world matrices of Empties moved since the last update
+    try:
+        camera_spec = _camera_spec(scene, s)
+        planes, plane_objects, boxes = [], [], []
+        for empty, kind, inverted in cutting_planes(scene):
+            if kind == "BOX":
+                boxes.append(_box_spec(empty))
+                continue
+            normal = empty.matrix_world.to_3x3().col[2].normalized()
+            point = tuple(float(v) for v in empty.matrix_world.translation)
+            planes.append(core_spec.PlaneSpec(point, tuple(float(v) for v in normal), "SCENE", inverted))
+            plane_objects.append(empty)
+    finally:
+        scene.frame_set(frame)
+    return camera_spec, planes, plane_objects, boxes
+
+
+def _overlay_spec(s, base_dir):
+    """The scene's legend and scale bar settings as an OverlaySpec."""
+    return core_spec.OverlaySpec(
+        s.legend,
+        s.legend_labels,
+        s.legend_position,
+        s.legend_units or None,
+        None,
+        s.scale_bar,
+        s.scale_bar_length_mm or None,
+        s.scale_bar_position,
+        _abspath(s.font_path, base_dir) if s.font_path else None,
+    )
 
 
 def _box_spec(empty):

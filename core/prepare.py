@@ -336,11 +336,6 @@ def prepare(
     scale = np.diag([s, s, s, 1.0])
 
     t0 = time.perf_counter()
-    geometry = lod.level_geometry(volume.shape, volume.affine)
-    chosen, level_info = _first_level(volume, camera, quality, geometry, level, use_lod, scale)
-    bound = QUALITY_MAX_ERROR.get(quality) if max_error == "auto" else max_error
-    if level is not None or camera is None or not estimate_error:
-        bound = None
     render_options = dict(
         mode=mode,
         scene_units_per_mm=s,
@@ -350,12 +345,12 @@ def prepare(
         iso_value=iso_value,
         classification=classification,
     )
-    chosen, level_grid, error = _finest_level_within(
-        volume, tf, camera, cache, chosen, geometry, level_info, bound, estimate_error, render_options, timings
-    )
-    ratio = lod.spacing_ratio(level_grid, volume.affine)
-    level_tf = lod.tf_for_level(tf, ratio)
-    level_info.update(spacing_ratio=ratio, unit_distance_voxels=level_tf.unit_distance_voxels)
+    bound = QUALITY_MAX_ERROR.get(quality) if max_error == "auto" else max_error
+    if level is not None or camera is None or not estimate_error:
+        bound = None
+    choice = (quality, level, use_lod, bound, estimate_error)
+    level_choice = _level(volume, tf, camera, cache, scale, choice, render_options, timings)
+    chosen, level_grid, level_tf, level_info, error = level_choice
     timings["level"] = time.perf_counter() - t0
     data = level_grid.data
     index_to_scene = scale @ level_grid.affine
@@ -400,19 +395,27 @@ def prepare(
     level_info["error_vs_level0"] = error
     active = int(np.count_nonzero(mask)) if mask is not None else int(data.size)
     timings["total"] = time.perf_counter() - started
-    report = {
-        "mode": mode,
-        "classification": classification,
-        "grids": sorted(grids),
-        "level": level_info,
-        "sparsity": sparsity_report,
-        "background": float(background),
-        "active_voxels": active,
-        "voxels": int(data.size),
-        "active_fraction": active / max(1, data.size),
-        "seconds": timings,
-    }
+    report = dict(mode=mode, classification=classification, grids=sorted(grids), level=level_info)
+    report.update(sparsity=sparsity_report, background=float(background), active_voxels=active)
+    report.update(voxels=int(data.size), active_fraction=active / max(1, data.size), seconds=timings)
     return PreparedGrids(grids, level_grid.affine, report, level_tf, mask, float(background), chosen, s, volume)
+
+
+def _level(volume, tf, camera, cache, scale, choice, render_options, timings):
+    """(level index, its grid, its transfer function, level report, estimated error) of the level a render
+    uses: the footprint rule's (or the forced one), then finer while its error exceeds the bound.
+    ``choice`` = (quality, forced level or None, use_lod, error bound or None, estimate_error); the seconds
+    spent estimating errors go to ``timings``."""
+    quality, level, use_lod, bound, estimate_error = choice
+    geometry = lod.level_geometry(volume.shape, volume.affine)
+    chosen, level_info = _first_level(volume, camera, quality, geometry, level, use_lod, scale)
+    chosen, level_grid, error = _finest_level_within(
+        volume, tf, camera, cache, chosen, geometry, level_info, bound, estimate_error, render_options, timings
+    )
+    ratio = lod.spacing_ratio(level_grid, volume.affine)
+    level_tf = lod.tf_for_level(tf, ratio)
+    level_info.update(spacing_ratio=ratio, unit_distance_voxels=level_tf.unit_distance_voxels)
+    return chosen, level_grid, level_tf, level_info, error
 
 
 def _first_level(volume, camera, quality, geometry, level, use_lod, scale):

@@ -976,42 +976,8 @@ class RenderSpec:
         tf_fields = f.sub("transfer_function")
         if tf_fields is not None:
             spec.transfer_function = TransferSpec.parse(tf_fields)
-        spec.engine = f.choice("engine", ENGINES, "CYCLES")
-        modes = ENGINE_MODES[spec.engine]
-        mode = f.raw("mode", "EMISSION_ABSORPTION")
-        if not (isinstance(mode, str) and mode.upper() in modes):
-            others = [e for e, m in ENGINE_MODES.items() if isinstance(mode, str) and mode.upper() in m]
-            extra = f" (that mode needs engine {' or '.join(others)})" if others else ""
-            raise f.error("mode", f"one of {', '.join(modes)} for engine {spec.engine}{extra}", mode)
-        spec.mode = mode.upper()
-        spec.classification = f.choice("classification", ENGINE_CLASSIFICATIONS[spec.engine], "POST")
-        spec.quality = f.choice("quality", QUALITIES, "STANDARD")
-        spec.samples = f.integer("samples", None, lo=1, hi=ENGINE_MAX_SAMPLES.get(spec.engine, 1 << 20))
-        spec.phase = f.choice("phase", PHASE_FUNCTIONS, "HENYEY_GREENSTEIN")
-        spec.anisotropy = f.number("anisotropy", 0.0, lo=-1.0, hi=1.0)
-        camera = f.sub("camera")
-        if camera is not None:
-            spec.camera = CameraSpec.parse(camera)
-        resolution = f.vector("resolution", 2, (512, 512), lo=1, hi=MAX_RESOLUTION)
-        if any(n != int(n) for n in resolution):
-            raise f.error("resolution", f"two whole numbers in [1, {MAX_RESOLUTION}] (width, height)", list(resolution))
-        spec.resolution = (int(resolution[0]), int(resolution[1]))
-        planes = f.raw("cutting_planes", [])
-        if not isinstance(planes, list):
-            raise f.error("cutting_planes", "a list of planes [{point, normal, space, inverted}, …]", planes)
-        spec.cutting_planes = [
-            PlaneSpec.parse(_Fields(p, f"cutting_planes[{i}]", source)) for i, p in enumerate(planes)
-        ]
-        boxes = f.raw("crop_boxes", [])
-        if not isinstance(boxes, list):
-            raise f.error("crop_boxes", "a list of crop boxes [{center, size, rotation_deg, space}, …]", boxes)
-        spec.crop_boxes = [BoxSpec.parse(_Fields(b, f"crop_boxes[{i}]", source)) for i, b in enumerate(boxes)]
-        spec.light_rig = f.choice("light_rig", LIGHT_RIGS, "NONE")
-        background = f.sub("background")
-        if background is not None:
-            spec.background_color = background.vector("color", 3, lo=0.0, hi=1.0)
-            spec.transparent = background.boolean("transparent", False)
-            background.done()
+        _read_rendering(f, spec)
+        _read_staging(f, spec, source)
         animation = f.sub("animation")
         if animation is not None:
             spec.animation = AnimationSpec.parse(animation)
@@ -1026,30 +992,7 @@ class RenderSpec:
         overlays = f.sub("overlays")
         if overlays is not None:
             spec.overlays = OverlaySpec.parse(overlays)
-        output = f.sub("output", required=True)
-        spec.output = output.string("path", required=True, nonempty=True)
-        extension = os.path.splitext(spec.output)[1].lower()
-        if extension not in IMAGE_FORMATS:
-            raise output.error("path", f"an image path ending in {', '.join(IMAGE_FORMATS)}", spec.output)
-        image_format = IMAGE_FORMATS[extension]
-        depth = output.raw("color_depth")
-        if depth is not None:
-            depth = str(depth)
-            if depth not in COLOR_DEPTHS[image_format]:
-                raise output.error(
-                    "color_depth",
-                    f"one of {', '.join(COLOR_DEPTHS[image_format])} for {extension}",
-                    output.raw("color_depth"),
-                )
-        spec.color_depth = depth
-        output.done()
-        if spec.transparent and image_format == "JPEG":
-            raise SpecError(
-                "background.transparent",
-                "an output with alpha (.png, .exr, .tif) for a transparent background",
-                spec.output,
-                source,
-            )
+        _read_output(f, spec, source)
         f.done()
         return spec
 
@@ -1233,3 +1176,71 @@ def sweep_fractions(frames, start, end):
     if frames == 1:
         return [start]
     return [start + (end - start) * i / (frames - 1) for i in range(frames)]
+
+
+def _read_rendering(f, spec):
+    """The engine, the mode it can render, classification, quality, samples and phase function of a spec."""
+    spec.engine = f.choice("engine", ENGINES, "CYCLES")
+    modes = ENGINE_MODES[spec.engine]
+    mode = f.raw("mode", "EMISSION_ABSORPTION")
+    if not (isinstance(mode, str) and mode.upper() in modes):
+        others = [e for e, m in ENGINE_MODES.items() if isinstance(mode, str) and mode.upper() in m]
+        extra = f" (that mode needs engine {' or '.join(others)})" if others else ""
+        raise f.error("mode", f"one of {', '.join(modes)} for engine {spec.engine}{extra}", mode)
+    spec.mode = mode.upper()
+    spec.classification = f.choice("classification", ENGINE_CLASSIFICATIONS[spec.engine], "POST")
+    spec.quality = f.choice("quality", QUALITIES, "STANDARD")
+    spec.samples = f.integer("samples", None, lo=1, hi=ENGINE_MAX_SAMPLES.get(spec.engine, 1 << 20))
+    spec.phase = f.choice("phase", PHASE_FUNCTIONS, "HENYEY_GREENSTEIN")
+    spec.anisotropy = f.number("anisotropy", 0.0, lo=-1.0, hi=1.0)
+
+
+def _read_staging(f, spec, source):
+    """The camera, resolution, cutting planes, crop boxes, light rig and background of a spec."""
+    camera = f.sub("camera")
+    if camera is not None:
+        spec.camera = CameraSpec.parse(camera)
+    resolution = f.vector("resolution", 2, (512, 512), lo=1, hi=MAX_RESOLUTION)
+    if any(n != int(n) for n in resolution):
+        raise f.error("resolution", f"two whole numbers in [1, {MAX_RESOLUTION}] (width, height)", list(resolution))
+    spec.resolution = (int(resolution[0]), int(resolution[1]))
+    planes = f.raw("cutting_planes", [])
+    if not isinstance(planes, list):
+        raise f.error("cutting_planes", "a list of planes [{point, normal, space, inverted}, …]", planes)
+    spec.cutting_planes = [PlaneSpec.parse(_Fields(p, f"cutting_planes[{i}]", source)) for i, p in enumerate(planes)]
+    boxes = f.raw("crop_boxes", [])
+    if not isinstance(boxes, list):
+        raise f.error("crop_boxes", "a list of crop boxes [{center, size, rotation_deg, space}, …]", boxes)
+    spec.crop_boxes = [BoxSpec.parse(_Fields(b, f"crop_boxes[{i}]", source)) for i, b in enumerate(boxes)]
+    spec.light_rig = f.choice("light_rig", LIGHT_RIGS, "NONE")
+    background = f.sub("background")
+    if background is not None:
+        spec.background_color = background.vector("color", 3, lo=0.0, hi=1.0)
+        spec.transparent = background.boolean("transparent", False)
+        background.done()
+
+
+def _read_output(f, spec, source):
+    """The output path, its image format's colour depth, and whether the format can hold a transparent
+    background."""
+    output = f.sub("output", required=True)
+    spec.output = output.string("path", required=True, nonempty=True)
+    extension = os.path.splitext(spec.output)[1].lower()
+    if extension not in IMAGE_FORMATS:
+        raise output.error("path", f"an image path ending in {', '.join(IMAGE_FORMATS)}", spec.output)
+    image_format = IMAGE_FORMATS[extension]
+    depth = output.raw("color_depth")
+    if depth is not None:
+        depth = str(depth)
+        if depth not in COLOR_DEPTHS[image_format]:
+            expected = f"one of {', '.join(COLOR_DEPTHS[image_format])} for {extension}"
+            raise output.error("color_depth", expected, output.raw("color_depth"))
+    spec.color_depth = depth
+    output.done()
+    if spec.transparent and image_format == "JPEG":
+        raise SpecError(
+            "background.transparent",
+            "an output with alpha (.png, .exr, .tif) for a transparent background",
+            spec.output,
+            source,
+        )

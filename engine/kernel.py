@@ -572,41 +572,75 @@ def _plane_rows(cutting_planes):
     return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 6))
 
 
-def _camera_params(params, ints, camera):
+def _view(scene, camera=None):
+    """The kernel's View record: the scene's transforms and, where given, the camera."""
     jit = _jit()
-    params[jit.P_CAM_R : jit.P_CAM_R + 9] = camera.rotation.reshape(-1)
-    params[jit.P_CAM_LOC : jit.P_CAM_LOC + 3] = camera.location
-    params[jit.P_PIXEL_SIZE] = camera.pixel_size()
-    params[jit.P_FIT_PX] = camera.resolution_x if camera.fit_is_horizontal() else camera.resolution_y
-    params[jit.P_SHIFT_X] = camera.shift_x
-    params[jit.P_SHIFT_Y] = camera.shift_y
-    params[jit.P_CLIP_START] = camera.clip_start
-    params[jit.P_CLIP_END] = camera.clip_end
-    ints[jit.I_WIDTH] = camera.resolution_x
-    ints[jit.I_HEIGHT] = camera.resolution_y
-    ints[jit.I_PERSP] = 1 if camera.type == "PERSP" else 0
+    values = {}
+    if camera is not None:
+        values = dict(
+            rotation=camera.rotation.reshape(-1),
+            location=camera.location,
+            pixel_size=camera.pixel_size(),
+            fit_px=camera.resolution_x if camera.fit_is_horizontal() else camera.resolution_y,
+            shift_x=camera.shift_x,
+            shift_y=camera.shift_y,
+            clip_start=camera.clip_start,
+            clip_end=camera.clip_end,
+            width=camera.resolution_x,
+            height=camera.resolution_y,
+            perspective=camera.type == "PERSP",
+        )
+    if scene is not None:
+        values["world_to_index"] = scene.world_to_index[:3, :].reshape(-1)
+        values["index_to_world"] = scene.index_to_world[:3, :].reshape(-1)
+    return jit.make(jit.View, **values)
 
 
-def _base_arrays(scene, step):
-    """params/ints with the scene's geometry and table parameters filled in."""
+def _settings(scene, step, mode, classification, skip, threshold, **values):
+    """The kernel's Settings record: the mode's and classification's codes, skipping, early termination at
+    opacity ``threshold`` (None: off), the scene's value range; ``values`` the rest (jitter, seed,
+    background, light_pass)."""
     jit = _jit()
-    params = np.zeros(jit.P_COUNT, dtype=np.float64)
-    ints = np.zeros(jit.I_COUNT, dtype=np.int64)
-    params[jit.P_STEP] = step
-    params[jit.P_T_STOP] = -1.0
-    params[jit.P_DEPTH_STOP] = math.inf
-    params[jit.P_LUT_LO] = scene.lut_lo
-    params[jit.P_LUT_SCALE] = scene.lut_scale
-    params[jit.P_W2I : jit.P_W2I + 12] = scene.world_to_index[:3, :].reshape(-1)
-    params[jit.P_I2W : jit.P_I2W + 12] = scene.index_to_world[:3, :].reshape(-1)
-    params[jit.P_G2W : jit.P_G2W + 9] = np.linalg.inv(scene.index_to_world[:3, :3]).reshape(-1)
-    params[jit.P_GMAX] = scene.value_range[1]
-    params[jit.P_GMIN] = scene.value_range[0]
-    params[jit.P_OFFSET] = scene.value_offset
-    ints[jit.I_MACRO_X], ints[jit.I_MACRO_Y], ints[jit.I_MACRO_Z] = scene.cell_size
-    ints[jit.I_PIECES] = PREINTEGRATION_PIECES
-    ints[jit.I_CHUNK] = CHUNK_PIXELS
-    return params, ints
+    return jit.make(
+        jit.Settings,
+        mode=jit.MODE_CODES[mode],
+        classification=jit.CLASSIFICATION_CODES[classification],
+        skip=skip,
+        stop_at_extremum=skip,
+        chunk=CHUNK_PIXELS,
+        step=step,
+        t_stop=-1.0 if threshold is None else 1.0 - threshold,
+        depth_stop=math.inf if threshold is None else -math.log1p(-threshold),
+        value_min=scene.value_range[0],
+        value_max=scene.value_range[1],
+        **values,
+    )
+
+
+def _shading(scene, shading=ShadingParams(), to_light=None, iso_value=None):
+    """The kernel's Shading record: Blinn–Phong, the light (None: a headlight), the iso-surface."""
+    jit = _jit()
+    span = scene.tf.value_range[1] - scene.tf.value_range[0]
+    shininess = float(shading.shininess)
+    return jit.make(
+        jit.Shading,
+        epsilon=shading.gradient_epsilon * (span if span > 0 else 1.0) / scene.voxel_size,
+        ambient=shading.ambient,
+        diffuse=shading.diffuse,
+        specular=shading.specular,
+        shininess=shininess,
+        shininess_int=int(shininess) if shininess.is_integer() and 0 <= shininess <= 4096 else -1,
+        headlight=to_light is None,
+        to_light=(0.0, 0.0, 0.0) if to_light is None else to_light,
+        gradient_to_world=np.linalg.inv(scene.index_to_world[:3, :3]).reshape(-1),
+        iso_value=0.0 if iso_value is None else float(iso_value),
+        iso_color=(0.0, 0.0, 0.0) if iso_value is None else scene.tf.color(np.array([float(iso_value)]))[0],
+    )
+
+
+def _grid(scene):
+    jit = _jit()
+    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset))
 
 
 _DUMMY = {}
@@ -616,27 +650,57 @@ def _dummies():
     if not _DUMMY:
         _DUMMY["table"] = np.zeros((2, 2, 4), dtype=np.float32)
         _DUMMY["s_table"] = np.zeros(2, dtype=np.float64)
+        _DUMMY["psi"] = np.zeros((2, 2), dtype=np.float64)
         _DUMMY["light"] = np.ones(1, dtype=np.float32)
     return _DUMMY
 
 
-def _classification_arrays(scene, step, classification, params):
-    """(table, s_table, psi_table, leap map of the empty cells) for ``classification``, filling its params."""
+def _tables(scene, step, classification):
+    """(the kernel's Tables record, the leap codes of the cells empty) for ``classification``."""
     jit = _jit()
     dummies = _dummies()
+    values = dict(
+        color=scene.lut_color,
+        sigma=scene.lut_sigma,
+        step_rgba=scene.step_table(step),
+        lo=scene.lut_lo,
+        scale=scene.lut_scale,
+        preint=dummies["table"],
+        s=dummies["s_table"],
+        psi=scene.psi_table() if classification in ("PARTIAL", "PREINTEGRATED") else dummies["psi"],
+        pieces=PREINTEGRATION_PIECES,
+    )
+    leap = scene.cell_leap
     if classification == "PREINTEGRATED":
         pre = scene.preintegration(step)
-        params[jit.P_TAB_LO] = pre["lo"]
-        params[jit.P_TAB_SCALE] = pre["table_scale"]
-        params[jit.P_S_LO] = pre["lo"]
-        params[jit.P_S_HI] = pre["hi"]
-        params[jit.P_S_SCALE] = pre["s_scale"]
-        params[jit.P_SIG_LO] = pre["sigma_lo"]
-        params[jit.P_SIG_HI] = pre["sigma_hi"]
-        params[jit.P_CLOSE] = 1e-9 * (pre["hi"] - pre["lo"])
-        return pre["table"], pre["s_table"], scene.psi_table(), pre["leap"]
-    psi = scene.psi_table() if classification == "PARTIAL" else np.zeros((2, 2), dtype=np.float64)
-    return dummies["table"], dummies["s_table"], psi, scene.cell_leap
+        values.update(
+            preint=pre["table"],
+            preint_lo=pre["lo"],
+            preint_scale=pre["table_scale"],
+            s=pre["s_table"],
+            s_lo=pre["lo"],
+            s_hi=pre["hi"],
+            s_scale=pre["s_scale"],
+            sigma_lo=pre["sigma_lo"],
+            sigma_hi=pre["sigma_hi"],
+            close=1e-9 * (pre["hi"] - pre["lo"]),
+        )
+        leap = pre["leap"]
+    return jit.make(jit.Tables, **values), leap
+
+
+def _cells(scene, mode, leap, iso_value):
+    """The kernel's Cells record the mode skips space with: MIP/MINIP's coarse cells, none for AVERAGE, the
+    iso value's for ISOSURFACE, else the classification's (``leap``)."""
+    jit = _jit()
+    cell_min, cell_max, cell_size = scene.cell_min, scene.cell_max, scene.cell_size
+    if mode in ("MIP", "MINIP"):
+        cell_min, cell_max, cell_size, leap = scene.coarse_cells()
+    elif mode == "AVERAGE":
+        leap = scene.no_leap()
+    elif mode == "ISOSURFACE":
+        leap = scene.iso_leap(iso_value)
+    return jit.Cells(cell_min, cell_max, leap, *(int(n) for n in cell_size))
 
 
 def _light_pass(
@@ -653,47 +717,22 @@ def _light_pass(
     """The light pass into a bricked array laid out as scene.data: (T_light, samples)."""
     jit = _jit()
     step = scene.step(step_voxels)
-    params, ints = _base_arrays(scene, step)
     threshold = termination_opacity(early_termination)
-    if threshold is not None:
-        params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
-    params[jit.P_LX : jit.P_LZ + 1] = unit_vector(to_light, "to_light")
-    ints[jit.I_MODE] = jit.M_XRAY
-    ints[jit.I_CLASS] = jit.CLASSIFICATION_CODES[classification]
-    ints[jit.I_SKIP] = 1 if empty_space_skipping else 0
-    ints[jit.I_PASS] = 1
-    planes = _plane_rows(cutting_planes)
-    table, s_table, psi, leap = _classification_arrays(scene, step, classification, params)
+    settings = _settings(scene, step, "XRAY", classification, empty_space_skipping, threshold, light_pass=True)
+    settings = settings._replace(stop_at_extremum=0)
+    shading = jit.make(jit.Shading, to_light=unit_vector(to_light, "to_light"))
+    tables, leap = _tables(scene, step, classification)
+    cells = jit.Cells(scene.cell_min, scene.cell_max, leap, *(int(n) for n in scene.cell_size))
     nx, ny, nz = scene.shape
     out = np.ones(scene.data.shape, dtype=np.float32)  # bricked, as the grid
     counts = np.zeros((nx, ny * nz), dtype=np.int32)
     image = np.empty((1, 1, 3), dtype=np.float32)
     alpha = np.empty((1, 1), dtype=np.float32)
     stopped = np.empty((1, 1), dtype=np.uint8)
+    view = _view(scene)
+    records = (settings, shading, view, _grid(scene), cells, tables, out, _plane_rows(cutting_planes))
     with _chunks(CHUNK_PIXELS, threads):
-        jit.run(
-            params,
-            ints,
-            scene.data,
-            *scene.addresses,
-            scene.cell_min,
-            scene.cell_max,
-            leap,
-            scene.lut_color,
-            scene.lut_sigma,
-            scene.step_table(step),
-            table,
-            s_table,
-            psi,
-            out,
-            planes,
-            0,
-            nx * ny * nz,
-            image,
-            alpha,
-            counts,
-            stopped,
-        )
+        jit.run(*records, 0, nx * ny * nz, image, alpha, counts, stopped)
     return out, int(counts.sum(dtype=np.int64))
 
 
@@ -781,28 +820,20 @@ def render(
     if not step_voxels > 0:
         raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
     step = scene.step(step_voxels)
-    params, ints = _base_arrays(scene, step)
-    _camera_params(params, ints, camera)
     threshold = termination_opacity(early_termination) if mode in TERMINATING_MODES else None
     travel = None if light_direction is None else unit_vector(light_direction, "light_direction")
-    _mode_params(
-        params,
-        ints,
+    settings = _settings(
         scene,
+        step,
         mode,
         classification_used,
         empty_space_skipping,
-        jitter,
-        seed,
-        background,
         threshold,
-        shading,
-        travel,
-        iso_value,
+        jitter=jitter,
+        seed=int(seed) & 0x7FFFFFFF,
+        background=background,
     )
-    planes = _plane_rows(cutting_planes)
-    table, s_table, psi, leap = _classification_arrays(scene, step, classification_used, params)
-    cell_min, cell_max, leap = _mode_cells(scene, mode, ints, leap, iso_value)
+    tables, leap = _tables(scene, step, classification_used)
 
     light = _dummies()["light"]
     light_samples, light_seconds = 0, 0.0
@@ -822,8 +853,10 @@ def render(
         light_seconds = time.perf_counter() - light_started
 
     height, width = camera.resolution_y, camera.resolution_x
-    inputs = (params, ints, scene.data, *scene.addresses, cell_min, cell_max, leap, scene.lut_color, scene.lut_sigma)
-    inputs += (scene.step_table(step), table, s_table, psi, light, planes)
+    shading_record = _shading(scene, shading, None if travel is None else -travel, iso_value)
+    cells = _cells(scene, mode, leap, iso_value)
+    inputs = (settings, shading_record, _view(scene, camera), _grid(scene), cells, tables, light)
+    inputs += (_plane_rows(cutting_planes),)
     image, alpha, samples, stopped, cancelled, threads_used = _march_bands(
         inputs, width, height, tile_callback, band_rows, threads
     )
@@ -885,63 +918,6 @@ def _checked(mode, classification, camera, iso_value):
     return classification if modes.mode(mode).optical else "POST"
 
 
-def _mode_params(
-    params,
-    ints,
-    scene,
-    mode,
-    classification,
-    empty_space_skipping,
-    jitter,
-    seed,
-    background,
-    threshold,
-    shading,
-    travel,
-    iso_value,
-):
-    """Write the mode's codes and settings, the background, early termination, shading and light into the
-    kernel's parameter arrays."""
-    jit = _jit()
-    ints[jit.I_MODE] = jit.MODE_CODES[mode]
-    ints[jit.I_CLASS] = jit.CLASSIFICATION_CODES[classification]
-    ints[jit.I_SKIP] = 1 if empty_space_skipping else 0
-    ints[jit.I_USE_GMAX] = 1 if empty_space_skipping else 0
-    ints[jit.I_JITTER] = 1 if jitter else 0
-    ints[jit.I_SEED] = int(seed) & 0x7FFFFFFF
-    params[jit.P_BG_R : jit.P_BG_B + 1] = np.asarray(background, dtype=np.float64).reshape(3)
-    if threshold is not None:
-        params[jit.P_T_STOP] = 1.0 - threshold
-        params[jit.P_DEPTH_STOP] = -math.log1p(-threshold)
-    span = scene.tf.value_range[1] - scene.tf.value_range[0]
-    params[jit.P_EPS] = shading.gradient_epsilon * (span if span > 0 else 1.0) / scene.voxel_size
-    params[jit.P_KA], params[jit.P_KD] = shading.ambient, shading.diffuse
-    params[jit.P_KS], params[jit.P_SHINE] = shading.specular, shading.shininess
-    shininess = float(shading.shininess)
-    ints[jit.I_SHINE_INT] = int(shininess) if shininess.is_integer() and 0 <= shininess <= 4096 else -1
-    ints[jit.I_HEADLIGHT] = 1 if travel is None else 0
-    if travel is not None:
-        params[jit.P_LX : jit.P_LZ + 1] = -travel
-    if mode == "ISOSURFACE":
-        params[jit.P_ISO] = float(iso_value)
-        params[jit.P_ISO_R : jit.P_ISO_B + 1] = scene.tf.color(np.array([float(iso_value)]))[0]
-
-
-def _mode_cells(scene, mode, ints, leap, iso_value):
-    """(cell min, cell max, leap map) the mode skips space with: MIP/MINIP's coarse cells, none for AVERAGE,
-    the iso value's for ISOSURFACE, else the classification's."""
-    if mode in ("MIP", "MINIP"):
-        jit = _jit()
-        cell_min, cell_max, cell_size, leap = scene.coarse_cells()
-        ints[jit.I_MACRO_X], ints[jit.I_MACRO_Y], ints[jit.I_MACRO_Z] = cell_size
-        return cell_min, cell_max, leap
-    if mode == "AVERAGE":
-        leap = scene.no_leap()
-    elif mode == "ISOSURFACE":
-        leap = scene.iso_leap(iso_value)
-    return scene.cell_min, scene.cell_max, leap
-
-
 def kernel_threads():
     """Worker threads the kernel uses now (numba.get_num_threads())."""
     import numba
@@ -952,14 +928,10 @@ def kernel_threads():
 def kernel_rays(camera):
     """The kernel's (origins, directions, clip lengths) for every pixel of ``camera`` (tests: equal to
     Camera.rays())."""
-    jit = _jit()
-    params = np.zeros(jit.P_COUNT, dtype=np.float64)
-    ints = np.zeros(jit.I_COUNT, dtype=np.int64)
-    _camera_params(params, ints, camera)
     shape = (camera.resolution_y, camera.resolution_x)
     origins, directions = np.empty(shape + (3,)), np.empty(shape + (3,))
     t_max = np.empty(shape)
-    jit.camera_rays(params, ints, origins, directions, t_max)
+    _jit().camera_rays(_view(None, camera), origins, directions, t_max)
     return origins, directions, t_max
 
 

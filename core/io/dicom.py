@@ -304,6 +304,57 @@ def _frame_attribute(dataset, frame, sequence, attribute):
     return None
 
 
+def _enhanced_geometry(dataset, frames, path, pydicom):
+    """(row, column, normal, pixel spacing, frame positions, slopes, intercepts) of an enhanced multi-frame
+    file, from its shared and per-frame functional groups."""
+    orientation = _frame_attribute(dataset, 0, "PlaneOrientationSequence", "ImageOrientationPatient")
+    spacing = _frame_attribute(dataset, 0, "PixelMeasuresSequence", "PixelSpacing")
+    positions = [_frame_attribute(dataset, f, "PlanePositionSequence", "ImagePositionPatient") for f in range(frames)]
+    if orientation is None or spacing is None or any(p is None for p in positions):
+        raise VolumeReadError(
+            path, "plane orientation, pixel measures and a plane position per frame", "incomplete functional groups"
+        )
+    header = pydicom.Dataset()
+    header.ImageOrientationPatient, header.PixelSpacing = orientation, spacing
+
+    def rescale(attribute, default):
+        values = [_frame_attribute(dataset, f, "PixelValueTransformationSequence", attribute) for f in range(frames)]
+        return np.array([float(v or default) for v in values])
+
+    row, column, normal = _orientation(header, path)
+    positions = np.array([[float(v) for v in p] for p in positions])
+    return (
+        row,
+        column,
+        normal,
+        _pixel_spacing(header, path),
+        positions,
+        rescale("RescaleSlope", 1),
+        rescale("RescaleIntercept", 0),
+    )
+
+
+def _legacy_geometry(dataset, frames, path, pydicom):
+    """(row, column, normal, pixel spacing, frame positions, slopes, intercepts) of a legacy multi-frame file:
+    the first frame's position and the frame offsets (GridFrameOffsetVector, else the slice spacing)."""
+    row, column, normal = _orientation(dataset, path)
+    pixel_spacing = _pixel_spacing(dataset, path)
+    if "ImagePositionPatient" not in dataset:
+        raise VolumeReadError(path, "ImagePositionPatient", "none")
+    first = np.array([float(v) for v in dataset.ImagePositionPatient])
+    offsets = dataset.get("GridFrameOffsetVector")
+    if offsets is None:
+        step = float(dataset.get("SpacingBetweenSlices", 0) or dataset.get("SliceThickness", 0) or 0)
+        if step <= 0:
+            raise VolumeReadError(path, "GridFrameOffsetVector, SpacingBetweenSlices or SliceThickness", "none of them")
+        offsets = np.arange(frames) * step
+    positions = first + np.outer(np.array([float(v) for v in offsets]), normal)
+    slopes, intercepts = _rescale([dataset] * frames)
+    if "DoseGridScaling" in dataset:
+        slopes = slopes * float(dataset.DoseGridScaling)
+    return row, column, normal, pixel_spacing, positions, slopes, intercepts
+
+
 def _read_multiframe(path, pydicom):
     """A Volume from one multi-frame file (enhanced functional groups, or legacy with frame offsets)."""
     try:
@@ -317,51 +368,8 @@ def _read_multiframe(path, pydicom):
             path, f"{frames} frames of {dataset.Rows}×{dataset.Columns} pixels", f"pixel data of shape {pixels.shape}"
         )
     enhanced = "PerFrameFunctionalGroupsSequence" in dataset or "SharedFunctionalGroupsSequence" in dataset
-    if enhanced:
-        orientation = _frame_attribute(dataset, 0, "PlaneOrientationSequence", "ImageOrientationPatient")
-        spacing = _frame_attribute(dataset, 0, "PixelMeasuresSequence", "PixelSpacing")
-        positions = [
-            _frame_attribute(dataset, f, "PlanePositionSequence", "ImagePositionPatient") for f in range(frames)
-        ]
-        if orientation is None or spacing is None or any(p is None for p in positions):
-            raise VolumeReadError(
-                path, "plane orientation, pixel measures and a plane position per frame", "incomplete functional groups"
-            )
-        header = pydicom.Dataset()
-        header.ImageOrientationPatient, header.PixelSpacing = orientation, spacing
-        slopes = np.array(
-            [
-                float(_frame_attribute(dataset, f, "PixelValueTransformationSequence", "RescaleSlope") or 1)
-                for f in range(frames)
-            ]
-        )
-        intercepts = np.array(
-            [
-                float(_frame_attribute(dataset, f, "PixelValueTransformationSequence", "RescaleIntercept") or 0)
-                for f in range(frames)
-            ]
-        )
-        row, column, normal = _orientation(header, path)
-        pixel_spacing = _pixel_spacing(header, path)
-        positions = np.array([[float(v) for v in p] for p in positions])
-    else:
-        row, column, normal = _orientation(dataset, path)
-        pixel_spacing = _pixel_spacing(dataset, path)
-        if "ImagePositionPatient" not in dataset:
-            raise VolumeReadError(path, "ImagePositionPatient", "none")
-        first = np.array([float(v) for v in dataset.ImagePositionPatient])
-        offsets = dataset.get("GridFrameOffsetVector")
-        if offsets is None:
-            step = float(dataset.get("SpacingBetweenSlices", 0) or dataset.get("SliceThickness", 0) or 0)
-            if step <= 0:
-                raise VolumeReadError(
-                    path, "GridFrameOffsetVector, SpacingBetweenSlices or SliceThickness", "none of them"
-                )
-            offsets = np.arange(frames) * step
-        positions = first + np.outer(np.array([float(v) for v in offsets]), normal)
-        slopes, intercepts = _rescale([dataset] * frames)
-        if "DoseGridScaling" in dataset:
-            slopes = slopes * float(dataset.DoseGridScaling)
+    geometry = _enhanced_geometry if enhanced else _legacy_geometry
+    row, column, normal, pixel_spacing, positions, slopes, intercepts = geometry(dataset, frames, path, pydicom)
     order, k_step, extra = _sorted_positions(positions, normal, path)
     dtype = _output_dtype(dataset, slopes, intercepts)
     stack = np.transpose(pixels, (2, 1, 0))[:, :, order]

@@ -1,17 +1,18 @@
 """The compiled half of the Voxel Optics kernel: one numba ray loop for every optical mode, the light pass,
 macrocells; engine/kernel.py is the Python half and the only importer (it chooses numba's cache folder first).
 
-    layout    numba options, the mode and classification codes (core/modes.py), the indices of the float64
-              parameters (P_*) and int64 settings (I_*)
+    layout    numba options, the mode and classification codes (core/modes.py), the named records every
+              function reads (Settings, Shading, View, Grid, Cells, Tables; Ray, Dda, Lights)
     sampling  the trilinear stencil, values, gradients, TF tables, lighting
-    rays      camera rays, clipping, the per-pixel phase, the macrocell DDA
-    segments  the classification of one segment (mean extinction, Ψ, pre-integration)
-    trace     MIP/MINIP's walk, the trace of one ray, the parallel entry points run, macrocells, camera_rays
+    rays      camera rays, clipping, the per-pixel phase, the macrocell DDA (a Dda state)
+    segments  the classification of one segment (post, mean extinction, Ψ, pre-integration)
+    trace     MIP/MINIP's walk, skipping, one function per event, the trace of one ray, the parallel entry
+              points run, macrocells, camera_rays
 
-Everything is plain data in, plain data out: float32 grids and tables, float64 parameters packed in one array
-and int64 settings, so that one compiled specialisation serves every mode and every scene (one signature,
-cached on disk). The semantics are core.reference's (core.march walks, core.composite composites); see
-engine/kernel.py for the formulas.
+Everything is plain data in, plain data out: float32 grids and tables in records of fixed field types
+(layout.make), so that one compiled specialisation serves every mode and every scene (one signature per
+grid storage type, cached on disk). The semantics are core.reference's (core.march walks, core.composite
+composites); see engine/kernel.py for the formulas.
 
 numba caches each function by its own file: a function that inlines helpers from another file is not
 recompiled when only the helper's file changes, so engine/kernel.py keeps the cache in a folder named by

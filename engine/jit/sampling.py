@@ -4,7 +4,7 @@ import math
 
 from numba import njit
 
-from .layout import *  # noqa: F403  (the kernel's constants: P_*, I_*, M_*, C_*, _JIT)
+from .layout import *  # noqa: F403  (the kernel's constants and records)
 
 # -- sampling ---------------------------------------------------------------------------------------
 
@@ -19,9 +19,10 @@ def _corner(x, n):
 
 
 @njit(inline="always", **_JIT)
-def _stencil(ax, ay, az, x, y, z):
+def _stencil(grid, x, y, z):
     """(ix, iy, iz, fx, fy, fz): the lower corner and fractions of index point (x, y, z), clamp-to-edge
     (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps."""
+    ax, ay, az = grid.ax, grid.ay, grid.az
     if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
         ix = int(x)
         iy = int(y)
@@ -34,14 +35,16 @@ def _stencil(ax, ay, az, x, y, z):
 
 
 @njit(inline="always", **_JIT)
-def _trilinear_at(flat, ax, ay, az, st):
-    """Trilinear value of the stored grid on stencil ``st`` (:func:`_stencil`).
+def _interpolate(flat, grid, st):
+    """Trilinear value of ``flat`` (the grid's values, or an array laid out as them: the light pass's) on
+    stencil ``st`` (:func:`_stencil`).
 
-    ``flat`` holds the grid in bricks (see kernel.address_tables); voxel (i, j, k) sits at
+    ``flat`` holds a grid in bricks (see kernel.address_tables); voxel (i, j, k) sits at
     flat[ax[i + 1] + ay[j + 1] + az[k + 1]], the tables repeating the edge voxel one place beyond
-    each end. NaN anywhere in the 8-voxel stencil gives NaN. Values are the stored ones (the
-    caller adds the grid's value offset).
+    each end. NaN anywhere in the 8-voxel stencil gives NaN. Values are the stored ones (:func:`_value_at`
+    adds the grid's value offset).
     """
+    ax, ay, az = grid.ax, grid.ay, grid.az
     ix, iy, iz, fx, fy, fz = st
     x0 = ax[ix + 1]
     x1 = ax[ix + 2]
@@ -67,13 +70,25 @@ def _trilinear_at(flat, ax, ay, az, st):
 
 
 @njit(inline="always", **_JIT)
-def _trilinear(flat, ax, ay, az, x, y, z):
-    """Trilinear value of the stored grid at index point (x, y, z), clamp-to-edge (core.march.trilinear)."""
-    return _trilinear_at(flat, ax, ay, az, _stencil(ax, ay, az, x, y, z))
+def _value_at(grid, st):
+    """The grid's value on stencil ``st``: the offset plus the stored trilinear value."""
+    return grid.offset + _interpolate(grid.values, grid, st)
 
 
 @njit(inline="always", **_JIT)
-def _gradient_at(flat, ax, ay, az, st):
+def _value(grid, x, y, z):
+    """The grid's trilinear value at index point (x, y, z), clamp-to-edge (core.march.trilinear)."""
+    return grid.offset + _interpolate(grid.values, grid, _stencil(grid, x, y, z))
+
+
+@njit(inline="always", **_JIT)
+def _value_on_ray(grid, ray, t):
+    """The grid's value at the ray's point at t."""
+    return _value(grid, ray.ox + t * ray.dx, ray.oy + t * ray.dy, ray.oz + t * ray.dz)
+
+
+@njit(inline="always", **_JIT)
+def _gradient_at(grid, st):
     """Index-space gradient of the grid on stencil ``st``: central differences of the voxels, trilinearly
     interpolated.
 
@@ -82,6 +97,7 @@ def _gradient_at(flat, ax, ay, az, st):
     is the trilinear interpolation of g[i] = (c[i + 1] − c[i − 1])/2 over the edge-extended grid,
     which the address tables provide; it reads the 32 voxels around the cell, each once.
     """
+    flat, ax, ay, az = grid.values, grid.ax, grid.ay, grid.az
     ix, iy, iz, fx, fy, fz = st
     xm, x0, x1, x2 = ax[ix], ax[ix + 1], ax[ix + 2], ax[ix + 3]
     ym, y0, y1, y2 = ay[iy], ay[iy + 1], ay[iy + 2], ay[iy + 3]
@@ -130,6 +146,12 @@ def _lut_pos(v, lo, scale, n):
 
 
 @njit(inline="always", **_JIT)
+def _tf_pos(tables, v):
+    """(index, fraction) of value ``v`` in the transfer function's tables."""
+    return _lut_pos(v, tables.lo, tables.scale, tables.sigma.shape[0])
+
+
+@njit(inline="always", **_JIT)
 def _lut1(table, i, f):
     a = table[i]
     return a + f * (table[i + 1] - a)
@@ -144,44 +166,64 @@ def _lut_rgb(table, i, f):
 
 
 @njit(inline="always", **_JIT)
-def _lighting(params, ints, flat, ax, ay, az, st, lx, ly, lz, hx, hy, hz, vx, vy, vz, two_sided):
+def _lights(shading, ray):
+    """SHADED's and ISOSURFACE's :class:`Lights`: v = −w, l = the light (or v for a headlight), h = (l + v)/|l + v|."""
+    vx, vy, vz = -ray.wx, -ray.wy, -ray.wz
+    lx, ly, lz = vx, vy, vz
+    if shading.headlight == 0:
+        lx, ly, lz = shading.to_light[0], shading.to_light[1], shading.to_light[2]
+    hx, hy, hz = lx + vx, ly + vy, lz + vz
+    hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+    if hl > 0.0:
+        hx, hy, hz = hx / hl, hy / hl, hz / hl
+    else:
+        hx, hy, hz = 0.0, 0.0, 0.0
+    return Lights(lx, ly, lz, hx, hy, hz, vx, vy, vz)
+
+
+@njit(inline="always", **_JIT)
+def _power(base, exponent):
+    """base**exponent for a whole exponent ≥ 0, by squaring (pow() costs ~40 ns)."""
+    term = 1.0
+    while exponent > 0:
+        if exponent & 1:
+            term *= base
+        base *= base
+        exponent >>= 1
+    return term
+
+
+@njit(inline="always", **_JIT)
+def _lighting(shading, grid, st, lights, two_sided):
     """Blinn–Phong (factor, highlight) on stencil ``st`` (:func:`_stencil`): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
 
     n = −∇f/|∇f| (scene space) where |∇f| > ε, else 0; ``two_sided`` flips n toward the viewer v.
     """
-    gi, gj, gk = _gradient_at(flat, ax, ay, az, st)
-    m = params
-    gx = gi * m[P_G2W + 0] + gj * m[P_G2W + 3] + gk * m[P_G2W + 6]
-    gy = gi * m[P_G2W + 1] + gj * m[P_G2W + 4] + gk * m[P_G2W + 7]
-    gz = gi * m[P_G2W + 2] + gj * m[P_G2W + 5] + gk * m[P_G2W + 8]
+    gi, gj, gk = _gradient_at(grid, st)
+    m = shading.gradient_to_world
+    gx = gi * m[0] + gj * m[3] + gk * m[6]
+    gy = gi * m[1] + gj * m[4] + gk * m[7]
+    gz = gi * m[2] + gj * m[5] + gk * m[8]
     mag = math.sqrt(gx * gx + gy * gy + gz * gz)
     nxw = 0.0
     nyw = 0.0
     nzw = 0.0
-    if mag > params[P_EPS]:
+    if mag > shading.epsilon:
         inverse = -1.0 / mag
         nxw = gx * inverse
         nyw = gy * inverse
         nzw = gz * inverse
-    if two_sided and (nxw * vx + nyw * vy + nzw * vz) < 0.0:
+    if two_sided and (nxw * lights.vx + nyw * lights.vy + nzw * lights.vz) < 0.0:
         nxw = -nxw
         nyw = -nyw
         nzw = -nzw
-    lambert = max(nxw * lx + nyw * ly + nzw * lz, 0.0)
-    spec = max(nxw * hx + nyw * hy + nzw * hz, 0.0)
+    lambert = max(nxw * lights.lx + nyw * lights.ly + nzw * lights.lz, 0.0)
+    spec = max(nxw * lights.hx + nyw * lights.hy + nzw * lights.hz, 0.0)
     highlight = 0.0
-    if params[P_KS] != 0.0:
-        power = ints[I_SHINE_INT]
-        if power >= 0:
-            # integer shininess: exponentiation by squaring (pow() costs ~40 ns)
-            term = 1.0
-            base = spec
-            while power > 0:
-                if power & 1:
-                    term *= base
-                base *= base
-                power >>= 1
+    if shading.specular != 0.0:
+        if shading.shininess_int >= 0:
+            term = _power(spec, shading.shininess_int)
         else:
-            term = spec ** params[P_SHINE]
-        highlight = params[P_KS] * term
-    return params[P_KA] + params[P_KD] * lambert, highlight
+            term = spec**shading.shininess
+        highlight = shading.specular * term
+    return shading.ambient + shading.diffuse * lambert, highlight

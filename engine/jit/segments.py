@@ -4,31 +4,32 @@ import math
 
 from numba import njit
 
-from .layout import *  # noqa: F403  (the kernel's constants: P_*, I_*, M_*, C_*, _JIT)
-from .sampling import _lut1, _lut_pos, _lut_rgb
+from .layout import *  # noqa: F403  (the kernel's constants and records)
+from .sampling import _lut1, _lut_pos, _lut_rgb, _tf_pos
 
 # -- classification of one segment ------------------------------------------------------------------
 
 
 @njit(inline="always", **_JIT)
-def _mean_sigma(params, s_table, vf, vb):
+def _mean_sigma(tables, vf, vb):
     """Mean extinction over values linear from vf to vb: (S(vb) − S(vf))/(vb − vf), σ(mid) when close."""
     span = vb - vf
-    if abs(span) <= params[P_CLOSE]:
+    if abs(span) <= tables.close:
         return math.nan  # caller uses σ(mid)
+    s_table = tables.s
     n = s_table.shape[0]
     total = 0.0
     sign = 1.0
     for q in range(2):
         v = vb if q == 0 else vf
-        lo = params[P_S_LO]
-        hi = params[P_S_HI]
+        lo = tables.s_lo
+        hi = tables.s_hi
         if v < lo:
-            s = (v - lo) * params[P_SIG_LO]
+            s = (v - lo) * tables.sigma_lo
         elif v > hi:
-            s = s_table[n - 1] + (v - hi) * params[P_SIG_HI]
+            s = s_table[n - 1] + (v - hi) * tables.sigma_hi
         else:
-            i, f = _lut_pos(v, lo, params[P_S_SCALE], n)
+            i, f = _lut_pos(v, lo, tables.s_scale, n)
             s = _lut1(s_table, i, f)
         total += sign * s
         sign = -1.0
@@ -53,38 +54,38 @@ def _psi(psi_table, tau_back_d, tau_front_d):
 
 
 @njit(inline="always", **_JIT)
-def _partial_piece(params, lut_color, lut_sigma, psi_table, vf, vb, length):
+def _partial_piece(tables, vf, vb, length):
     """Moreland–Angel segment with linear c and σ between the end values: (C rgb, opacity, optical depth)."""
-    n = lut_sigma.shape[0]
-    i, f = _lut_pos(vf, params[P_LUT_LO], params[P_LUT_SCALE], n)
-    sf = _lut1(lut_sigma, i, f)
-    rf, gf, bf = _lut_rgb(lut_color, i, f)
-    i, f = _lut_pos(vb, params[P_LUT_LO], params[P_LUT_SCALE], n)
-    sb = _lut1(lut_sigma, i, f)
-    rb, gb, bb = _lut_rgb(lut_color, i, f)
+    i, f = _tf_pos(tables, vf)
+    sf = _lut1(tables.sigma, i, f)
+    rf, gf, bf = _lut_rgb(tables.color, i, f)
+    i, f = _tf_pos(tables, vb)
+    sb = _lut1(tables.sigma, i, f)
+    rb, gb, bb = _lut_rgb(tables.color, i, f)
     depth = 0.5 * (sf + sb) * length
     zeta = math.exp(-depth)
-    psi = _psi(psi_table, sb * length, sf * length)
+    psi = _psi(tables.psi, sb * length, sf * length)
     wf = 1.0 - psi
     wb = psi - zeta
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, -math.expm1(-depth), depth
 
 
 @njit(inline="always", **_JIT)
-def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_table, vf, vb, length):
-    """Pre-integrated segment (core.reference._PreintegratedClassifier): (C rgb, opacity, optical depth)."""
-    ms = _mean_sigma(params, s_table, vf, vb)
+def _preint_segment(tables, step, vf, vb, length):
+    """Pre-integrated segment (core.reference._PreintegratedClassifier): (C rgb, opacity, optical depth); a
+    segment of one step reads the full table, a shorter one (the last) sums pieces of the partial form."""
+    ms = _mean_sigma(tables, vf, vb)
     if ms != ms:
-        i, f = _lut_pos(0.5 * (vf + vb), params[P_LUT_LO], params[P_LUT_SCALE], lut_sigma.shape[0])
-        ms = _lut1(lut_sigma, i, f)
+        i, f = _tf_pos(tables, 0.5 * (vf + vb))
+        ms = _lut1(tables.sigma, i, f)
     depth = ms * length
     opacity = -math.expm1(-depth)
-    step = params[P_STEP]
     if abs(length - step) <= 1e-9 * step:
+        table = tables.preint
         n = table.shape[0]
-        scale = params[P_TAB_SCALE]
-        u = min(max((vf - params[P_TAB_LO]) * scale, 0.0), n - 1.0)
-        w = min(max((vb - params[P_TAB_LO]) * scale, 0.0), n - 1.0)
+        scale = tables.preint_scale
+        u = min(max((vf - tables.preint_lo) * scale, 0.0), n - 1.0)
+        w = min(max((vb - tables.preint_lo) * scale, 0.0), n - 1.0)
         i = min(int(u), n - 2)
         j = min(int(w), n - 2)
         fu = u - i
@@ -97,7 +98,7 @@ def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_tabl
         g = w00 * table[i, j, 1] + w01 * table[i, j + 1, 1] + w10 * table[i + 1, j, 1] + w11 * table[i + 1, j + 1, 1]
         b = w00 * table[i, j, 2] + w01 * table[i, j + 1, 2] + w10 * table[i + 1, j, 2] + w11 * table[i + 1, j + 1, 2]
         return r, g, b, opacity, depth
-    pieces = ints[I_PIECES]
+    pieces = tables.pieces
     piece = length / pieces
     r = 0.0
     g = 0.0
@@ -106,9 +107,45 @@ def _preint_segment(params, ints, lut_color, lut_sigma, table, s_table, psi_tabl
     for q in range(pieces):
         va = vf + (vb - vf) * (q / pieces)
         vz = vf + (vb - vf) * ((q + 1) / pieces)
-        pr, pg, pb, pa, _ = _partial_piece(params, lut_color, lut_sigma, psi_table, va, vz, piece)
+        pr, pg, pb, pa, _ = _partial_piece(tables, va, vz, piece)
         r += t * pr
         g += t * pg
         b += t * pb
         t *= 1.0 - pa
     return r, g, b, opacity, depth
+
+
+@njit(inline="always", **_JIT)
+def _post_segment(tables, mode, step, v, length):
+    """Post-classified segment of one sample v: (C rgb premultiplied, opacity, optical depth).
+
+    XRAY needs only τ = σ(v)·Δ; EMISSION the colour and τ (its C is c·τ, summed by the caller); the over
+    modes the opacity α = 1 − e^(−σΔ) and C = c·α (from the one-step table when the segment is one step;
+    their τ is not needed, T being kept as a product)."""
+    i, f = _tf_pos(tables, v)
+    if mode == M_XRAY:
+        return 0.0, 0.0, 0.0, 0.0, _lut1(tables.sigma, i, f) * length
+    if mode == M_EMISSION:
+        r, g, b = _lut_rgb(tables.color, i, f)
+        return r, g, b, 0.0, _lut1(tables.sigma, i, f) * length
+    if abs(length - step) <= 1e-9 * step:
+        t = tables.step_rgba
+        a = t[i, 3] + f * (t[i + 1, 3] - t[i, 3])
+        r = t[i, 0] + f * (t[i + 1, 0] - t[i, 0])
+        g = t[i, 1] + f * (t[i + 1, 1] - t[i, 1])
+        b = t[i, 2] + f * (t[i + 1, 2] - t[i, 2])
+        return r, g, b, a, 0.0
+    a = -math.expm1(-_lut1(tables.sigma, i, f) * length)
+    r, g, b = _lut_rgb(tables.color, i, f)
+    return r * a, g * a, b * a, a, 0.0
+
+
+@njit(inline="always", **_JIT)
+def _segment(settings, tables, vf, vb, length):
+    """One segment's (C rgb, opacity, optical depth) in the settings' classification: post (of vb, the sample),
+    pre-integrated or partially pre-integrated (between the end values vf and vb)."""
+    if settings.classification == C_POST:
+        return _post_segment(tables, settings.mode, settings.step, vb, length)
+    if settings.classification == C_PREINT:
+        return _preint_segment(tables, settings.step, vf, vb, length)
+    return _partial_piece(tables, vf, vb, length)
