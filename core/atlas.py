@@ -335,9 +335,7 @@ def write_emptiness_table(tf, path, bins=EMPTINESS_BINS):
 
 def preintegration_range(tf, data_range):
     """(lo, hi) of the pre-integration tables: the TF's range joined with the data's (as core.reference)."""
-    lo, hi = min(tf.value_range[0], data_range[0]), max(tf.value_range[1], data_range[1])
-    if hi <= lo:
-        hi = lo + 1.0
+    lo, hi = preintegrate.table_range(tf.value_range, data_range)
     return float(lo), float(hi)
 
 
@@ -348,16 +346,12 @@ def write_full_table(tf, path, voxel_size, step, data_range, n=FULL_TABLE_SIZE):
     TF's range in :func:`preintegration_range`. Returns TableInfo.
     """
     lo, hi = preintegration_range(tf, data_range)
-    grid = np.linspace(lo, hi, n)
-    table = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, voxel_size), step, n)
-    return TableInfo(_write_exr(path, table), lo, hi, n)
+    return TableInfo(_write_exr(path, preintegrate.tf_full_table(tf, voxel_size, step, lo, hi, n)), lo, hi, n)
 
 
 def sigma_integral(tf, voxel_size, low, high, nodes):
     """S(v) = ∫_low^v σ dv' (trapezoid on ``nodes`` values from low to high), float64 (nodes,)."""
-    fine = np.linspace(low, high, nodes)
-    sigma = tf.extinction(fine, voxel_size)
-    return np.concatenate(([0.0], np.cumsum(0.5 * (sigma[1:] + sigma[:-1]) * np.diff(fine))))
+    return preintegrate.sigma_integral(tf, voxel_size, low, high, nodes)[2]
 
 
 def write_sigma_integral(tf, path, voxel_size, data_range, n=FULL_TABLE_SIZE):

@@ -43,6 +43,12 @@ class ShadingParams:
     def to_dict(self):
         return asdict(self)
 
+    def gradient_threshold(self, value_range, voxel_size):
+        """ε in value per scene unit: gradient_epsilon × the transfer function's value span (1 where the span is
+        0) / the voxel size. Every renderer's normals start at it (reference, kernel, OSL)."""
+        span = value_range[1] - value_range[0]
+        return self.gradient_epsilon * (span if span > 0 else 1.0) / float(voxel_size)
+
 
 def opacity_of_depth(optical_depth):
     """Opacity 1 − e^(−τ) of an optical depth τ (expm1: exact for tiny τ): α′_k of a segment, or a ray's alpha."""

@@ -87,14 +87,15 @@ def trilinear(data, points):
     return result
 
 
-def central_difference_gradient(data):
-    """Index-space gradient (nx, ny, nz, 3) of a grid by central differences, clamp-to-edge at the borders.
+def central_difference_gradient(data, dtype=np.float64):
+    """Index-space gradient (nx, ny, nz, 3) of a grid by central differences, clamp-to-edge at the borders,
+    computed in ``dtype`` (float64; core.prepare's gradient grid: float32).
 
     g_i = (f[i+1] − f[i−1]) / 2 with f[−1] = f[0] and f[n] = f[n−1] (so an axis of length 1 has g = 0).
     Non-finite voxels spread NaN to their neighbours' gradients.
     """
-    values = finite_or_nan(data)
-    gradient = np.empty(values.shape + (3,))
+    values = finite_or_nan(data).astype(dtype, copy=False)
+    gradient = np.empty(values.shape + (3,), dtype=dtype)
     for axis in range(3):
         padded = np.concatenate([np.take(values, [0], axis=axis), values, np.take(values, [-1], axis=axis)], axis=axis)
         upper = np.take(padded, np.arange(2, padded.shape[axis]), axis=axis)

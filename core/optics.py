@@ -57,47 +57,6 @@ def step_emission_absorption(color, extinction_per_unit, step):
     return color * opacity, opacity
 
 
-def composite_over(radiance, transmittance, premultiplied_color, opacity):
-    """Front-to-back "over" step: add a segment behind what has been accumulated so far.
-
-    ``radiance`` is the colour gathered in front, ``transmittance`` T the fraction of light that
-    still passes the front part. The segment's premultiplied colour is attenuated by T and T is
-    multiplied by (1 − opacity). Colour arrays may carry a trailing channel axis (…, 3) against
-    scalar arrays (…). Returns (radiance, transmittance), new arrays.
-    """
-    transmittance = np.asarray(transmittance, dtype=np.float64)
-    radiance = np.asarray(radiance, dtype=np.float64)
-    premultiplied_color = np.asarray(premultiplied_color, dtype=np.float64)
-    weight = transmittance[..., None] if premultiplied_color.ndim > transmittance.ndim else transmittance
-    return radiance + weight * premultiplied_color, transmittance * (1.0 - np.asarray(opacity, dtype=np.float64))
-
-
-def composite_emission(radiance, color, extinction_per_unit, step):
-    """EMISSION step: radiance + c·σ·Δ (additive, no absorption)."""
-    sigma_step = np.asarray(extinction_per_unit, dtype=np.float64) * step
-    color = np.asarray(color, dtype=np.float64)
-    if color.ndim > sigma_step.ndim:
-        sigma_step = sigma_step[..., None]
-    return np.asarray(radiance, dtype=np.float64) + color * sigma_step
-
-
-def composite_xray(transmittance, extinction_per_unit, step):
-    """XRAY step: transmittance · e^(−σΔ) (the pixel is T(L) times a white back-light)."""
-    return np.asarray(transmittance, dtype=np.float64) * np.exp(
-        -np.asarray(extinction_per_unit, dtype=np.float64) * step
-    )
-
-
-def composite_max(current, value):
-    """MIP step: the running maximum of the values met along the ray."""
-    return np.maximum(current, value)
-
-
-def composite_min(current, value):
-    """MINIP step: the running minimum of the values met along the ray."""
-    return np.minimum(current, value)
-
-
 # --- Phase functions ----------------------------------------------------------------------------
 #
 # Convention for every phase function below: ``cos_theta`` is the cosine of the scattering angle

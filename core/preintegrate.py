@@ -283,3 +283,34 @@ def full_from_table(table, value_min, value_max, value_front, value_back):
     return (1.0 - fu) * ((1.0 - fw) * table[i, j] + fw * table[i, j + 1]) + fu * (
         (1.0 - fw) * table[i + 1, j] + fw * table[i + 1, j + 1]
     )
+
+
+# -- the tables of a transfer function (one setup for the reference, the kernel and the OSL atlases) -------------
+
+
+def table_range(tf_range, data_range):
+    """(lo, hi) of a transfer function's pre-integration tables: its value range joined with the data's
+    (hi = lo + 1 where that range is empty)."""
+    lo, hi = min(tf_range[0], data_range[0]), max(tf_range[1], data_range[1])
+    if hi <= lo:
+        hi = lo + 1.0
+    return lo, hi
+
+
+def tf_full_table(tf, voxel_size, segment_length, lo, hi, n=256):
+    """:func:`full_table` of a transfer function (``tf.color``, ``tf.extinction``) on n values from lo to hi."""
+    values = np.linspace(lo, hi, n)
+    return full_table(values, tf.color(values), tf.extinction(values, voxel_size), segment_length, n)
+
+
+def cumulative_trapezoid(values, grid):
+    """∫ from grid[0] to each grid point of ``values`` (trapezoid rule), starting at 0."""
+    return np.concatenate(([0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(grid))))
+
+
+def sigma_integral(tf, voxel_size, lo, hi, nodes):
+    """(values, σ at them, S) on ``nodes`` values from lo to hi: S(v) = ∫_lo^v σ dv' by the trapezoid rule, the
+    integral pre-integration's mean extinction (S(b) − S(f))/(b − f) reads."""
+    values = np.linspace(lo, hi, nodes)
+    sigma = tf.extinction(values, voxel_size)
+    return values, sigma, cumulative_trapezoid(sigma, values)

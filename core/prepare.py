@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import lod, modes, reference, sparsity
+from . import lod, march, modes, reference, sparsity
 from .camera import Camera
 from .transfer import classify_voxels
 from .volume import Volume
@@ -149,22 +149,7 @@ def gradient_world(data, affine_mm):
     The index-space stencil of core.march.central_difference_gradient (clamp-to-edge), mapped by
     ∇f = A^(−T)·∇_index f with A = affine_mm[:3, :3] — the reference renderer's normals.
     """
-    values = np.asarray(data, dtype=np.float32)
-    if values.dtype.kind == "f":
-        values = np.where(np.isfinite(values), values, np.float32(np.nan))
-    index_gradient = np.empty(values.shape + (3,), dtype=np.float32)
-    for axis in range(3):
-        n = values.shape[axis]
-        if n == 1:
-            index_gradient[..., axis] = 0.0
-            continue
-        upper = np.concatenate(
-            [np.take(values, np.arange(1, n), axis=axis), np.take(values, [n - 1], axis=axis)], axis=axis
-        )
-        lower = np.concatenate(
-            [np.take(values, [0], axis=axis), np.take(values, np.arange(n - 1), axis=axis)], axis=axis
-        )
-        index_gradient[..., axis] = 0.5 * (upper - lower)
+    index_gradient = march.central_difference_gradient(np.asarray(data, dtype=np.float32), dtype=np.float32)
     to_world = np.linalg.inv(np.asarray(affine_mm, dtype=np.float64)[:3, :3]).astype(np.float32)
     return np.ascontiguousarray(index_gradient @ to_world)
 

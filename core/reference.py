@@ -66,12 +66,13 @@ Accelerations (off by default; their effect shows in ``RenderResult.stats``):
   are corners of cells with some opacity (post/pre-classification): elsewhere C_k = 0.
 """
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import composite, march, modes, preintegrate
+from . import composite, march, modes, preintegrate, sparsity
 from .camera import Camera
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
@@ -192,21 +193,16 @@ class _PreintegratedClassifier:
     def __init__(self, tf, voxel_size, value_field, step, value_range, table_size):
         self.tf, self.voxel_size, self.field, self.step = tf, voxel_size, value_field, step
         self.light_field = value_field
-        lo, hi = min(tf.value_range[0], value_range[0]), max(tf.value_range[1], value_range[1])
-        if hi <= lo:
-            hi = lo + 1.0
+        lo, hi = preintegrate.table_range(tf.value_range, value_range)
         self.lo, self.hi = lo, hi
-        grid = np.linspace(lo, hi, table_size)
-        self.table = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, voxel_size), step, table_size)
+        self.table = preintegrate.tf_full_table(tf, voxel_size, step, lo, hi, table_size)
         self.psi_table = preintegrate.psi_table(256)
         # value integrals of σ and of c·σ, for τ_k and EMISSION (trapezoid on a fine grid)
-        fine = np.linspace(lo, hi, 16 * table_size + 1)
-        sigma = tf.extinction(fine, voxel_size)
+        fine, sigma, self._sigma_integral = preintegrate.sigma_integral(tf, voxel_size, lo, hi, 16 * table_size + 1)
         emission = tf.color(fine) * sigma[:, None]
         self._fine = fine
-        self._sigma_integral = _cumulative_trapezoid(sigma, fine)
         self._sigma_end = (sigma[0], sigma[-1])
-        self._emission_integral = [_cumulative_trapezoid(emission[:, c], fine) for c in range(3)]
+        self._emission_integral = [preintegrate.cumulative_trapezoid(emission[:, c], fine) for c in range(3)]
         self._emission_end = [(emission[0, c], emission[-1, c]) for c in range(3)]
 
     def _mean(self, front, back, integral, end_values, function):
@@ -303,35 +299,14 @@ class _PreintegratedClassifier:
 
 
 def _cell_ranges(values):
-    """Finite min and max over the 8 corners of every trilinear cell (an axis of one voxel is its own cell)."""
-    low, high = values, values
-    for axis in range(3):
-        if values.shape[axis] > 1:
-            first = [slice(None)] * 3
-            second = [slice(None)] * 3
-            first[axis], second[axis] = slice(None, -1), slice(1, None)
-            low = np.fmin(low[tuple(first)], low[tuple(second)])
-            high = np.fmax(high[tuple(first)], high[tuple(second)])
-    return np.where(np.isnan(low), np.inf, low), np.where(np.isnan(high), -np.inf, high)
+    """Finite min and max over the 8 corners of every trilinear cell (core.sparsity.CellRanges)."""
+    ranges = sparsity.CellRanges(values)
+    return ranges.low, ranges.high
 
 
 def _cell_corners(active_cells, shape):
-    """Voxels of a grid of ``shape`` that are a corner of an active cell (undoes _cell_ranges' shrinking)."""
-    voxels = active_cells
-    for axis in range(3):
-        if shape[axis] > 1:
-            pad = [(0, 0)] * 3
-            pad[axis] = (1, 1)
-            padded = np.pad(voxels, pad)
-            first = [slice(None)] * 3
-            second = [slice(None)] * 3
-            first[axis], second[axis] = slice(None, -1), slice(1, None)
-            voxels = padded[tuple(first)] | padded[tuple(second)]
-    return voxels
-
-
-def _cumulative_trapezoid(values, grid):
-    return np.concatenate(([0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(grid))))
+    """Voxels of a grid of ``shape`` that are a corner of an active cell (core.sparsity.voxels_of_cells)."""
+    return sparsity.voxels_of_cells(active_cells, shape, dilate=0)
 
 
 # -- render -----------------------------------------------------------------------------------------
@@ -364,10 +339,11 @@ def termination_opacity(early_termination):
     return threshold
 
 
-def _termination_depth(early_termination):
-    """Optical depth at which a ray stops (None: never)."""
+def termination_depth(early_termination):
+    """Optical depth −ln(1 − threshold) at which a ray stops (None: never), from ``early_termination`` as
+    :func:`termination_opacity` reads it. Every renderer stops there (reference, kernel, OSL)."""
     threshold = termination_opacity(early_termination)
-    return None if threshold is None else -np.log1p(-threshold)
+    return None if threshold is None else -math.log1p(-threshold)
 
 
 class _Renderer:
@@ -407,8 +383,7 @@ class _Renderer:
         self.value_field = _field_of(volume_data)
         self.shape = self.value_field.shape
         self.gradient_to_world = np.linalg.inv(self.index_to_world[:3, :3])
-        span = tf.value_range[1] - tf.value_range[0]
-        self.gradient_epsilon = shading.gradient_epsilon * (span if span > 0 else 1.0) / self.voxel_size
+        self.gradient_epsilon = shading.gradient_threshold(tf.value_range, self.voxel_size)
         self.light_travel = None if light_direction is None else unit_vector(light_direction, "light_direction")
         self.light_samples = 0
 
@@ -426,7 +401,7 @@ class _Renderer:
                 self.classifier = _PostClassifier(tf, self.voxel_size, self.value_field)
         else:
             self.classifier = None
-        self.termination_depth = _termination_depth(early_termination) if mode in TERMINATING_MODES else None
+        self.termination_depth = termination_depth(early_termination) if mode in TERMINATING_MODES else None
 
         self.macrocells = self.empty = None
         self.use_skipping = bool(empty_space_skipping) and mode not in ("AVERAGE", "ISOSURFACE")

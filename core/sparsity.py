@@ -251,22 +251,25 @@ def voxels_of_cells(unsafe_cells, shape, dilate=DEFAULT_DILATE):
         raise ValueError(f"dilate must be >= 0, found {dilate}")
     voxels = unsafe_cells
     for axis in range(3):
-        n = shape[axis]
-        if n == 1:
-            continue  # the axis is its own cell: voxel 0 ↔ cell 0
-        # pad the cell axis by 1 + d on both sides; output voxel v ↔ padded cells v … v + 1 + 2d
-        width = 2 + 2 * dilate
-        pad = [(0, 0)] * 3
-        pad[axis] = (1 + dilate, 1 + dilate)
-        run = np.pad(voxels, pad)
-        span = 1
-        while span < width:
-            step = min(span, width - span)
-            length = run.shape[axis] - step
-            run = run[_axis_slice(axis, slice(0, length))] | run[_axis_slice(axis, slice(step, step + length))]
-            span += step
-        voxels = run[_axis_slice(axis, slice(0, n))]
+        if shape[axis] > 1:  # (an axis of one voxel is its own cell: voxel 0 ↔ cell 0)
+            # output voxel v ↔ cells v − 1 − d … v + d: the cell axis padded by 1 + d on both sides
+            voxels = _sliding_or(voxels, axis, 1 + dilate, 2 + 2 * dilate, shape[axis])
     return np.ascontiguousarray(voxels)
+
+
+def _sliding_or(mask, axis, pad, width, n):
+    """OR over a window of ``width`` along ``axis`` of ``mask`` padded by ``pad`` False on both sides: output i
+    is the OR of padded i … i + width − 1, for i < n. Doubling shifts: log₂(width) passes."""
+    spread = [(0, 0)] * 3
+    spread[axis] = (pad, pad)
+    run = np.pad(mask, spread)
+    span = 1
+    while span < width:
+        step = min(span, width - span)
+        length = run.shape[axis] - step
+        run = run[_axis_slice(axis, slice(0, length))] | run[_axis_slice(axis, slice(step, step + length))]
+        span += step
+    return run[_axis_slice(axis, slice(0, n))]
 
 
 def dilate_voxels(mask, dilate=DEFAULT_DILATE):
@@ -274,18 +277,8 @@ def dilate_voxels(mask, dilate=DEFAULT_DILATE):
     dilate = int(dilate)
     out = mask
     for axis in range(3):
-        if dilate == 0 or mask.shape[axis] == 1:
-            continue
-        pad = [(0, 0)] * 3
-        pad[axis] = (dilate, dilate)
-        run = np.pad(out, pad)
-        span, width = 1, 2 * dilate + 1
-        while span < width:
-            step = min(span, width - span)
-            length = run.shape[axis] - step
-            run = run[_axis_slice(axis, slice(0, length))] | run[_axis_slice(axis, slice(step, step + length))]
-            span += step
-        out = run[_axis_slice(axis, slice(0, mask.shape[axis]))]
+        if dilate > 0 and mask.shape[axis] > 1:
+            out = _sliding_or(out, axis, dilate, 2 * dilate + 1, mask.shape[axis])
     return np.ascontiguousarray(out)
 
 

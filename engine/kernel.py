@@ -81,7 +81,7 @@ from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.geometry import plane_point_normal, unit_vector
 from ..core.optics import extinction_from_opacity
-from ..core.reference import DEFAULT_TERMINATION_OPACITY, termination_opacity, voxel_size_of
+from ..core.reference import DEFAULT_TERMINATION_OPACITY, termination_depth, termination_opacity, voxel_size_of
 
 MODES = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].modes
 CLASSIFICATIONS = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].classifications
@@ -297,16 +297,10 @@ class KernelScene:
         if found is not None:
             return found
         tf, n = self.tf, self.preintegration_table_size
-        lo = min(tf.value_range[0], self.value_range[0])
-        hi = max(tf.value_range[1], self.value_range[1])
-        if hi <= lo:
-            hi = lo + 1.0
-        grid = np.linspace(lo, hi, n)
-        grid_sigma = tf.extinction(grid, self.voxel_size)
-        table = preintegrate.full_table(grid, tf.color(grid), grid_sigma, key, n)
-        fine = np.linspace(lo, hi, 16 * n + 1)
-        sigma = tf.extinction(fine, self.voxel_size)
-        integral = np.concatenate(([0.0], np.cumsum(0.5 * (sigma[1:] + sigma[:-1]) * np.diff(fine))))
+        lo, hi = preintegrate.table_range(tf.value_range, self.value_range)
+        grid_sigma = tf.extinction(np.linspace(lo, hi, n), self.voxel_size)
+        table = preintegrate.tf_full_table(tf, self.voxel_size, key, lo, hi, n)
+        fine, sigma, integral = preintegrate.sigma_integral(tf, self.voxel_size, lo, hi, 16 * n + 1)
         found = {
             "lo": lo,
             "hi": hi,
@@ -610,7 +604,7 @@ def _settings(scene, step, mode, classification, skip, threshold, **values):
         chunk=CHUNK_PIXELS,
         step=step,
         t_stop=-1.0 if threshold is None else 1.0 - threshold,
-        depth_stop=math.inf if threshold is None else -math.log1p(-threshold),
+        depth_stop=math.inf if threshold is None else termination_depth(threshold),
         value_min=scene.value_range[0],
         value_max=scene.value_range[1],
         **values,
@@ -620,11 +614,10 @@ def _settings(scene, step, mode, classification, skip, threshold, **values):
 def _shading(scene, shading=ShadingParams(), to_light=None, iso_value=None):
     """The kernel's Shading record: Blinn–Phong, the light (None: a headlight), the iso-surface."""
     jit = _jit()
-    span = scene.tf.value_range[1] - scene.tf.value_range[0]
     shininess = float(shading.shininess)
     return jit.make(
         jit.Shading,
-        epsilon=shading.gradient_epsilon * (span if span > 0 else 1.0) / scene.voxel_size,
+        epsilon=shading.gradient_threshold(scene.tf.value_range, scene.voxel_size),
         ambient=shading.ambient,
         diffuse=shading.diffuse,
         specular=shading.specular,

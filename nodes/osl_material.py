@@ -21,7 +21,6 @@ Cutting planes are in scene space (docs/CONVENTIONS.md). OSL runs on the CPU (an
 
 import hashlib
 import json
-import math
 import os
 
 import bpy
@@ -29,7 +28,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from .. import compat
-from ..core import atlas, geometry, modes
+from ..core import atlas, geometry, modes, reference
 from ..core.composite import ShadingParams
 
 SHADER_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl", "voxel_optics_march.osl")
@@ -239,15 +238,12 @@ def write_tables(
 
 
 def termination_depth(early_termination):
-    """Optical depth −ln(1 − threshold) where a ray stops; 1e30 (never) for None, False or 1."""
-    if early_termination is None or early_termination is False:
-        return 1e30
-    threshold = 0.99 if early_termination is True else float(early_termination)
-    if threshold >= 1.0:
-        return 1e30
-    if not threshold > 0.0:
-        raise OSLBuildError(f"early_termination must be an opacity in (0, 1], True or None, found {early_termination}")
-    return -math.log1p(-threshold)
+    """The shader's TerminationDepth: core.reference.termination_depth, 1e30 (never) for None or False."""
+    try:
+        depth = reference.termination_depth(early_termination)
+    except ValueError as error:
+        raise OSLBuildError(str(error)) from error
+    return 1e30 if depth is None else depth
 
 
 def shader_parameters(
@@ -280,7 +276,6 @@ def shader_parameters(
     if not step_voxels > 0:
         raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
     values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
-    span = tf.value_range[1] - tf.value_range[0]
     lo_value, hi_value = tf.value_range
     params = {
         "Mode": MODES[mode],
@@ -322,7 +317,7 @@ def shader_parameters(
         "Diffuse": shading.diffuse,
         "Specular": shading.specular,
         "Shininess": shading.shininess,
-        "GradientEpsilon": shading.gradient_epsilon * (span if span > 0 else 1.0) / float(voxel_size),
+        "GradientEpsilon": shading.gradient_threshold(tf.value_range, voxel_size),
         "LightDirection": (0.0, 0.0, 0.0)
         if light_direction is None
         else tuple(geometry.unit_vector(light_direction, "light_direction")),

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from voxel_optics.core import optics
+from voxel_optics.core import composite, optics
 
 
 def sphere_quadrature(intervals=400, order=20):
@@ -77,44 +77,50 @@ def test_opacity_for_step_matches_power_law_and_extinction():
 
 @pytest.mark.parametrize("substeps", [1, 2, 7, 100])
 def test_step_invariance_of_compositing(substeps):
-    """N sub-steps of α′(Δ/N) composite to the opacity (and colour) of one step Δ."""
+    """N sub-steps of α′(Δ/N), composited front to back by core.composite.Over, give the opacity (and colour)
+    of one step Δ."""
     alpha = np.array([0.05, 0.4, 0.9, 0.999])
     reference_length, step = 0.5, 2.0
     color = np.array([[0.2, 0.5, 1.0]] * alpha.size)
     sub_alpha = optics.opacity_for_step(alpha, step / substeps, reference_length)
-    radiance = np.zeros((alpha.size, 3))
-    transmittance = np.ones(alpha.size)
+    sub_depth = optics.extinction_from_opacity(alpha, reference_length) * (step / substeps)
+    rows = np.arange(alpha.size)
+    over = composite.Over(alpha.size)
     for _ in range(substeps):
-        radiance, transmittance = optics.composite_over(radiance, transmittance, color * sub_alpha[:, None], sub_alpha)
+        over.add(rows, color * sub_alpha[:, None], sub_depth)
+    radiance, opacity = over.finish(np.zeros(3))
     one_step = optics.opacity_for_step(alpha, step, reference_length)
-    np.testing.assert_allclose(1.0 - transmittance, one_step, rtol=1e-12)
-    premultiplied, opacity = optics.step_emission_absorption(
+    np.testing.assert_allclose(opacity, one_step, rtol=1e-12)
+    premultiplied, step_opacity = optics.step_emission_absorption(
         color, optics.extinction_from_opacity(alpha, reference_length), step
     )
-    np.testing.assert_allclose(opacity, one_step, rtol=1e-12)
+    np.testing.assert_allclose(step_opacity, one_step, rtol=1e-12)
     np.testing.assert_allclose(radiance, premultiplied, rtol=1e-12)
 
 
 def test_xray_and_emission_steps():
     sigma, length, n = 0.8, 3.0, 50
-    transmittance = 1.0
-    radiance = np.zeros(3)
+    rows = np.arange(1)
+    absorption, emission = composite.Absorption(1), composite.Emission(1)
+    color = np.array([[1.0, 0.5, 0.0]])
     for _ in range(n):
-        transmittance = optics.composite_xray(transmittance, sigma, length / n)
-        radiance = optics.composite_emission(radiance, np.array([1.0, 0.5, 0.0]), sigma, length / n)
-    assert transmittance == pytest.approx(math.exp(-sigma * length), rel=1e-13)
-    np.testing.assert_allclose(radiance, np.array([1.0, 0.5, 0.0]) * sigma * length, rtol=1e-13)
+        absorption.add(rows, np.array([sigma * length / n]))
+        emission.add(rows, color * (sigma * length / n), np.array([sigma * length / n]))
+    transmittance, _ = absorption.finish(np.zeros(3))
+    radiance, _ = emission.finish(np.zeros(3))
+    assert transmittance[0, 0] == pytest.approx(math.exp(-sigma * length), rel=1e-13)
+    np.testing.assert_allclose(radiance[0], np.array([1.0, 0.5, 0.0]) * sigma * length, rtol=1e-13)
 
 
 def test_max_and_min_steps():
-    values = np.array([[0.1, 0.7, 0.3], [0.5, 0.2, 0.9]])
-    current_max = np.full(2, -np.inf)
-    current_min = np.full(2, np.inf)
+    values = np.array([[0.1, 0.7, 0.3], [0.5, 0.2, np.nan]])
+    rows = np.arange(2)
+    largest, smallest = composite.Extremum(2, largest=True), composite.Extremum(2, largest=False)
     for k in range(3):
-        current_max = optics.composite_max(current_max, values[:, k])
-        current_min = optics.composite_min(current_min, values[:, k])
-    np.testing.assert_array_equal(current_max, [0.7, 0.9])
-    np.testing.assert_array_equal(current_min, [0.1, 0.2])
+        largest.add(rows, values[:, k])
+        smallest.add(rows, values[:, k])
+    np.testing.assert_array_equal(largest.value, [0.7, 0.5])  # (NaN is void)
+    np.testing.assert_array_equal(smallest.value, [0.1, 0.2])
 
 
 # --- phase functions ----------------------------------------------------------------------
