@@ -2,9 +2,12 @@
 
 import json
 
+import numpy as np
+
+from ..core import spec as core_spec
 from ..core import transfer as core_transfer
 from .backends import apply_mode
-from .volume_object import transfer_function
+from .volume_object import transfer_function, transfer_spec_tf
 
 
 def rebuild_material(context, obj):
@@ -60,3 +63,24 @@ def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
     sync_stops(obj)
     if rebuild:
         rebuild_material(context, obj)
+
+
+def apply_preset(context, obj, preset, window=None):
+    """Give ``obj`` the transfer-function preset over ``window`` (min, max; None: the automatic one) and record
+    both in its Classify settings; returns the transfer function. The window's ends are single precision, as the
+    panel's properties hold them. Raises ValueError for an empty window or an unknown preset."""
+    if window is not None:
+        window = tuple(float(np.float32(v)) for v in window)
+        if window[0] == window[1]:
+            raise ValueError(
+                f"The window is empty ({window[0]} … {window[1]}): give Minimum and Maximum different values"
+            )
+    tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=preset, window=window))
+    store_transfer_function(context, obj, tf)
+    classify = obj.data.voxel_optics_classify
+    classify.preset, classify.use_window = preset, window is not None
+    if window is not None:
+        classify.window_min, classify.window_max = window
+    else:
+        classify.window_min, classify.window_max = tf.value_range if tf.value_range[1] > tf.value_range[0] else (0, 1)
+    return tf

@@ -23,8 +23,8 @@ from ..core import spec as core_spec
 from ..core.spec import SpecError
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
+from . import importing, staging
 from . import overlays as overlay_drawing
-from . import staging
 from .backends import apply_mode
 from .classification import store_transfer_function
 from .scene_camera import core_camera
@@ -123,36 +123,21 @@ def empty_scene(scene):
         bpy.data.objects.remove(ob)
 
 
-def _operator_error(error):
-    text = str(error).strip()
-    return text[len("Error: ") :] if text.startswith("Error: ") else text
-
-
 def _import(context, spec):
+    """The spec's input as a Volume object (adapter.importing, the Import and Add Sample operators' path)."""
     sample = spec.input.sample
-    before = set(voxel_optics_volumes(context.scene))
     try:
         if sample is not None:
-            kind, resolution, size_mm = sample
-            result = bpy.ops.voxel_optics.add_sample_volume(kind=kind, resolution=resolution, size_mm=size_mm)
-        else:
-            result = bpy.ops.voxel_optics.import_volume(filepath=spec.input_path(), **spec.input.import_options())
-    except RuntimeError as error:
+            return importing.add_sample(context, *sample)
+        obj, _, _ = importing.import_file(context, spec.input_path(), importing.ImportOptions.of_spec(spec.input))
+        return obj
+    except importing.IMPORT_ERRORS as error:
         raise SpecError(
             "input.path",
             "a volume Voxel Optics can import",
-            found_text=f"{spec.input.path!r}: {_operator_error(error)}",
+            found_text=f"{spec.input.path!r}: {error}",
             source=spec.source,
         ) from None
-    made = [ob for ob in voxel_optics_volumes(context.scene) if ob not in before]
-    if result != {"FINISHED"} or not made:
-        raise SpecError(
-            "input.path",
-            "a volume Voxel Optics can import",
-            found_text=f"{spec.input.path!r} (the import was cancelled: {result})",
-            source=spec.source,
-        )
-    return made[0]
 
 
 def _add_planes(context, spec, obj):

@@ -15,18 +15,16 @@ def core_camera(scene, camera_obj=None):
         raise ValueError(f"camera type {lens.type!r} is not supported: use Perspective or Orthographic")
     render = scene.render
     scale = render.resolution_percentage / 100.0
+    same_names = {name: getattr(lens, name) for name in _SAME_NAMES}  # (Blender's names are core.camera's)
     return Camera(
         matrix_world=np.array(camera_obj.matrix_world, dtype=np.float64),
-        type=lens.type,
         lens_mm=lens.lens,
         sensor_width_mm=lens.sensor_width,
         sensor_height_mm=lens.sensor_height,
-        sensor_fit=lens.sensor_fit,
-        ortho_scale=lens.ortho_scale,
-        shift_x=lens.shift_x,
-        shift_y=lens.shift_y,
-        clip_start=lens.clip_start,
-        clip_end=lens.clip_end,
         resolution_x=max(1, int(render.resolution_x * scale)),
         resolution_y=max(1, int(render.resolution_y * scale)),
+        **same_names,
     )
+
+
+_SAME_NAMES = ("type", "sensor_fit", "ortho_scale", "shift_x", "shift_y", "clip_start", "clip_end")

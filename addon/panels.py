@@ -102,9 +102,7 @@ def draw_classify(layout, context):
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
     row = layout.row(align=True)
     row.prop(classify, "preset", text="")
-    op = row.operator("voxel_optics.apply_preset", text="Apply")
-    op.preset, op.use_window = classify.preset, classify.use_window
-    op.window_min, op.window_max = classify.window_min, classify.window_max
+    row.operator("voxel_optics.apply_preset", text="Apply")  # (it applies the panel's settings)
     row = layout.row(align=True)
     row.prop(classify, "use_window", text="")
     sub = row.row(align=True)
@@ -165,10 +163,7 @@ def draw_mode(layout, context):
     if settings.mode == "LIT":
         layout.prop(classify, "phase")
         layout.prop(classify, "anisotropy")
-    op = layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")
-    op.mode, op.engine, op.quality = settings.mode, settings.engine, settings.quality
-    op.classification = settings.classification
-    op.phase, op.anisotropy = classify.phase, classify.anisotropy
+    layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")  # (the settings above)
 
 
 def draw_cut(layout, context):

@@ -16,11 +16,11 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _package():
+def _package(*names):
     sys.path.insert(0, os.path.join(ROOT, "tools"))
     import source_package
 
-    return source_package.modules("core.io", "core.vdb")
+    return source_package.modules(*(names or ("core.io", "core.vdb")))
 
 
 def _status_kb(field):
@@ -77,11 +77,8 @@ def main(argv):
 
 
 def scene_units_per_mm(mean_spacing_mm):
-    """The import operator's automatic scale (operators.import_volume.automatic_scale, which needs bpy to import)."""
-    for scale in (0.001, 1.0, 1.0e4):
-        if mean_spacing_mm * scale >= 1e-4:
-            return scale
-    return 1.0e4
+    """The import operator's automatic scale (core.spec.automatic_scale)."""
+    return _package("core.spec")[0].automatic_scale(mean_spacing_mm)
 
 
 if __name__ == "__main__":

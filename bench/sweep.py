@@ -162,14 +162,9 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
                 scene.cycles.samples = samples
                 scene.cycles.volume_step_rate = rate
                 image, seconds = ctx.render_blender(name="cycles")
-                measure(
-                    "cycles",
-                    f"step_rate={rate:g}",
-                    f"samples={samples} step_rate={rate:g}",
-                    {"samples": samples, "volume_step_rate": rate, "volume_biased": True},
-                    image,
-                    seconds,
-                )
+                settings = {"samples": samples, "volume_step_rate": rate, "volume_biased": True}
+                label = f"samples={samples} step_rate={rate:g}"
+                measure("cycles", f"step_rate={rate:g}", label, settings, image, seconds)
 
     if "cycles-unbiased" in want and cfg["cycles_unbiased"]:
         ctx.set_mode(obj, mode, "CYCLES")
@@ -180,14 +175,8 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
         for samples in cfg["cycles_unbiased"]:
             scene.cycles.samples = samples
             image, seconds = ctx.render_blender(name="unbiased")
-            measure(
-                "cycles-unbiased",
-                "null scattering",
-                f"samples={samples} unbiased",
-                {"samples": samples, "volume_biased": False},
-                image,
-                seconds,
-            )
+            settings = {"samples": samples, "volume_biased": False}
+            measure("cycles-unbiased", "null scattering", f"samples={samples} unbiased", settings, image, seconds)
 
     if "eevee" in want and cfg["eevee"]:
         ctx.set_mode(obj, mode, "EEVEE")
@@ -202,14 +191,9 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
                 scene.eevee.volumetric_tile_size = tile
                 scene.eevee.volumetric_samples = slices
                 image, seconds = ctx.render_blender(name="eevee")
-                measure(
-                    "eevee",
-                    f"tile={tile}",
-                    f"slices={slices} tile={tile} taa={taa}",
-                    {"volumetric_samples": slices, "volumetric_tile_size": tile, "taa_render_samples": taa},
-                    image,
-                    seconds,
-                )
+                settings = {"volumetric_samples": slices, "volumetric_tile_size": tile, "taa_render_samples": taa}
+                label = f"slices={slices} tile={tile} taa={taa}"
+                measure("eevee", f"tile={tile}", label, settings, image, seconds)
 
     if ("baseline" in want and cfg["baseline"]) or ("blender-default" in want and cfg["blender_default"]):
         naive = NaiveScene(ctx, obj, inputs)

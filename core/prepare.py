@@ -345,36 +345,15 @@ def prepare(
         # a segment's two ends must both read exact values when one end is visible: grow by its reach
         spacing = np.linalg.norm(level_grid.affine[:3, :3], axis=0)
         dilate = max(int(dilate), int(np.ceil(step_voxels * float(np.mean(spacing)) / float(spacing.min()) - 1e-9)))
-    mask, background, sparsity_report = _active_voxels(
-        volume,
-        level_grid,
-        level_tf,
-        index_to_scene,
-        mode,
-        cache,
-        use_sparsity,
-        background,
-        dilate,
-        cutting_planes,
-        crop,
-        iso_value,
-    )
+    asked = (mode, classification, camera, cutting_planes, crop, iso_value, light_direction)
+    request = _Request(*asked, step_voxels, use_sparsity, dilate)
+    kept = _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background)
+    mask, background, sparsity_report = kept
     timings["mask"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    grids = _grids(
-        grids_for(mode, classification, shadows, gradient),
-        level_grid,
-        index_to_scene,
-        level_tf,
-        mask,
-        background,
-        camera,
-        light_direction,
-        cutting_planes,
-        classification,
-        step_voxels,
-    )
+    needs = grids_for(mode, classification, shadows, gradient)
+    grids = _grids(needs, level_grid, index_to_scene, level_tf, mask, background, request)
     timings["grids"] = time.perf_counter() - t
 
     level_info["error_vs_level0"] = error
@@ -480,21 +459,26 @@ def _finest_level_within(
     return chosen, level_grid, error
 
 
-def _active_voxels(
-    volume,
-    level_grid,
-    level_tf,
-    index_to_scene,
-    mode,
-    cache,
-    use_sparsity,
-    background,
-    dilate,
-    cutting_planes,
-    crop,
-    iso_value,
-):
+@dataclass(frozen=True)
+class _Request:
+    """What prepare() was asked for beyond the volume and the transfer function."""
+
+    mode: str
+    classification: str
+    camera: object
+    cutting_planes: tuple
+    crop: object
+    iso_value: object
+    light_direction: object
+    step_voxels: float
+    use_sparsity: bool
+    dilate: int
+
+
+def _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background):
     """(mask of the voxels that stay active or None, the inactive value, the sparsity report)."""
+    mode, dilate, cutting_planes, crop = request.mode, request.dilate, request.cutting_planes, request.crop
+    use_sparsity, iso_value = request.use_sparsity, request.iso_value
     data = level_grid.data
     mask, report = None, {"rule": "none"}
     outside = volume.outside_value() if hasattr(volume, "outside_value") else None
@@ -521,20 +505,10 @@ def _active_voxels(
     return mask, background, report
 
 
-def _grids(
-    needs,
-    level_grid,
-    index_to_scene,
-    level_tf,
-    mask,
-    background,
-    camera,
-    light_direction,
-    cutting_planes,
-    classification,
-    step_voxels,
-):
+def _grids(needs, level_grid, index_to_scene, level_tf, mask, background, request):
     """The grids named in ``needs``, inactive voxels set to ``background`` (density) or 0 (the others)."""
+    camera, light_direction, cutting_planes = request.camera, request.light_direction, request.cutting_planes
+    classification, step_voxels = request.classification, request.step_voxels
     data = level_grid.data
     grids = {"density": data if mask is None else sparsity.masked(data, mask, background)}
     gradient_mm = None

@@ -66,6 +66,7 @@ Accelerations (off by default; their effect shows in ``RenderResult.stats``):
   are corners of cells with some opacity (post/pre-classification): elsewhere C_k = 0.
 """
 
+import inspect
 import math
 import time
 from dataclasses import dataclass, field
@@ -349,24 +350,15 @@ def termination_depth(early_termination):
 class _Renderer:
     """One render's prepared state: field, classifier, gradients, macrocells, light volume."""
 
-    def __init__(
-        self,
-        volume_data,
-        index_to_world,
-        tf,
-        mode,
-        step_voxels,
-        planes,
-        classification,
-        shading,
-        light_direction,
-        iso_value,
-        voxel_size,
-        empty_space_skipping,
-        macrocell,
-        early_termination,
-        preintegration_table_size,
-    ):
+    def __init__(self, volume_data, index_to_world, tf, mode, planes, **options):
+        """``planes`` as plane_point_normal gives them; ``options`` those of :func:`render` that shape the state
+        (step_voxels, classification, shading, light_direction, iso_value, voxel_size, empty_space_skipping,
+        macrocell, early_termination, preintegration_table_size), the rest at render's defaults."""
+        o = {**_RENDERER_DEFAULTS, **options}
+        step_voxels, classification, shading = o["step_voxels"], o["classification"], o["shading"]
+        light_direction, iso_value, voxel_size = o["light_direction"], o["iso_value"], o["voxel_size"]
+        empty_space_skipping, macrocell = o["empty_space_skipping"], o["macrocell"]
+        early_termination, preintegration_table_size = o["early_termination"], o["preintegration_table_size"]
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}: expected one of {MODES} ('LIT' is Blender-only)")
         if classification not in CLASSIFICATIONS:
@@ -621,23 +613,9 @@ def light_volume(
     """T_light at every voxel centre (float64, the grid's shape): the first pass of SHADOWS, light travelling
     along ``light_travel`` (None: along ``view_direction``, a headlight)."""
     planes = [plane_point_normal(plane) for plane in cutting_planes]
-    renderer = _Renderer(
-        volume_data,
-        index_to_world,
-        tf,
-        "SHADOWS",
-        step_voxels,
-        planes,
-        classification,
-        ShadingParams(),
-        light_travel,
-        None,
-        None,
-        empty_space_skipping,
-        macrocell,
-        None,
-        256,
-    )
+    options = dict(step_voxels=step_voxels, classification=classification, light_direction=light_travel)
+    options.update(empty_space_skipping=empty_space_skipping, macrocell=macrocell)
+    renderer = _Renderer(volume_data, index_to_world, tf, "SHADOWS", planes, **options)
     renderer.prepare_light(np.asarray(light_travel if view_direction is None else view_direction, dtype=np.float64))
     return renderer.light_volume.data
 
@@ -693,23 +671,11 @@ def render(
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a core.camera.Camera, found {type(camera).__name__}")
     planes = [plane_point_normal(plane) for plane in cutting_planes]
-    renderer = _Renderer(
-        volume_data,
-        index_to_world,
-        tf,
-        mode,
-        step_voxels,
-        planes,
-        classification,
-        shading,
-        light_direction,
-        iso_value,
-        voxel_size,
-        empty_space_skipping,
-        macrocell,
-        early_termination,
-        preintegration_table_size,
-    )
+    options = dict(step_voxels=step_voxels, classification=classification, shading=shading, iso_value=iso_value)
+    options.update(light_direction=light_direction, voxel_size=voxel_size, macrocell=macrocell)
+    options.update(empty_space_skipping=empty_space_skipping, early_termination=early_termination)
+    options.update(preintegration_table_size=preintegration_table_size)
+    renderer = _Renderer(volume_data, index_to_world, tf, mode, planes, **options)
     if mode == "SHADOWS":
         renderer.prepare_light(camera.forward)
     background = np.asarray(background, dtype=np.float64).reshape(3)
@@ -748,6 +714,16 @@ def render(
         "classification": classification,
     }
     return RenderResult(rgb.reshape(height, width, 3), alpha.reshape(height, width), stats)
+
+
+_RENDERER_OPTIONS = (
+    "step_voxels classification shading light_direction iso_value voxel_size empty_space_skipping macrocell "
+    "early_termination preintegration_table_size"
+).split()
+_RENDERER_DEFAULTS = {
+    name: p.default for name, p in inspect.signature(render).parameters.items() if name in _RENDERER_OPTIONS
+}
+"""The options of render() that shape a _Renderer, at their defaults there."""
 
 
 def _miss_pixel(mode, background):

@@ -46,7 +46,21 @@ ENGINES = tuple(ENGINE_MODES)
 MODES = tuple(dict.fromkeys(m for modes in ENGINE_MODES.values() for m in modes))
 QUALITIES = ("DRAFT", "STANDARD", "FINAL")  # nodes.modes.QUALITY's keys (a Blender test checks they agree)
 PHASE_FUNCTIONS = ("HENYEY_GREENSTEIN", "FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE")  # nodes.modes'
-UNIT_SCALES = ("AUTO", "MM", "UM", "ANGSTROM", "CUSTOM")  # operators.import_volume's unit_scale items
+UNIT_SCALES = ("AUTO", "MM", "UM", "ANGSTROM", "CUSTOM")  # the Import operator's unit_scale items
+UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 1.0e4}
+"""Scene units per millimetre of the scan for each fixed unit scale (1 mm, 1 µm or 1 Å of the scan → 1 mm)."""
+SMALLEST_VOXEL = 1e-4
+"""Scene units: the smallest voxel AUTO accepts (OpenVDB refuses transforms whose voxels are below about 1.5e-5)."""
+
+
+def automatic_scale(mean_spacing_mm):
+    """AUTO's scene units per mm: the first of mm, µm→mm, Å→mm that gives voxels of at least SMALLEST_VOXEL."""
+    for key in ("MM", "UM", "ANGSTROM"):
+        if mean_spacing_mm * UNIT_SCALE[key] >= SMALLEST_VOXEL:
+            return UNIT_SCALE[key]
+    return UNIT_SCALE["ANGSTROM"]
+
+
 RAW_DTYPES = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
 SAMPLES = {"HEAD_PHANTOM": (64, 200.0), "MARSCHNER_LOBB": (41, 100.0)}  # kind: default (resolution, size_mm)
 CAMERA_TYPES = ("PERSP", "ORTHO")

@@ -23,6 +23,7 @@ about 1.5e-5 scene units: microscopy (µm) or molecular (Å) data needs a larger
 """
 
 import hashlib
+import inspect
 import json
 import os
 import tempfile
@@ -49,23 +50,35 @@ def scene_matrix(affine_mm, scene_units_per_mm):
     return np.diag([s, s, s, 1.0]) @ np.asarray(affine_mm, dtype=np.float64)
 
 
-def content_hash(
-    volume,
-    scene_units_per_mm=DEFAULT_SCENE_UNITS_PER_MM,
-    background=0.0,
-    prune_tolerance=0.0,
-    grid_name="density",
-    extra_grids=None,
-    active_mask=None,
-    metadata=None,
-    extra_background=None,
-    keep_bounds=False,
-):
-    """A hex digest of the volume's values, dtype, shape, affine, units and the write options.
+_HASHED = (
+    "scene_units_per_mm",
+    "background",
+    "prune_tolerance",
+    "grid_name",
+    "extra_grids",
+    "active_mask",
+    "metadata",
+    "extra_background",
+    "keep_bounds",
+)
+"""The write options a content hash covers."""
+
+
+def content_hash(volume, **write_options):
+    """A hex digest of the volume's values, dtype, shape, affine, units and the write options (:func:`write_vdb`'s
+    named in _HASHED, at write_vdb's defaults where not given).
 
     Values are hashed slice by slice in x-fastest order and little-endian, so the same content hashes
     the same whatever the array's memory layout.
     """
+    unknown = set(write_options) - set(_HASHED)
+    if unknown:
+        raise TypeError(f"content_hash takes the write options {', '.join(_HASHED)}; found {sorted(unknown)}")
+    o = {name: p.default for name, p in inspect.signature(write_vdb).parameters.items() if name in _HASHED}
+    o.update(write_options)
+    scene_units_per_mm, background, prune_tolerance = o["scene_units_per_mm"], o["background"], o["prune_tolerance"]
+    grid_name, extra_grids, active_mask, metadata = o["grid_name"], o["extra_grids"], o["active_mask"], o["metadata"]
+    extra_background, keep_bounds = o["extra_background"], o["keep_bounds"]
     digest = hashlib.blake2b(digest_size=20)
     options = {
         "version": _HASH_VERSION,
@@ -162,18 +175,9 @@ def write_vdb(
     )
     grid.name = grid_name
     grid.transform = transform
-    digest = content_hash(
-        volume,
-        scene_units_per_mm,
-        background,
-        prune_tolerance,
-        grid_name,
-        extra_grids,
-        active_mask,
-        metadata,
-        extra_background,
-        keep_bounds,
-    )
+    hashed = dict(scene_units_per_mm=scene_units_per_mm, background=background, prune_tolerance=prune_tolerance)
+    hashed.update(grid_name=grid_name, extra_grids=extra_grids, active_mask=active_mask, metadata=metadata)
+    digest = content_hash(volume, extra_background=extra_background, keep_bounds=keep_bounds, **hashed)
     stamp = _stamp(volume, scene_units_per_mm, background, digest, nan_count, active_mask, flip, metadata)
     for key, value in stamp.items():
         grid[key] = value

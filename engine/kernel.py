@@ -571,19 +571,10 @@ def _view(scene, camera=None):
     jit = _jit()
     values = {}
     if camera is not None:
-        values = dict(
-            rotation=camera.rotation.reshape(-1),
-            location=camera.location,
-            pixel_size=camera.pixel_size(),
-            fit_px=camera.resolution_x if camera.fit_is_horizontal() else camera.resolution_y,
-            shift_x=camera.shift_x,
-            shift_y=camera.shift_y,
-            clip_start=camera.clip_start,
-            clip_end=camera.clip_end,
-            width=camera.resolution_x,
-            height=camera.resolution_y,
-            perspective=camera.type == "PERSP",
-        )
+        values = {name: getattr(camera, name) for name in ("shift_x", "shift_y", "clip_start", "clip_end")}
+        values.update(rotation=camera.rotation.reshape(-1), location=camera.location, pixel_size=camera.pixel_size())
+        values.update(fit_px=camera.resolution_x if camera.fit_is_horizontal() else camera.resolution_y)
+        values.update(width=camera.resolution_x, height=camera.resolution_y, perspective=camera.type == "PERSP")
     if scene is not None:
         values["world_to_index"] = scene.world_to_index[:3, :].reshape(-1)
         values["index_to_world"] = scene.index_to_world[:3, :].reshape(-1)

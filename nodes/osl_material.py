@@ -20,6 +20,7 @@ Cutting planes are in scene space (docs/CONVENTIONS.md). OSL runs on the CPU (an
 """
 
 import hashlib
+import inspect
 import json
 import os
 
@@ -345,6 +346,12 @@ def shader_parameters(
     return params
 
 
+_SHADER_DEFAULTS = {
+    name: p.default for name, p in inspect.signature(shader_parameters).parameters.items() if p.default is not p.empty
+}
+"""shader_parameters' options at their defaults."""
+
+
 def set_shader_inputs(node, params):
     """Copy ``params`` onto the Script node's input sockets (every name must exist)."""
     for name, value in params.items():
@@ -452,16 +459,9 @@ def build_osl_box(
     parent=None,
     collection=None,
     planes=(),
-    step_voxels=1.0,
-    early_termination=0.99,
-    empty_space_skipping=True,
-    classification="POST",
-    jitter=True,
-    iso_value=None,
-    shading=ShadingParams(),
-    light_direction=None,
     macrocell=DEFAULT_MACROCELL_VOXELS,
     half=False,
+    **shader_options,
 ):
     """The ray-marcher for a grid: atlases in ``cache_dir``, the box object ``VO OSL box <name>`` and its material.
 
@@ -469,9 +469,13 @@ def build_osl_box(
                     ``parent`` when one is given, else the box's world matrix); voxel_size in scene units.
     parent          the object the box follows (the Volume), or None; collection where an
                     unparented box is linked (default: the scene's collection).
-    The other arguments are :func:`build_osl_material`'s. Returns (box, material); the shader's
-    parameters are stored as JSON in ``material["voxel_optics_osl"]`` for the render report.
+    ``shader_options`` are :func:`shader_parameters`' (step_voxels, early_termination, empty_space_skipping,
+    classification, jitter, iso_value, shading, light_direction); the others :func:`build_osl_material`'s.
+    Returns (box, material); the shader's parameters are stored as JSON in ``material["voxel_optics_osl"]``
+    for the render report.
     """
+    options = {**_SHADER_DEFAULTS, **shader_options}
+    step_voxels, classification = options["step_voxels"], options["classification"]
     volume_data = np.asarray(volume_data)
     if volume_data.ndim != 3:
         raise OSLBuildError(f"{name}: the OSL ray-marcher needs a 3D grid, found shape {volume_data.shape}")
@@ -480,21 +484,7 @@ def build_osl_box(
     os.makedirs(cache_dir, exist_ok=True)
     step = float(step_voxels) * float(voxel_size)
     tables = write_tables(volume_data, tf, voxel_size, step, cache_dir, _safe(name), classification, macrocell, half)
-    params = shader_parameters(
-        tables,
-        tf,
-        mode,
-        voxel_size,
-        step_voxels,
-        scene_planes(planes),
-        early_termination,
-        empty_space_skipping,
-        classification,
-        jitter,
-        iso_value,
-        shading,
-        light_direction,
-    )
+    params = shader_parameters(tables, tf, mode, voxel_size, planes=scene_planes(planes), **shader_options)
     material = _material(name, params)
     material["voxel_optics_osl"] = json.dumps(
         {"mode": mode, "classification": classification, "step_voxels": float(step_voxels), "parameters": params}
@@ -514,24 +504,7 @@ def build_osl_box(
     return box, material
 
 
-def build_osl_material(
-    obj,
-    tf,
-    mode,
-    planes=(),
-    step_voxels=1.0,
-    early_termination=0.99,
-    empty_space_skipping=True,
-    classification="POST",
-    jitter=True,
-    iso_value=None,
-    cache_dir=None,
-    volume_data=None,
-    shading=ShadingParams(),
-    light_direction=None,
-    macrocell=DEFAULT_MACROCELL_VOXELS,
-    half=False,
-):
+def build_osl_material(obj, tf, mode, planes=(), cache_dir=None, volume_data=None, **options):
     """Give the Voxel Optics Volume ``obj`` the OSL ray-marcher in ``mode``; returns the box's material.
 
     obj              a Volume object made by the extension (obj.data.voxel_optics: voxel_size in
@@ -539,7 +512,8 @@ def build_osl_material(
     tf               core.transfer.TransferFunction.
     mode             one of MODES; classification one of CLASSIFICATIONS.
     planes           cutting planes, see :func:`scene_planes` (at most MAX_PLANES after expansion).
-    step_voxels      step in voxels; early_termination an opacity threshold (None: off).
+    options          :func:`build_osl_box`'s (macrocell, half) and :func:`shader_parameters`' (below).
+    step_voxels      step in voxels (1); early_termination an opacity threshold (0.99; None: off).
     empty_space_skipping  skip macrocells of ``macrocell`` voxels that cannot contribute.
     jitter           a per-pixel random start of the step grid (off for comparisons).
     iso_value        ISOSURFACE's data value (default: the middle of the TF's value range).
@@ -561,27 +535,9 @@ def build_osl_material(
         if not obj.data.filepath:
             raise OSLBuildError(f"{obj.name}: give cache_dir (the volume has no .vdb file beside which to cache)")
         cache_dir = os.path.dirname(bpy.path.abspath(obj.data.filepath))
-    _, material = build_osl_box(
-        obj.name,
-        volume_data,
-        index_to_scene,
-        float(settings.voxel_size),
-        tf,
-        mode,
-        cache_dir,
-        parent=obj,
-        planes=planes,
-        step_voxels=step_voxels,
-        early_termination=early_termination,
-        empty_space_skipping=empty_space_skipping,
-        classification=classification,
-        jitter=jitter,
-        iso_value=iso_value,
-        shading=shading,
-        light_direction=light_direction,
-        macrocell=macrocell,
-        half=half,
-    )
+    voxel_size = float(settings.voxel_size)
+    box_of = (obj.name, volume_data, index_to_scene, voxel_size, tf, mode, cache_dir)
+    _, material = build_osl_box(*box_of, parent=obj, planes=planes, **options)
     obj.hide_render = True
     return material
 

@@ -31,3 +31,11 @@ def refusing(*errors):
         return run
 
     return wrap
+
+
+def unset_from(operator, owner, names):
+    """Each property in ``names`` the caller did not set takes ``owner``'s value of the same name: called without
+    arguments (a panel's button), an operator applies what the panel shows; a script changes only what it names."""
+    for name in names:
+        if not operator.properties.is_property_set(name):
+            setattr(operator, name, getattr(owner, name))

@@ -5,7 +5,7 @@ import os
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
-from ..adapter.classification import store_transfer_function, sync_stops, tf_from_stops
+from ..adapter.classification import apply_preset, store_transfer_function, sync_stops, tf_from_stops
 from ..adapter.volume_object import (
     active_volume,
     grid_path,
@@ -18,9 +18,14 @@ from ..core import spec as core_spec
 from ..core import transfer as core_transfer
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
-from ._base import OnVolume, refusing
+from ._base import OnVolume, refusing, unset_from
 
 BUILD_ERRORS = (ValueError, OSError, modes.ModeError, OSLBuildError)
+
+
+def _report_tf(operator, obj, tf):
+    low, high = tf.value_range
+    operator.report({"INFO"}, f"{obj.name}: transfer function {tf.name} over {low:.4g} … {high:.4g} {tf.units}")
 
 
 class VOXEL_OPTICS_OT_apply_preset(OnVolume, bpy.types.Operator):
@@ -39,29 +44,9 @@ class VOXEL_OPTICS_OT_apply_preset(OnVolume, bpy.types.Operator):
     @refusing(*BUILD_ERRORS)
     def execute(self, context):
         obj = active_volume(context)
-        if self.use_window and self.window_min == self.window_max:
-            self.report(
-                {"ERROR"},
-                f"The window is empty ({self.window_min} … {self.window_max}): "
-                "give Minimum and Maximum different values",
-            )
-            return {"CANCELLED"}
+        unset_from(self, obj.data.voxel_optics_classify, ("preset", "use_window", "window_min", "window_max"))
         window = (self.window_min, self.window_max) if self.use_window else None
-        tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=self.preset, window=window))
-        store_transfer_function(context, obj, tf)
-        classify = obj.data.voxel_optics_classify
-        classify.preset, classify.use_window = self.preset, self.use_window
-        if self.use_window:
-            classify.window_min, classify.window_max = window
-        else:
-            classify.window_min, classify.window_max = (
-                tf.value_range if tf.value_range[1] > tf.value_range[0] else (0, 1)
-            )
-        self.report(
-            {"INFO"},
-            f"{obj.name}: transfer function {tf.name} over {tf.value_range[0]:.4g} … "
-            f"{tf.value_range[1]:.4g} {tf.units}",
-        )
+        _report_tf(self, obj, apply_preset(context, obj, self.preset, window))
         return {"FINISHED"}
 
 
@@ -74,14 +59,18 @@ class VOXEL_OPTICS_OT_window_from_data(OnVolume, bpy.types.Operator):
     low_percentile: FloatProperty(name="Low Percentile", default=1.0, min=0.0, max=100.0)
     high_percentile: FloatProperty(name="High Percentile", default=99.5, min=0.0, max=100.0)
 
+    @refusing(*BUILD_ERRORS)
     def execute(self, context):
         obj = active_volume(context)
         if not self.low_percentile < self.high_percentile:
             self.report({"ERROR"}, f"Low percentile {self.low_percentile} must be below high {self.high_percentile}")
             return {"CANCELLED"}
         lo, hi = core_transfer.percentile_window(values_volume(obj).data, self.low_percentile, self.high_percentile)
-        classify = obj.data.voxel_optics_classify
-        return bpy.ops.voxel_optics.apply_preset(preset=classify.preset, use_window=True, window_min=lo, window_max=hi)
+        tf = apply_preset(context, obj, obj.data.voxel_optics_classify.preset, (lo, hi))
+        self.report(
+            {"INFO"}, f"{obj.name}: transfer function {tf.name} over {tf.value_range[0]:.4g} … {tf.value_range[1]:.4g}"
+        )
+        return {"FINISHED"}
 
 
 class VOXEL_OPTICS_OT_load_transfer_function(OnVolume, bpy.types.Operator):

@@ -3,10 +3,8 @@
 import bpy
 from bpy.props import EnumProperty, FloatProperty, IntProperty
 
-from ..adapter.paths import cache_dir
+from ..adapter.importing import add_sample
 from ..adapter.staging import frame_camera
-from ..adapter.volume_object import create_volume_object
-from ..sample_data import synthetic
 from ._base import refusing
 
 SAMPLE_ITEMS = [
@@ -28,9 +26,7 @@ class VOXEL_OPTICS_OT_add_sample_volume(bpy.types.Operator):
 
     @refusing(ValueError, OSError, RuntimeError)
     def execute(self, context):
-        volume = synthetic.GENERATORS[self.kind](self.resolution, self.size_mm)
-        volume.metadata["path"] = f"sample:{self.kind}:{self.resolution}:{self.size_mm}"
-        obj, _ = create_volume_object(context, volume, cache_dir(context))
+        obj = add_sample(context, self.kind, self.resolution, self.size_mm)
         self.report({"INFO"}, f"Added {obj.name}")
         return {"FINISHED"}
 

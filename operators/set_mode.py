@@ -9,11 +9,12 @@ from ..adapter.backends import apply_mode
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, QUALITY_ITEMS
 from ..nodes import modes, osl_material
-from ._base import refusing
+from ._base import refusing, unset_from
 
 
 class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
-    """Set the optical model (and renderer) of the active volume and the render settings it needs"""
+    """Set the optical model (and renderer) of the active volume and the render settings it needs (what is not
+    given: the volume's Mode panel settings)"""
 
     bl_idname = "voxel_optics.set_mode"
     bl_label = "Set Mode"
@@ -41,6 +42,8 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
     @refusing(modes.ModeError, osl_material.OSLBuildError, OSError)
     def execute(self, context):
         obj = context.active_object
+        unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "jitter"))
+        unset_from(self, obj.data.voxel_optics_classify, ("phase", "anisotropy"))
         report = apply_mode(
             context,
             obj,

@@ -431,13 +431,7 @@ def look_from(azimuth, elevation):
 def do_classify():
     classify = volume_object().data.voxel_optics_classify
     classify.preset = ARGS.preset  # the panel's preset menu, then its Apply button
-    result = call(
-        "voxel_optics.apply_preset",
-        preset=classify.preset,
-        use_window=classify.use_window,
-        window_min=classify.window_min,
-        window_max=classify.window_max,
-    )
+    result = call("voxel_optics.apply_preset")  # (as the button: the panel's settings)
     histogram = call("voxel_optics.compute_histogram")
     yield SETTLE
     return {"operator": "voxel_optics.apply_preset", "result": result, "histogram_result": histogram}
@@ -445,17 +439,9 @@ def do_classify():
 
 def do_mode():
     obj = volume_object()
-    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    settings = obj.data.voxel_optics
     settings.mode, settings.engine = ARGS.mode, ARGS.engine  # the Mode panel's menus, then "Apply Mode"
-    result = call(
-        "voxel_optics.set_mode",
-        mode=settings.mode,
-        engine=settings.engine,
-        quality=settings.quality,
-        classification=settings.classification,
-        phase=classify.phase,
-        anisotropy=classify.anisotropy,
-    )
+    result = call("voxel_optics.set_mode")  # (as the button: the panel's settings)
     since = len(LOG["viewport"]["renders"])
     area = area_of("VIEW_3D")
     area.spaces.active.shading.type = "RENDERED"  # the engine's viewport preview

@@ -3,14 +3,13 @@
 No third-party library is imported here; each reader module imports its own.
 """
 
+import dataclasses
 import gzip
 import os
 import re
 import zlib
 
 import numpy as np
-
-from ..volume import Volume
 
 #: Length units as files spell them → millimetres per unit.
 MM_PER_UNIT = {
@@ -248,14 +247,7 @@ def crop_and_downsample(volume, crop=None, downsample=1):
         affine[:3, :3] *= factor
         volume.metadata["downsample"] = factor
     if data is not volume.data:
-        volume = Volume(
-            data=data,
-            affine=affine,
-            name=volume.name,
-            units=volume.units,
-            modality=volume.modality,
-            metadata=volume.metadata,
-        )
+        volume = dataclasses.replace(volume, data=data, affine=affine)
     return volume
 
 

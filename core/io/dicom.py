@@ -283,14 +283,8 @@ def _read_slices(where, items, pydicom):
     if dropped:
         metadata["dropped_images"] = f"{dropped} images of other orientations or sizes (e.g. localizers)"
     name = str(first.get("SeriesDescription", "") or os.path.basename(os.path.normpath(where)) or "dicom")
-    return Volume(
-        data=data,
-        affine=_slice_affine(row, column, pixel_spacing, positions[order[0]], k_step),
-        name=name,
-        units=units,
-        modality=modality,
-        metadata=metadata,
-    )
+    affine = _slice_affine(row, column, pixel_spacing, positions[order[0]], k_step)
+    return Volume(data, affine, name, units, modality, metadata)
 
 
 def _frame_attribute(dataset, frame, sequence, attribute):
@@ -389,11 +383,5 @@ def _read_multiframe(path, pydicom):
         "value_range": list(value_range(data)),
     }
     name = str(dataset.get("SeriesDescription", "") or os.path.splitext(os.path.basename(path))[0])
-    return Volume(
-        data=data,
-        affine=_slice_affine(row, column, pixel_spacing, positions[order[0]], k_step),
-        name=name,
-        units=units,
-        modality=modality,
-        metadata=metadata,
-    )
+    affine = _slice_affine(row, column, pixel_spacing, positions[order[0]], k_step)
+    return Volume(data, affine, name, units, modality, metadata)

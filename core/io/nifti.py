@@ -68,14 +68,8 @@ def read(path):
     if data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
         metadata["frame_interval"] = [float(header["pixdim"][4]), time_unit]
-    return Volume(
-        data=data,
-        affine=affine,
-        name=stem(path),
-        units="HU" if is_ct else "a.u.",
-        modality="CT" if is_ct else "MR",
-        metadata=metadata,
-    )
+    units, modality = ("HU", "CT") if is_ct else ("a.u.", "MR")
+    return Volume(data, affine, stem(path), units, modality, metadata)
 
 
 def _header_shape(path):

@@ -100,14 +100,8 @@ def read(path):
         "comments": [c for c in comments if c],
         "value_range": list(low_high),
     }
-    return Volume(
-        data=data,
-        affine=affine,
-        name=stem(path),
-        units="kT/e" if is_potential else "",
-        modality="POTENTIAL" if is_potential else "",
-        metadata=metadata,
-    )
+    units, modality = ("kT/e", "POTENTIAL") if is_potential else ("", "")
+    return Volume(data, affine, stem(path), units, modality, metadata)
 
 
 def _end_of_numbers(content, start):

@@ -11,6 +11,24 @@ from .layout import *  # noqa: F403  (the kernel's constants and records)
 
 
 @njit(inline="always", **_JIT)
+def _linear(m, stride, x, y, z):
+    """M·(x, y, z) for the 3×3 part of a row-major matrix of ``stride`` columns (3: a rotation, 4: rows 0..2 of a
+    4×4)."""
+    return (
+        m[0] * x + m[1] * y + m[2] * z,
+        m[stride] * x + m[stride + 1] * y + m[stride + 2] * z,
+        m[2 * stride] * x + m[2 * stride + 1] * y + m[2 * stride + 2] * z,
+    )
+
+
+@njit(inline="always", **_JIT)
+def _affine(m, x, y, z):
+    """M·(x, y, z, 1) for rows 0..2 of a row-major 4×4 matrix."""
+    px, py, pz = _linear(m, 4, x, y, z)
+    return px + m[3], py + m[7], pz + m[11]
+
+
+@njit(inline="always", **_JIT)
 def _camera_ray(view, row, col):
     """Scene-space origin, unit direction and clip length of pixel (row, col), as core.camera.Camera.rays()."""
     size = view.pixel_size
@@ -28,15 +46,10 @@ def _camera_ray(view, row, col):
         ocx, ocy, ocz = x, y, -cs
         dcx, dcy, dcz = 0.0, 0.0, -1.0
         t_max = span
-    r = view.rotation
+    ox, oy, oz = _linear(view.rotation, 3, ocx, ocy, ocz)
     loc = view.location
-    ox = r[0] * ocx + r[1] * ocy + r[2] * ocz + loc[0]
-    oy = r[3] * ocx + r[4] * ocy + r[5] * ocz + loc[1]
-    oz = r[6] * ocx + r[7] * ocy + r[8] * ocz + loc[2]
-    dx = r[0] * dcx + r[1] * dcy + r[2] * dcz
-    dy = r[3] * dcx + r[4] * dcy + r[5] * dcz
-    dz = r[6] * dcx + r[7] * dcy + r[8] * dcz
-    return ox, oy, oz, dx, dy, dz, t_max
+    dx, dy, dz = _linear(view.rotation, 3, dcx, dcy, dcz)
+    return ox + loc[0], oy + loc[1], oz + loc[2], dx, dy, dz, t_max
 
 
 @njit(inline="always", **_JIT)
@@ -58,13 +71,8 @@ def _clip(view, planes, grid, ox, oy, oz, dx, dy, dz, t_max, u):
     nx = grid.ax.shape[0] - 3
     ny = grid.ay.shape[0] - 3
     nz = grid.az.shape[0] - 3
-    w = view.world_to_index
-    oix = w[0] * ox + w[1] * oy + w[2] * oz + w[3]
-    oiy = w[4] * ox + w[5] * oy + w[6] * oz + w[7]
-    oiz = w[8] * ox + w[9] * oy + w[10] * oz + w[11]
-    dix = w[0] * dx + w[1] * dy + w[2] * dz
-    diy = w[4] * dx + w[5] * dy + w[6] * dz
-    diz = w[8] * dx + w[9] * dy + w[10] * dz
+    oix, oiy, oiz = _affine(view.world_to_index, ox, oy, oz)
+    dix, diy, diz = _linear(view.world_to_index, 4, dx, dy, dz)
     t0, t1 = -math.inf, math.inf
     t0, t1 = _slab(oix, dix, -0.5, nx - 0.5, t0, t1)
     t0, t1 = _slab(oiy, diy, -0.5, ny - 0.5, t0, t1)

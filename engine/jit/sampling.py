@@ -88,6 +88,32 @@ def _value_on_ray(grid, ray, t):
 
 
 @njit(inline="always", **_JIT)
+def _derivative(flat, m, a0, a1, a2, b0, b1, c0, c1, fa, fb, fc):
+    """Along axis a: the trilinear interpolation of the central differences (c[i + 1] − c[i − 1]) on the four lines
+    through the cell (times 2), lerped along c (inner) and b (outer).
+
+    m, a0, a1, a2 are the address-table entries of voxels i − 1 … i + 2 along a, b0/b1 and c0/c1 those of the
+    cell's two voxels along the other axes; an address is the sum of one entry per axis, so one function serves
+    x (b = y, c = z), y (b = x, c = z) and z (b = x, c = y).
+    """
+    l00 = (1.0 - fa) * (float(flat[a1 + b0 + c0]) - float(flat[m + b0 + c0])) + fa * (
+        float(flat[a2 + b0 + c0]) - float(flat[a0 + b0 + c0])
+    )
+    l01 = (1.0 - fa) * (float(flat[a1 + b0 + c1]) - float(flat[m + b0 + c1])) + fa * (
+        float(flat[a2 + b0 + c1]) - float(flat[a0 + b0 + c1])
+    )
+    l10 = (1.0 - fa) * (float(flat[a1 + b1 + c0]) - float(flat[m + b1 + c0])) + fa * (
+        float(flat[a2 + b1 + c0]) - float(flat[a0 + b1 + c0])
+    )
+    l11 = (1.0 - fa) * (float(flat[a1 + b1 + c1]) - float(flat[m + b1 + c1])) + fa * (
+        float(flat[a2 + b1 + c1]) - float(flat[a0 + b1 + c1])
+    )
+    l0 = l00 + fc * (l01 - l00)
+    l1 = l10 + fc * (l11 - l10)
+    return l0 + fb * (l1 - l0)
+
+
+@njit(inline="always", **_JIT)
 def _gradient_at(grid, st):
     """Index-space gradient of the grid on stencil ``st``: central differences of the voxels, trilinearly
     interpolated.
@@ -95,44 +121,16 @@ def _gradient_at(grid, st):
     Equal to core.march.GridField.gradient (clamp-to-edge differences at the borders): with the
     position clamped to 0 … n − 1 first, 0.5·(F(p + e) − F(p − e)) of the clamped trilinear field F
     is the trilinear interpolation of g[i] = (c[i + 1] − c[i − 1])/2 over the edge-extended grid,
-    which the address tables provide; it reads the 32 voxels around the cell, each once.
+    which the address tables provide; it reads the 32 voxels around the cell (the compiler loads each once).
     """
     flat, ax, ay, az = grid.values, grid.ax, grid.ay, grid.az
     ix, iy, iz, fx, fy, fz = st
     xm, x0, x1, x2 = ax[ix], ax[ix + 1], ax[ix + 2], ax[ix + 3]
     ym, y0, y1, y2 = ay[iy], ay[iy + 1], ay[iy + 2], ay[iy + 3]
     zm, z0, z1, z2 = az[iz], az[iz + 1], az[iz + 2], az[iz + 3]
-    # the 8 voxels of the cell (c_xyz, 0/1 = lower/upper) and the 24 around it, each read once
-    c000 = float(flat[x0 + y0 + z0])
-    c001 = float(flat[x0 + y0 + z1])
-    c010 = float(flat[x0 + y1 + z0])
-    c011 = float(flat[x0 + y1 + z1])
-    c100 = float(flat[x1 + y0 + z0])
-    c101 = float(flat[x1 + y0 + z1])
-    c110 = float(flat[x1 + y1 + z0])
-    c111 = float(flat[x1 + y1 + z1])
-    # along x: (1 − f)·(c[i+1] − c[i−1]) + f·(c[i+2] − c[i]) on the four lines through the cell
-    l00 = (1.0 - fx) * (c100 - float(flat[xm + y0 + z0])) + fx * (float(flat[x2 + y0 + z0]) - c000)
-    l01 = (1.0 - fx) * (c101 - float(flat[xm + y0 + z1])) + fx * (float(flat[x2 + y0 + z1]) - c001)
-    l10 = (1.0 - fx) * (c110 - float(flat[xm + y1 + z0])) + fx * (float(flat[x2 + y1 + z0]) - c010)
-    l11 = (1.0 - fx) * (c111 - float(flat[xm + y1 + z1])) + fx * (float(flat[x2 + y1 + z1]) - c011)
-    l0 = l00 + fz * (l01 - l00)
-    l1 = l10 + fz * (l11 - l10)
-    gx = l0 + fy * (l1 - l0)
-    m00 = (1.0 - fy) * (c010 - float(flat[x0 + ym + z0])) + fy * (float(flat[x0 + y2 + z0]) - c000)
-    m01 = (1.0 - fy) * (c011 - float(flat[x0 + ym + z1])) + fy * (float(flat[x0 + y2 + z1]) - c001)
-    m10 = (1.0 - fy) * (c110 - float(flat[x1 + ym + z0])) + fy * (float(flat[x1 + y2 + z0]) - c100)
-    m11 = (1.0 - fy) * (c111 - float(flat[x1 + ym + z1])) + fy * (float(flat[x1 + y2 + z1]) - c101)
-    m0 = m00 + fz * (m01 - m00)
-    m1 = m10 + fz * (m11 - m10)
-    gy = m0 + fx * (m1 - m0)
-    n00 = (1.0 - fz) * (c001 - float(flat[x0 + y0 + zm])) + fz * (float(flat[x0 + y0 + z2]) - c000)
-    n01 = (1.0 - fz) * (c011 - float(flat[x0 + y1 + zm])) + fz * (float(flat[x0 + y1 + z2]) - c010)
-    n10 = (1.0 - fz) * (c101 - float(flat[x1 + y0 + zm])) + fz * (float(flat[x1 + y0 + z2]) - c100)
-    n11 = (1.0 - fz) * (c111 - float(flat[x1 + y1 + zm])) + fz * (float(flat[x1 + y1 + z2]) - c110)
-    n0 = n00 + fy * (n01 - n00)
-    n1 = n10 + fy * (n11 - n10)
-    gz = n0 + fx * (n1 - n0)
+    gx = _derivative(flat, xm, x0, x1, x2, y0, y1, z0, z1, fx, fy, fz)
+    gy = _derivative(flat, ym, y0, y1, y2, x0, x1, z0, z1, fy, fx, fz)
+    gz = _derivative(flat, zm, z0, z1, z2, x0, x1, y0, y1, fz, fx, fy)
     return 0.5 * gx, 0.5 * gy, 0.5 * gz
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit, prange
 
 from .layout import *  # noqa: F403  (the kernel's constants and records)
-from .rays import _camera_ray, _cell_exit, _clip, _dda_exit, _dda_inside, _dda_next, _dda_start, _phase
+from .rays import _affine, _camera_ray, _cell_exit, _clip, _dda_exit, _dda_inside, _dda_next, _dda_start, _phase
 from .sampling import _interpolate, _lighting, _lights, _lut_rgb, _stencil, _tf_pos, _value_at, _value_on_ray
 from .segments import _segment
 
@@ -378,10 +378,7 @@ def _render_items(
             i = item // (ny * nz)
             j = (item // nz) % ny
             kk = item % nz
-            m = view.index_to_world
-            ox = m[0] * i + m[1] * j + m[2] * kk + m[3]
-            oy = m[4] * i + m[5] * j + m[6] * kk + m[7]
-            oz = m[8] * i + m[9] * j + m[10] * kk + m[11]
+            ox, oy, oz = _affine(view.index_to_world, float(i), float(j), float(kk))
             dx, dy, dz, t_max = shading.to_light[0], shading.to_light[1], shading.to_light[2], math.inf
             u = 1.0
         else:

@@ -37,6 +37,19 @@ RES = 24
 ALPHA = 0.08  # opacity per voxel inside
 
 
+def scene_camera(scene):
+    """The scene's orthographic test camera (ortho_camera) as a core.camera.Camera, for the reference."""
+    return Camera(
+        matrix_world=np.array(scene.camera.matrix_world),
+        type="ORTHO",
+        ortho_scale=0.03,
+        clip_start=0.001,
+        clip_end=1.0,
+        resolution_x=RES,
+        resolution_y=RES,
+    )
+
+
 def step_tf(alpha=ALPHA, colour=(1.0, 1.0, 1.0)):
     """Opacity α for values ≥ 0.5, 0 below: σ is constant inside the box's cell boundary."""
     return TransferFunction(
@@ -177,15 +190,7 @@ def test_ramp_shows_the_transfer_functions_colours_in_order(clean_scene, tmp_pat
     image = render(clean_scene, tmp_path, "EMISSION", engine, obj)
     affine = np.diag([MM, MM, MM, 1.0])
     affine[:3, 3] = -(N - 1) / 2 * MM + cycles_shift(obj, engine)
-    camera = Camera(
-        matrix_world=np.array(clean_scene.camera.matrix_world),
-        type="ORTHO",
-        ortho_scale=0.03,
-        clip_start=0.001,
-        clip_end=1.0,
-        resolution_x=RES,
-        resolution_y=RES,
-    )
+    camera = scene_camera(clean_scene)
     want = reference.render(data, affine, tf, camera, "EMISSION", step_voxels=0.05).image
     px, py = pixel_centres()
     shift = cycles_shift(obj, engine)
@@ -238,15 +243,7 @@ def test_pre_and_post_classification_match_the_reference(clean_scene, tmp_path, 
     image = render_to_array(clean_scene, tmp_path / f"{classification}.exr")[..., :3]
     affine = np.diag([MM, MM, MM, 1.0])
     affine[:3, 3] = -(N - 1) / 2 * MM + cycles_shift(obj)
-    camera = Camera(
-        matrix_world=np.array(clean_scene.camera.matrix_world),
-        type="ORTHO",
-        ortho_scale=0.03,
-        clip_start=0.001,
-        clip_end=1.0,
-        resolution_x=RES,
-        resolution_y=RES,
-    )
+    camera = scene_camera(clean_scene)
     want = {
         k: reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=0.05, classification=k).image
         for k in ("PRE", "POST")

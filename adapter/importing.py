@@ -1,0 +1,161 @@
+"""Importing a file or a sample as a Voxel Optics volume: read (core.io), crop and downsample, choose the scene
+scale, make the Volume object (volume_object.create_volume_object) and record the options used.
+
+One path for the Import operator and for render specs: ``ImportOptions`` holds the operator's settings, made
+from its properties (:meth:`ImportOptions.of_operator`) or from a spec (:meth:`ImportOptions.of_spec`, its
+decimals rounded to single precision as the operator's float properties would hold them, so that a spec
+re-imports exactly what the UI imported).
+"""
+
+import json
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..core import io as core_io
+from ..core.io._common import crop_and_downsample
+from ..core.spec import UNIT_SCALE, automatic_scale, float32_decimal
+from ..sample_data import synthetic
+from .paths import cache_dir
+from .volume_object import create_volume_object
+
+UNIT_ITEMS = [
+    ("AUTO", "Automatic", "Millimetres, unless the voxels are too small for OpenVDB at that scale: then µm or Å → mm"),
+    ("MM", "Millimetres", "1 mm of the scan = 1 mm in the scene (0.001 scene units)"),
+    ("UM", "Micrometres to mm", "1 µm of the scan = 1 mm in the scene (microscopy)"),
+    ("ANGSTROM", "Ångström to mm", "1 Å of the scan = 1 mm in the scene (molecules, maps)"),
+    ("CUSTOM", "Custom", "Scene units per millimetre of the scan"),
+]
+IMPORT_ERRORS = (core_io.VolumeReadError, ValueError, TypeError, OSError, RuntimeError)
+"""What a bad file or bad options raise while importing."""
+
+
+def _single(value):
+    """A number as a single-precision property holds it."""
+    return float(np.float32(value))
+
+
+@dataclass
+class ImportOptions:
+    """The Import operator's settings (its property names and defaults)."""
+
+    unit_scale: str = "AUTO"
+    scene_units_per_mm: float = 0.001
+    max_voxels: int = 0
+    downsample: int = 1
+    use_crop: bool = False
+    crop_min: tuple = (0, 0, 0)
+    crop_max: tuple = (0, 0, 0)
+    raw_shape: tuple = (0, 0, 0)
+    raw_dtype: str = "uint8"
+    raw_byte_order: str = "LITTLE"
+    raw_offset: int = 0
+    raw_spacing: tuple = (1.0, 1.0, 1.0)
+    series_uid: str = ""
+    prune_tolerance: float = 0.0
+
+    @classmethod
+    def of_operator(cls, operator):
+        """The settings of an operator with these properties (vectors as tuples)."""
+        values = {f.name: getattr(operator, f.name) for f in fields(cls)}
+        return cls(
+            **{k: tuple(v) if hasattr(v, "__len__") and not isinstance(v, str) else v for k, v in values.items()}
+        )
+
+    @classmethod
+    def of_spec(cls, input_spec):
+        """The settings of a spec's input (core.spec.InputSpec), rounded as the operator's float properties are."""
+        options = cls(**input_spec.import_options())
+        options.scene_units_per_mm = _single(options.scene_units_per_mm)
+        options.raw_spacing = tuple(_single(v) for v in options.raw_spacing)
+        return options
+
+    def reader_options(self, path):
+        """core.io.read's keyword arguments for ``path``."""
+        options = {}
+        if path.lower().endswith(".raw") or any(self.raw_shape):
+            options.update(
+                raw_shape=tuple(self.raw_shape),
+                raw_dtype=self.raw_dtype,
+                raw_byte_order=self.raw_byte_order,
+                raw_offset=self.raw_offset,
+                raw_spacing=tuple(self.raw_spacing),
+            )
+        if self.series_uid:
+            options["series_uid"] = self.series_uid
+        return options
+
+    def recorded(self, path):
+        """The options as core.spec.InputSpec's fields (but path): what Save Spec writes back (single-precision
+        numbers as core.spec.float32_decimal, so that a spec re-imports the very same value)."""
+        options = {
+            "unit_scale": self.unit_scale,
+            "scene_units_per_mm": float32_decimal(self.scene_units_per_mm),
+            "max_voxels": self.max_voxels,
+            "downsample": self.downsample,
+            "crop": None,
+            "raw": None,
+            "series_uid": self.series_uid,
+        }
+        if self.use_crop:
+            options["crop"] = [[int(lo), int(hi)] for lo, hi in zip(self.crop_min, self.crop_max)]
+        if "raw_shape" in self.reader_options(path):
+            options["raw"] = {
+                "shape": list(self.raw_shape),
+                "dtype": self.raw_dtype,
+                "byte_order": self.raw_byte_order,
+                "offset": self.raw_offset,
+                "spacing": [float32_decimal(v) for v in self.raw_spacing],
+            }
+        return options
+
+    def level_of_detail(self, volume):
+        """Apply the crop box, then the downsample factor (or the one that meets max_voxels)."""
+        crop = None
+        if self.use_crop:
+            crop = tuple((lo, hi if hi > 0 else n) for lo, hi, n in zip(self.crop_min, self.crop_max, volume.shape))
+        factor = self.downsample
+        if self.max_voxels:
+            voxels = np.prod(volume.shape if crop is None else [hi - lo for lo, hi in crop], dtype=np.float64)
+            factor = max(factor, int(np.ceil((voxels / self.max_voxels) ** (1.0 / 3.0) - 1e-9)))
+        if crop is None and factor == 1:
+            return volume
+        return crop_and_downsample(volume, crop, factor)
+
+    def scene_scale(self, volume):
+        """Scene units per millimetre of the scan."""
+        if self.unit_scale == "AUTO":
+            return automatic_scale(volume.mean_spacing)
+        if self.unit_scale == "CUSTOM":
+            return self.scene_units_per_mm
+        return UNIT_SCALE[self.unit_scale]
+
+
+def import_file(context, path, options, progress=None):
+    """Read ``path`` with ``options`` (ImportOptions) and make its Volume object: (object, write report, the
+    Volume read). ``progress`` (operators' Progress) gets a step after reading and after the conversion.
+    Raises one of IMPORT_ERRORS and makes nothing when the file or the options are bad."""
+    volume = options.level_of_detail(core_io.read(path, **options.reader_options(path)))
+    if progress is not None:
+        progress.step(f"read {volume.shape} {volume.data.dtype}")
+    obj, report = create_volume_object(
+        context,
+        volume,
+        cache_dir(context),
+        scene_units_per_mm=options.scene_scale(volume),
+        prune_tolerance=options.prune_tolerance,
+    )
+    obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
+    if progress is not None:
+        progress.step("converted to OpenVDB")
+    return obj, report, volume
+
+
+def add_sample(context, kind, resolution=64, size_mm=200.0):
+    """A synthetic sample volume (sample_data.synthetic) as a Volume object (size_mm in single precision, as the
+    Add Sample operator's property holds it)."""
+    size_mm = _single(size_mm)
+    volume = synthetic.GENERATORS[kind](resolution, size_mm)
+    volume.metadata["path"] = f"sample:{kind}:{resolution}:{size_mm}"
+    obj, _ = create_volume_object(context, volume, cache_dir(context))
+    return obj
