@@ -152,31 +152,42 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
             image, seconds = ctx.reference(inputs, camera, mode, step_voxels=step, empty_space_skipping=True)
             measure("reference", "numpy float64", f"step={step:g} voxel", {"step_voxels": step}, image, seconds)
 
-    if "cycles" in want and cfg["cycles"]:
+    def render_and_measure(renderer, name, curve, setting, params):
+        image, seconds = ctx.render_blender(name=name)
+        measure(renderer, curve, setting, params, image, seconds)
+
+    def sweep(renderer, name, grid, apply):
+        """Render and measure each (outer, inner) of ``grid`` ({outer: [inner, …]}); ``apply`` sets the scene up
+        and returns (curve, setting, params)."""
+        for outer, inners in grid.items():
+            for inner in inners:
+                render_and_measure(renderer, name, *apply(outer, inner))
+
+    def cycles_ready():
         ctx.set_mode(obj, mode, "CYCLES")
         ctx.pixel_centres()
         scene.cycles.use_adaptive_sampling = False
+
+    if "cycles" in want and cfg["cycles"]:
+        cycles_ready()
         ctx.render_blender(name="warmup")  # kernel and scene-sync warm-up, not timed
-        for rate, sample_counts in cfg["cycles"].items():
-            for samples in sample_counts:
-                scene.cycles.samples = samples
-                scene.cycles.volume_step_rate = rate
-                image, seconds = ctx.render_blender(name="cycles")
-                settings = {"samples": samples, "volume_step_rate": rate, "volume_biased": True}
-                label = f"samples={samples} step_rate={rate:g}"
-                measure("cycles", f"step_rate={rate:g}", label, settings, image, seconds)
+
+        def cycles_setting(rate, samples):
+            scene.cycles.samples, scene.cycles.volume_step_rate = samples, rate
+            params = {"samples": samples, "volume_step_rate": rate, "volume_biased": True}
+            return f"step_rate={rate:g}", f"samples={samples} step_rate={rate:g}", params
+
+        sweep("cycles", "cycles", cfg["cycles"], cycles_setting)
 
     if "cycles-unbiased" in want and cfg["cycles_unbiased"]:
-        ctx.set_mode(obj, mode, "CYCLES")
-        ctx.pixel_centres()
-        scene.cycles.use_adaptive_sampling = False
+        cycles_ready()
         scene.cycles.volume_biased = False
         scene.cycles.volume_step_rate = 1.0
         for samples in cfg["cycles_unbiased"]:
             scene.cycles.samples = samples
-            image, seconds = ctx.render_blender(name="unbiased")
             settings = {"samples": samples, "volume_biased": False}
-            measure("cycles-unbiased", "null scattering", f"samples={samples} unbiased", settings, image, seconds)
+            label = f"samples={samples} unbiased"
+            render_and_measure("cycles-unbiased", "unbiased", "null scattering", label, settings)
 
     if "eevee" in want and cfg["eevee"]:
         ctx.set_mode(obj, mode, "EEVEE")
@@ -186,14 +197,13 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
         ctx.note(f"{mode}: EEVEE warm-up render (shader compilation) took {warmup:.1f} s, excluded from its times")
         taa = cfg["eevee_taa"]
         scene.eevee.taa_render_samples = taa
-        for tile, slice_counts in cfg["eevee"].items():
-            for slices in slice_counts:
-                scene.eevee.volumetric_tile_size = tile
-                scene.eevee.volumetric_samples = slices
-                image, seconds = ctx.render_blender(name="eevee")
-                settings = {"volumetric_samples": slices, "volumetric_tile_size": tile, "taa_render_samples": taa}
-                label = f"slices={slices} tile={tile} taa={taa}"
-                measure("eevee", f"tile={tile}", label, settings, image, seconds)
+
+        def eevee_setting(tile, slices):
+            scene.eevee.volumetric_tile_size, scene.eevee.volumetric_samples = tile, slices
+            params = {"volumetric_samples": slices, "volumetric_tile_size": tile, "taa_render_samples": taa}
+            return f"tile={tile}", f"slices={slices} tile={tile} taa={taa}", params
+
+        sweep("eevee", "eevee", cfg["eevee"], eevee_setting)
 
     if ("baseline" in want and cfg["baseline"]) or ("blender-default" in want and cfg["blender_default"]):
         naive = NaiveScene(ctx, obj, inputs)

@@ -321,15 +321,8 @@ def prepare(
     scale = np.diag([s, s, s, 1.0])
 
     t0 = time.perf_counter()
-    render_options = dict(
-        mode=mode,
-        scene_units_per_mm=s,
-        size=error_size,
-        cutting_planes=cutting_planes,
-        step_voxels=step_voxels,
-        iso_value=iso_value,
-        classification=classification,
-    )
+    render_options = dict(mode=mode, scene_units_per_mm=s, size=error_size, cutting_planes=cutting_planes)
+    render_options.update(step_voxels=step_voxels, iso_value=iso_value, classification=classification)
     bound = QUALITY_MAX_ERROR.get(quality) if max_error == "auto" else max_error
     if level is not None or camera is None or not estimate_error:
         bound = None

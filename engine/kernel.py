@@ -824,16 +824,9 @@ def render(
     if mode == "SHADOWS":
         light_started = time.perf_counter()
         to_light = -(camera.forward if travel is None else travel)
-        light, light_samples = _light_pass(
-            scene,
-            to_light,
-            threads=threads,
-            step_voxels=step_voxels,
-            cutting_planes=cutting_planes,
-            classification=classification_used,
-            empty_space_skipping=empty_space_skipping,
-            early_termination=threshold,
-        )
+        light_options = dict(threads=threads, step_voxels=step_voxels, cutting_planes=cutting_planes)
+        light_options.update(classification=classification_used, empty_space_skipping=empty_space_skipping)
+        light, light_samples = _light_pass(scene, to_light, early_termination=threshold, **light_options)
         light_seconds = time.perf_counter() - light_started
 
     height, width = camera.resolution_y, camera.resolution_x

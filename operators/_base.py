@@ -39,3 +39,9 @@ def unset_from(operator, owner, names):
     for name in names:
         if not operator.properties.is_property_set(name):
             setattr(operator, name, getattr(owner, name))
+
+
+def finished(operator, message):
+    """Report ``message`` as INFO and return {'FINISHED'}: how an operator ends when it did its work."""
+    operator.report({"INFO"}, message)
+    return {"FINISHED"}

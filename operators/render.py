@@ -18,7 +18,7 @@ from ..adapter.render_job import (
 )
 from ..adapter.volume_object import active_volume, voxel_optics_volumes
 from ..core import spec as core_spec
-from ._base import refusing
+from ._base import finished, refusing
 
 
 class _SpecFile:
@@ -46,8 +46,7 @@ class VOXEL_OPTICS_OT_load_spec(_SpecFile, bpy.types.Operator, ImportHelper):
         spec = core_spec.RenderSpec.load(bpy.path.abspath(self.filepath))
         build_scene(context, spec, with_histogram=True, replace=self.replace)
         prepare_render(context, active_volume(context), spec)
-        self.report({"INFO"}, f"Loaded {spec.source}")
-        return {"FINISHED"}
+        return finished(self, f"Loaded {spec.source}")
 
 
 class VOXEL_OPTICS_OT_save_spec(_SpecFile, bpy.types.Operator, ExportHelper):
@@ -62,8 +61,7 @@ class VOXEL_OPTICS_OT_save_spec(_SpecFile, bpy.types.Operator, ExportHelper):
         path = os.path.abspath(bpy.path.abspath(self.filepath))
         saved = spec_from_scene(context, os.path.dirname(path)).save(path)
         context.scene.voxel_optics.spec_path = saved.source
-        self.report({"INFO"}, f"Saved {saved.source}")
-        return {"FINISHED"}
+        return finished(self, f"Saved {saved.source}")
 
 
 class VOXEL_OPTICS_OT_render_spec(_SpecFile, bpy.types.Operator, ImportHelper):

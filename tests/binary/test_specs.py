@@ -79,22 +79,9 @@ def test_render_spec(spec_path, blender_env):
     folder = os.path.join(OUT, "specs", name)
     shutil.rmtree(folder, ignore_errors=True)
     os.makedirs(folder)
-    command = [
-        "blender",
-        "-b",
-        "--command",
-        "voxel_optics",
-        "render",
-        os.path.relpath(spec_path, ROOT),
-        "--output-dir",
-        folder,
-        "--resolution",
-        *map(str, RESOLUTION),
-        "--samples",
-        str(SAMPLES),
-        "--frames",
-        str(FRAMES),
-    ]
+    command = ["blender", "-b", "--command", "voxel_optics", "render", os.path.relpath(spec_path, ROOT)]
+    command += ["--output-dir", folder, "--resolution", *map(str, RESOLUTION)]
+    command += ["--samples", str(SAMPLES), "--frames", str(FRAMES)]
     result = run_in_root(f"spec_{name}", command, env=blender_env, timeout=900)
     assert result.returncode == 0, result.describe()
     assert "Voxel Optics: error" not in result.output, result.describe()

@@ -29,27 +29,11 @@ def walk(blender_env):
     folder = os.path.join(OUT, "ui")
     shutil.rmtree(folder, ignore_errors=True)
     os.makedirs(folder)
-    command = [
-        "xvfb-run",
-        "-a",
-        "-s",
-        f"-screen 0 {SCREEN[0]}x{SCREEN[1]}x24",
-        "blender",
-        "--window-geometry",
-        "0",
-        "0",
-        str(SCREEN[0]),
-        str(SCREEN[1]),
-        "--python",
-        os.path.join(ROOT, "tools", "ui_walk.py"),
-        "--",
-        "--volume",
-        os.path.relpath(VOLUME, ROOT),
-        "--out",
-        folder,
-        "--timeout",
-        str(WALK_TIMEOUT - 60),
-    ]
+    width, height = map(str, SCREEN)
+    command = ["xvfb-run", "-a", "-s", f"-screen 0 {width}x{height}x24"]
+    command += ["blender", "--window-geometry", "0", "0", width, height]
+    command += ["--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--", "--volume", os.path.relpath(VOLUME, ROOT)]
+    command += ["--out", folder, "--timeout", str(WALK_TIMEOUT - 60)]
     result = run_in_root("ui_walk", command, env=blender_env, timeout=WALK_TIMEOUT)
     log_path = os.path.join(folder, "ui_walk.json")
     assert os.path.isfile(log_path), result.describe()
