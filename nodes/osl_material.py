@@ -272,8 +272,8 @@ def shader_parameters(
         raise OSLBuildError(f"the OSL ray-marcher renders {', '.join(MODES)}; found {mode!r}")
     if classification not in CLASSIFICATIONS:
         raise OSLBuildError(f"classification must be one of {', '.join(CLASSIFICATIONS)}, found {classification!r}")
-    if mode == "EMISSION" and classification != "POST":
-        raise OSLBuildError("EMISSION has no pre-integrated form: use classification='POST'")
+    if mode == "EMISSION" and classification == "PREINTEGRATED":
+        raise OSLBuildError("EMISSION has no pre-integrated form: use classification='POST' or 'PARTIAL'")
     if not step_voxels > 0:
         raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
     values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
@@ -298,7 +298,7 @@ def shader_parameters(
         "ReferenceLength": tf.reference_length(voxel_size),
         "BoxMarginVoxels": BOX_MARGIN_VOXELS,
         "Step": float(step_voxels) * float(voxel_size),
-        "TerminationDepth": termination_depth(early_termination),
+        "TerminationDepth": termination_depth(early_termination if modes.mode(mode).terminates_early else None),
         "Jitter": int(bool(jitter)),
         "EmptySpaceSkipping": int(bool(empty_space_skipping)),
         "MacrocellAtlas": cells.path,

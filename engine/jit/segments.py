@@ -119,15 +119,16 @@ def _preint_segment(tables, step, vf, vb, length):
 def _post_segment(tables, mode, step, v, length):
     """Post-classified segment of one sample v: (C rgb premultiplied, opacity, optical depth).
 
-    XRAY needs only τ = σ(v)·Δ; EMISSION the colour and τ (its C is c·τ, summed by the caller); the over
-    modes the opacity α = 1 − e^(−σΔ) and C = c·α (from the one-step table when the segment is one step;
-    their τ is not needed, T being kept as a product)."""
+    XRAY needs only τ = σ(v)·Δ; EMISSION its emitted colour C = c·τ and τ; the over modes the opacity
+    α = 1 − e^(−σΔ) and C = c·α (from the one-step table when the segment is one step; their τ is not needed,
+    T being kept as a product)."""
     i, f = _tf_pos(tables, v)
     if mode == M_XRAY:
         return 0.0, 0.0, 0.0, 0.0, _lut1(tables.sigma, i, f) * length
     if mode == M_EMISSION:
         r, g, b = _lut_rgb(tables.color, i, f)
-        return r, g, b, 0.0, _lut1(tables.sigma, i, f) * length
+        tau = _lut1(tables.sigma, i, f) * length
+        return r * tau, g * tau, b * tau, 0.0, tau
     if abs(length - step) <= 1e-9 * step:
         t = tables.step_rgba
         a = t[i, 3] + f * (t[i + 1, 3] - t[i, 3])
@@ -141,11 +142,29 @@ def _post_segment(tables, mode, step, v, length):
 
 
 @njit(inline="always", **_JIT)
+def _partial_emission(tables, vf, vb, length):
+    """EMISSION's segment with c and σ linear between the end values, nothing absorbed: (C rgb, 0, τ) with
+    C = ∫₀ᴰ c·σ = D·(c_f·(σ_f/3 + σ_b/6) + c_b·(σ_f/6 + σ_b/3)) exactly, τ = D·(σ_f + σ_b)/2."""
+    i, f = _tf_pos(tables, vf)
+    sf = _lut1(tables.sigma, i, f)
+    rf, gf, bf = _lut_rgb(tables.color, i, f)
+    i, f = _tf_pos(tables, vb)
+    sb = _lut1(tables.sigma, i, f)
+    rb, gb, bb = _lut_rgb(tables.color, i, f)
+    wf = length * (sf / 3.0 + sb / 6.0)
+    wb = length * (sf / 6.0 + sb / 3.0)
+    return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, 0.0, 0.5 * (sf + sb) * length
+
+
+@njit(inline="always", **_JIT)
 def _segment(settings, tables, vf, vb, length):
     """One segment's (C rgb, opacity, optical depth) in the settings' classification: post (of vb, the sample),
-    pre-integrated or partially pre-integrated (between the end values vf and vb)."""
+    pre-integrated or partially pre-integrated (between the end values vf and vb). EMISSION's C is what the
+    segment emits (nothing absorbs); the other modes' is premultiplied by the segment's opacity."""
     if settings.classification == C_POST:
         return _post_segment(tables, settings.mode, settings.step, vb, length)
+    if settings.mode == M_EMISSION:
+        return _partial_emission(tables, vf, vb, length)  # (EMISSION has no full pre-integration)
     if settings.classification == C_PREINT:
         return _preint_segment(tables, settings.step, vf, vb, length)
     return _partial_piece(tables, vf, vb, length)

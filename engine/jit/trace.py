@@ -312,10 +312,10 @@ def _trace(settings, shading, grid, cells, tables, light, ray, scratch):
                     if depth >= settings.depth_stop:
                         stopped = True
                         break
-                elif mode == M_EMISSION:  # Σ c·σ·Δ_k (pre-integrated colour is refused for EMISSION)
-                    cr += r * tau
-                    cg += g * tau
-                    cb += b * tau
+                elif mode == M_EMISSION:  # Σ ∫c·σ over the segments, nothing absorbed, never stopped
+                    cr += r
+                    cg += g
+                    cb += b
                     depth += tau
                 elif a > 0.0 or r != 0.0 or g != 0.0 or b != 0.0:
                     # (a pre-integrated table colour counts even where τ_k = 0, as in core.reference)

@@ -357,6 +357,30 @@ def test_background_shows_through_by_the_transmittance(tmp_path):
     assert image[0, 0] == pytest.approx((0.2, 0.3, 0.5), abs=1e-6)
 
 
+@pytest.mark.parametrize("classification", ["POST", "PARTIAL"])
+def test_emission_adds_up_and_never_stops_early(classification, tmp_path):
+    """EMISSION through a dense slab (τ ≈ 18, past any termination depth) with early termination on: the pixel is
+    c·∫σ dt = c·(7·σ(1) + 2·∫₀¹σ(v) dv) voxels, as nothing absorbs (the shader once stopped it at τ = 4.6)."""
+    data, affine = analytic.slab_volume(shape=(10, 10, 16), axis=2, start=4, stop=12)
+    colour = np.array([0.2, 0.5, 1.0])
+    tf = TransferFunction("flat", [[0.0, *colour], [1.0, *colour]], [[0.0, 0.0], [1.0, 0.9]])
+    index_to_scene = np.diag([0.01, 0.01, 0.01, 1.0]) @ affine
+    voxel_size = reference.voxel_size_of(index_to_scene)
+    values = np.linspace(0.0, 1.0, 100001)
+    ramp = float(np.mean(tf.extinction(values, voxel_size)))
+    exact = colour * voxel_size * (7.0 * float(tf.extinction(np.array([1.0]), voxel_size)[0]) + 2.0 * ramp)
+    scene = _fresh((0.0, 0.0, 0.0))
+    centre = index_to_scene[:3, :3] @ ((np.array(data.shape) - 1) / 2.0) + index_to_scene[:3, 3]
+    camera = Camera.look_at(centre + [0.0, 0.0, 1.0], centre, type="ORTHO", ortho_scale=0.04, resolution_x=4,
+                            resolution_y=4, clip_start=0.01, clip_end=10.0)  # fmt: skip
+    blender_camera(scene, camera)
+    osl_material.build_osl_box("slab", data, index_to_scene, voxel_size, tf, "EMISSION", str(tmp_path),
+                               classification=classification, step_voxels=0.25, early_termination=0.99,
+                               jitter=False)  # fmt: skip
+    image = render_to_array(scene, tmp_path / "slab.exr")[..., :3]
+    np.testing.assert_allclose(image.reshape(-1, 3), np.tile(exact, (16, 1)), rtol=1e-2)
+
+
 def test_half_float_atlas_stays_within_tolerance(tmp_path):
     image, expected = render_both(scene_named("mri"), "EMISSION_ABSORPTION", tmp_path, half=True)
     assert rmse(image, expected) <= TOLERANCE

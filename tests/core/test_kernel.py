@@ -147,6 +147,25 @@ def test_partial_preintegration_approaches_full_preintegration():
     assert errors[1] < errors[0]
 
 
+@pytest.mark.parametrize("classification", ["POST", "PARTIAL"])
+def test_emission_is_the_integral_of_colour_times_extinction(classification):
+    """EMISSION through a slab (value 1 inside, a one-voxel ramp at each face, constant colour): the pixel is
+    c·∫σ(v(t)) dt = c·(7·σ(1) + 2·∫₀¹σ(v) dv) voxels, whatever the classification (partial pre-integration once
+    gave c·∫σ·τ, a sixth of it here)."""
+    data, affine = analytic.slab_volume(shape=(10, 10, 16), axis=2, start=4, stop=12)
+    colour = np.array([0.2, 0.5, 1.0])
+    tf = TransferFunction("flat", [[0.0, *colour], [1.0, *colour]], [[0.0, 0.0], [1.0, 0.3]])
+    values = np.linspace(0.0, 1.0, 100001)
+    ramp = float(np.mean(tf.extinction(values, 1.0)))  # ∫₀¹ σ(v) dv (σ is smooth: the mean of a fine grid)
+    exact = colour * (7.0 * float(tf.extinction(np.array([1.0]), 1.0)[0]) + 2.0 * ramp)
+    centre = centre_of(data.shape, affine)
+    camera = Camera.look_at(centre + [0.0, 0.0, 40.0], centre, type="ORTHO", ortho_scale=4.0, resolution_x=4,
+                            resolution_y=4, clip_start=0.05, clip_end=1e3)  # fmt: skip
+    scene = kernel.prepare(data, affine, tf)
+    image, _, _ = kernel.render(scene, camera, "EMISSION", step_voxels=0.1, classification=classification)
+    np.testing.assert_allclose(image.reshape(-1, 3), np.tile(exact, (16, 1)), rtol=2e-3)
+
+
 def test_emission_refuses_full_preintegration():
     data, affine, tf = gaussian_scene()
     scene = kernel.prepare(data, affine, tf)
