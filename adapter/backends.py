@@ -19,7 +19,14 @@ from ..nodes.modes import ModeError
 from . import staging
 from .paths import cache_dir
 from .scene_camera import core_camera
-from .volume_object import cutting_planes, transfer_function, use_prepared, use_values_only, values_volume
+from .volume_object import (
+    cutting_planes,
+    optical_tf,
+    transfer_function,
+    use_prepared,
+    use_values_only,
+    values_volume,
+)
 
 OSL_STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 
@@ -131,7 +138,7 @@ class OSLBackend(Backend):
         eevee_proxy.remove_proxy(obj)
         osl_material.build_osl_material(
             obj,
-            transfer_function(obj),
+            optical_tf(obj),  # (the Opacity Scale applied, as the native materials apply it)
             mode,
             cutting_planes(scene),
             step_voxels=OSL_STEP_VOXELS[quality],

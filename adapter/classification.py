@@ -59,7 +59,7 @@ def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
     settings = obj.data.voxel_optics
     settings.transfer_function_json = json.dumps(tf.to_dict())
     if opacity_scale is not None:
-        settings.density_scale = opacity_scale
+        settings.opacity_scale = opacity_scale
     sync_stops(obj)
     if rebuild:
         rebuild_material(context, obj)

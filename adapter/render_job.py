@@ -455,7 +455,7 @@ def _render_frame(scene, job, n, count, frame, path):
             "name": tf.name,
             "value_range": list(tf.value_range),
             "units": tf.units,
-            "opacity_scale": settings.density_scale,
+            "opacity_scale": settings.opacity_scale,
         },
         "camera": core_camera(scene).to_dict(),
         "overlays": overlays,
@@ -544,7 +544,7 @@ def spec_from_scene(context, base_dir=None, obj=None):
         raise RenderError(f"{obj.name}: its source file is not recorded, so a spec cannot re-import it")
     is_sample = source.startswith(core_spec.SAMPLE_PREFIX)
     input_spec = core_spec.InputSpec(path=source if is_sample else os.path.abspath(source), **_import_options(obj))
-    tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.density_scale)
+    tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.opacity_scale)
     animation = _animation_spec(scene, s)
     camera_spec, planes, plane_objects, boxes = _staged_specs(context, s)
     if s.animation == "SWEEP":

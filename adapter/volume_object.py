@@ -136,7 +136,14 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
 
 
 def transfer_function(obj):
+    """The volume's transfer function as stored (its Opacity Scale not applied: see :func:`optical_tf`)."""
     return core_transfer.TransferFunction.from_dict(json.loads(obj.data.voxel_optics.transfer_function_json))
+
+
+def optical_tf(obj):
+    """The transfer function the marchers render (engine, OSL): the stored one with the volume's Opacity Scale
+    applied to its extinction, as the node materials apply it (their Scale input)."""
+    return transfer_function(obj).scaled(obj.data.voxel_optics.opacity_scale)
 
 
 def cutting_planes(scene):

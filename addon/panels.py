@@ -150,7 +150,7 @@ def draw_classify(layout, context):
     op = box.operator("voxel_optics.load_transfer_function", icon="IMPORT")
     op.filepath, op.name = classify.tf_file, classify.tf_file_name
     op.use_window, op.window_min, op.window_max = classify.use_window, classify.window_min, classify.window_max
-    layout.prop(settings, "density_scale")
+    layout.prop(settings, "opacity_scale")
 
 
 def draw_mode(layout, context):

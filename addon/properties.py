@@ -76,7 +76,7 @@ class VolumeSettings(bpy.types.PropertyGroup):
     )
     use_iso_value: BoolProperty(name="Set Iso Value", description="Else the middle of the TF's range", default=False)
     iso_value: FloatProperty(name="Iso Value", description="Data value of the isosurface")
-    density_scale: FloatProperty(
+    opacity_scale: FloatProperty(
         name="Opacity Scale",
         description="Multiplies the transfer function's extinction",
         default=1.0,

@@ -23,6 +23,7 @@ This module also holds the helpers every TF source shares (:func:`percentile_win
 """
 
 import importlib
+import math
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -176,6 +177,18 @@ class TransferFunction:
             gradient,
             dict(self.metadata),
         )
+
+    def scaled(self, opacity_scale):
+        """This transfer function with its extinction multiplied by ``opacity_scale`` (the volume's Opacity Scale):
+        the reference length Δ0 divided by it (0: no extinction anywhere)."""
+        opacity_scale = float(opacity_scale)
+        if not opacity_scale >= 0.0:
+            raise ValueError(f"{self.name}: opacity scale must be >= 0, found {opacity_scale}")
+        if opacity_scale == 1.0:
+            return self
+        copy = TransferFunction.from_dict(self.to_dict())
+        copy.unit_distance_voxels = self.unit_distance_voxels / opacity_scale if opacity_scale > 0 else math.inf
+        return copy
 
     def windowed(self, lo, hi):
         """The same shape rescaled so that :attr:`value_range` becomes the window [lo, hi] (hi < lo mirrors it)."""

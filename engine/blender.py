@@ -52,17 +52,17 @@ def target_volume(scene):
 
 
 def prepared_scene(obj, status=None):
-    """The kernel's prepared grid and tables for `obj` (cached while its file, TF and offset stay).
+    """The kernel's prepared grid and tables for `obj` (cached while its file, TF, offset and Opacity Scale stay).
 
     ``status`` (a callable taking a line of text) hears when the kernel is compiled for this grid's type, the
     first time after an install (tens of seconds; later renders load it from the cache)."""
     settings = obj.data.voxel_optics
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
-    key = (path, settings.transfer_function_json, settings.value_offset)
+    key = (path, settings.transfer_function_json, settings.value_offset, settings.opacity_scale)
     if key not in _prepared:
         grid = core_vdb.read_vdb(path, grid_name="density")
         data = grid.data + np.float32(settings.value_offset)  # the imported values file's offset
-        tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+        tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json)).scaled(settings.opacity_scale)
         index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
         _prepared.clear()  # one volume's tables at a time: memory stays bounded
         _prepared[key] = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)

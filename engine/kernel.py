@@ -741,7 +741,7 @@ class _chunks:
         import numba
 
         self.previous = numba.get_parallel_chunksize()
-        numba.set_parallel_chunksize(1)  # (run() hands out work items of ints[I_CHUNK] pixels itself)
+        numba.set_parallel_chunksize(1)  # (run() hands out work items of settings.chunk pixels itself)
         self.previous_threads = numba.get_num_threads()
         if self.threads is not None:
             numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))

@@ -82,7 +82,7 @@ def _preclassified_chain(tree, settings, planes):
     emission_attr.attribute_name = "vo_emission"
     scale = _shader(tree, "ShaderNodeMath", (-500, -150))
     scale.operation = "MULTIPLY"
-    scale.inputs[1].default_value = settings.density_scale
+    scale.inputs[1].default_value = settings.opacity_scale
     links.new(sigma_attr.outputs["Fac"], scale.inputs[0])
     sigma = clip.apply_masks(tree, scale.outputs[0], planes)
     # colour = (c·σ)/σ where σ > 0: emission strength σ then gives back c·σ, masked like σ
@@ -112,7 +112,7 @@ def _classification_chain(tree, settings, tf, engine, planes):
     ext_node = _shader(tree, "ShaderNodeGroup", (-500, -150))
     ext_node.node_tree = transfer.build_extinction_group()
     ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size
-    ext_node.inputs["Scale"].default_value = settings.density_scale
+    ext_node.inputs["Scale"].default_value = settings.opacity_scale
     links.new(tf_node.outputs["Alpha"], ext_node.inputs["Alpha"])
     sigma = clip.apply_masks(tree, ext_node.outputs["Extinction"], planes)
     colour = tf_node.outputs["Color"]

@@ -159,9 +159,9 @@ def main():
     head_tf = settings.transfer_function_json
     gallery = {}
 
-    def shot(label, name, mode, engine, tf=None, density_scale=1.0, cut=True, **options):
+    def shot(label, name, mode, engine, tf=None, opacity_scale=1.0, cut=True, **options):
         settings.transfer_function_json = tf or head_tf
-        settings.density_scale = density_scale
+        settings.opacity_scale = opacity_scale
         set_cut(head, cut)
         bpy.context.view_layer.objects.active = head
         path = render(name, mode, engine, resolution=256, **options)
@@ -181,7 +181,7 @@ def main():
             f"mri_{e}_emission",
             "EMISSION",
             engine,
-            density_scale=0.01,
+            opacity_scale=0.01,
             cut=False,
             samples=samples,
         )

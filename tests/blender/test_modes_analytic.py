@@ -30,7 +30,7 @@ from voxel_optics.core import analytic, reference
 from voxel_optics.core.camera import Camera
 from voxel_optics.core.transfer import TransferFunction
 
-TOLERANCE = {"CYCLES": (0.02, 0.004), "EEVEE": (0.08, 0.01)}
+TOLERANCE = {"CYCLES": (0.02, 0.004), "EEVEE": (0.08, 0.01), "OSL": (0.01, 0.004), "VOXEL_OPTICS": (0.005, 0.002)}
 N, LO, HI = 24, 4, 20  # the box: voxels LO..HI-1 of an N³ grid of 1 mm voxels
 MM = 0.001  # scene units per mm
 RES = 24
@@ -136,6 +136,17 @@ def test_xray_of_a_box_is_exp_minus_sigma_L(clean_scene, tmp_path, engine):
     want = float(analytic.slab_transmittance(sigma, length))
     check(engine, image.mean(axis=2), want, inside, "X-ray inside")
     check(engine, image.mean(axis=2), 1.0, outside, "X-ray outside (white back-light)")
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS"])
+def test_opacity_scale_is_one_optical_thickness_in_every_renderer(clean_scene, tmp_path, engine):
+    """X-ray of the box at Opacity Scale 0.1: T = exp(−0.1·σ·L) whichever renderer (the OSL shader and the
+    engine once ignored the scale and showed exp(−σ·L))."""
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+    obj.data.voxel_optics.opacity_scale = 0.1
+    image = render(clean_scene, tmp_path, "XRAY", engine, obj)
+    want = float(analytic.slab_transmittance(0.1 * sigma, length))
+    check(engine, image.mean(axis=2), want, inside, "X-ray at Opacity Scale 0.1")
 
 
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])

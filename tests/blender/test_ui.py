@@ -280,7 +280,7 @@ def test_sweep_operator(volume, vo_scene):
 
 def test_save_and_load_spec_round_trip(volume, vo_scene, tmp_path, mod):
     bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.25, window_max=0.75)
-    volume.data.voxel_optics.density_scale = 0.5
+    volume.data.voxel_optics.opacity_scale = 0.5
     bpy.ops.voxel_optics.set_mode(mode="LIT", engine="CYCLES", quality="DRAFT", anisotropy=0.25)
     volume.data.voxel_optics_classify.anisotropy = 0.25
     bpy.ops.voxel_optics.orbit_camera(azimuth=45.0, elevation=10.0, camera_type="ORTHO")
