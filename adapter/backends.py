@@ -88,7 +88,7 @@ class NativeBackend(Backend):
     def apply(self, context, obj, request):
         scene, mode = context.scene, request.mode
         tf = transfer_function(obj)
-        osl_material.remove_osl(obj)
+        osl_material.remove_osl(obj, context.scene)
         if mode == "LIT" and scene.camera is not None and not any(ob.type == "LIGHT" for ob in scene.objects):
             staging.build_light_rig(scene, obj, "THREE_POINT")  # key, fill and back, placed from the camera's view
         camera = core_camera(scene) if scene.camera is not None else None
@@ -164,7 +164,7 @@ class EngineBackend(Backend):
     def apply(self, context, obj, request):
         scene = context.scene
         eevee_proxy.remove_proxy(obj)
-        osl_material.remove_osl(obj)
+        osl_material.remove_osl(obj, context.scene)
         use_values_only(obj)
         report = native.apply_render_settings(
             scene, obj, "XRAY" if request.mode == "XRAY" else "EMISSION", "CYCLES", request.quality

@@ -8,6 +8,7 @@ re-imports exactly what the UI imported).
 """
 
 import json
+import os
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -17,6 +18,7 @@ from ..core.io._common import crop_and_downsample
 from ..core.spec import UNIT_SCALE, automatic_scale, float32_decimal
 from ..sample_data import synthetic
 from .paths import cache_dir
+from .progress import Progress
 from .volume_object import create_volume_object
 
 UNIT_ITEMS = [
@@ -131,22 +133,21 @@ class ImportOptions:
         return UNIT_SCALE[self.unit_scale]
 
 
-def import_file(context, path, options, progress=None):
+def import_file(context, path, options):
     """Read ``path`` with ``options`` (ImportOptions) and make its Volume object: (object, write report, the
-    Volume read). ``progress`` (operators' Progress) gets a step after reading and after the conversion.
-    Raises one of IMPORT_ERRORS and makes nothing when the file or the options are bad."""
-    volume = options.level_of_detail(core_io.read(path, **options.reader_options(path)))
-    if progress is not None:
+    Volume read), with progress (wm.progress_* in the UI, a console line per step in batch mode). Raises one of
+    IMPORT_ERRORS and makes nothing when the file or the options are bad."""
+    with Progress(context, f"importing {os.path.basename(path)}", 2) as progress:
+        volume = options.level_of_detail(core_io.read(path, **options.reader_options(path)))
         progress.step(f"read {volume.shape} {volume.data.dtype}")
-    obj, report = create_volume_object(
-        context,
-        volume,
-        cache_dir(context),
-        scene_units_per_mm=options.scene_scale(volume),
-        prune_tolerance=options.prune_tolerance,
-    )
-    obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
-    if progress is not None:
+        obj, report = create_volume_object(
+            context,
+            volume,
+            cache_dir(context),
+            scene_units_per_mm=options.scene_scale(volume),
+            prune_tolerance=options.prune_tolerance,
+        )
+        obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
         progress.step("converted to OpenVDB")
     return obj, report, volume
 

@@ -118,7 +118,8 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         store_histogram(obj, volume.data)  # the Classify panel draws it
         context.collection.objects.link(obj)
         for other in context.view_layer.objects.selected:
-            other.select_set(False)
+            if other is not None:  # (an object removed since the view layer's last update)
+                other.select_set(False)
         obj.select_set(True)
         context.view_layer.objects.active = obj
         apply_material(obj, context.scene)

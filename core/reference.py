@@ -340,11 +340,21 @@ def termination_opacity(early_termination):
     return threshold
 
 
-def termination_depth(early_termination):
+XRAY_TRANSMITTANCE_FLOOR = 2.0**-12
+"""An X-ray ray (and SHADOWS' light ray) stops only where its transmittance T falls below this, whatever the
+opacity threshold: the image's darkest tones then stay within 2⁻¹² ≈ 2.4e-4 of the exact ones (under one level
+of a 12-bit image). The default threshold alone (0.99) would floor T at 0.01, which a radiograph shows."""
+
+
+def termination_depth(early_termination, mode=None):
     """Optical depth −ln(1 − threshold) at which a ray stops (None: never), from ``early_termination`` as
-    :func:`termination_opacity` reads it. Every renderer stops there (reference, kernel, OSL)."""
+    :func:`termination_opacity` reads it; for XRAY at least −ln(XRAY_TRANSMITTANCE_FLOOR). Every renderer stops
+    there (reference, kernel, OSL)."""
     threshold = termination_opacity(early_termination)
-    return None if threshold is None else -math.log1p(-threshold)
+    if threshold is None:
+        return None
+    depth = -math.log1p(-threshold)
+    return max(depth, -math.log(XRAY_TRANSMITTANCE_FLOOR)) if mode == "XRAY" else depth
 
 
 class _Renderer:
@@ -393,7 +403,7 @@ class _Renderer:
                 self.classifier = _PostClassifier(tf, self.voxel_size, self.value_field)
         else:
             self.classifier = None
-        self.termination_depth = termination_depth(early_termination) if mode in TERMINATING_MODES else None
+        self.termination_depth = termination_depth(early_termination, mode) if mode in TERMINATING_MODES else None
 
         self.macrocells = self.empty = None
         self.use_skipping = bool(empty_space_skipping) and mode not in ("AVERAGE", "ISOSURFACE")

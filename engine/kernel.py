@@ -595,7 +595,7 @@ def _settings(scene, step, mode, classification, skip, threshold, **values):
         chunk=CHUNK_PIXELS,
         step=step,
         t_stop=-1.0 if threshold is None else 1.0 - threshold,
-        depth_stop=math.inf if threshold is None else termination_depth(threshold),
+        depth_stop=math.inf if threshold is None else termination_depth(threshold, mode),
         value_min=scene.value_range[0],
         value_max=scene.value_range[1],
         **values,

@@ -99,6 +99,8 @@ def apply_osl_render_settings(scene, samples=MAX_SAMPLES, pixel_centres=False):
     scene.render.engine = "CYCLES"
     cycles = scene.cycles
     cycles.device = "CPU"
+    if not cycles.shading_system:
+        scene[_OSL_SWITCHED_ON] = True  # (release_osl_shading switches it off again)
     cycles.shading_system = True
     cycles.samples = samples
     cycles.use_adaptive_sampling = False
@@ -238,10 +240,10 @@ def write_tables(
 # -- shader parameters ----------------------------------------------------------------------------
 
 
-def termination_depth(early_termination):
+def termination_depth(early_termination, mode=None):
     """The shader's TerminationDepth: core.reference.termination_depth, 1e30 (never) for None or False."""
     try:
-        depth = reference.termination_depth(early_termination)
+        depth = reference.termination_depth(early_termination, mode)
     except ValueError as error:
         raise OSLBuildError(str(error)) from error
     return 1e30 if depth is None else depth
@@ -298,7 +300,7 @@ def shader_parameters(
         "ReferenceLength": tf.reference_length(voxel_size),
         "BoxMarginVoxels": BOX_MARGIN_VOXELS,
         "Step": float(step_voxels) * float(voxel_size),
-        "TerminationDepth": termination_depth(early_termination if modes.mode(mode).terminates_early else None),
+        "TerminationDepth": termination_depth(early_termination if modes.mode(mode).terminates_early else None, mode),
         "Jitter": int(bool(jitter)),
         "EmptySpaceSkipping": int(bool(empty_space_skipping)),
         "MacrocellAtlas": cells.path,
@@ -556,8 +558,9 @@ def update_osl_planes(name, planes):
     set_shader_inputs(script, params)
 
 
-def remove_osl(obj):
-    """Remove ``obj``'s OSL box and material and show the Volume in renders again."""
+def remove_osl(obj, scene=None):
+    """Remove ``obj``'s OSL box and material and show the Volume in renders again; with ``scene``, see
+    :func:`release_osl_shading`."""
     box = bpy.data.objects.get(box_name(obj.name))
     if box is not None:
         mesh = box.data
@@ -568,3 +571,17 @@ def remove_osl(obj):
     if material is not None and material.users == 0:
         bpy.data.materials.remove(material)
     obj.hide_render = False
+    if scene is not None:
+        release_osl_shading(scene)
+
+
+_OSL_SWITCHED_ON = "voxel_optics_osl_shading"
+"""The scene's custom property that says apply_osl_render_settings switched Cycles' OSL shading on."""
+
+
+def release_osl_shading(scene):
+    """Switch Cycles' OSL shading off again where apply_osl_render_settings switched it on and no OSL box is left
+    in ``scene`` (left on, Cycles' own volumes would render through OSL, on the CPU only)."""
+    if scene.get(_OSL_SWITCHED_ON) and not any(ob.name.startswith(box_name("")) for ob in scene.objects):
+        scene.cycles.shading_system = False
+        del scene[_OSL_SWITCHED_ON]

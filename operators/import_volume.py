@@ -16,7 +16,6 @@ from bpy.props import (
 from bpy_extras.io_utils import ImportHelper
 
 from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file
-from ._progress import Progress
 
 
 class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
@@ -62,10 +61,8 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
         try:
-            with Progress(context, f"importing {os.path.basename(path)}", 3) as progress:
-                obj, report, volume = import_file(context, path, ImportOptions.of_operator(self), progress)
-                _frame_view(context)
-                progress.step("done")
+            obj, report, volume = import_file(context, path, ImportOptions.of_operator(self))
+            _frame_view(context)
         except IMPORT_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}

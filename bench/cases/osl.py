@@ -93,7 +93,7 @@ class Marcher:
             self.script,
             {
                 "Step": float(step_voxels) * voxel_size,
-                "TerminationDepth": self.osl.termination_depth(early_termination),
+                "TerminationDepth": self.osl.termination_depth(early_termination, self.mode),
                 "EmptySpaceSkipping": int(bool(empty_space_skipping)),
                 "Jitter": 0,
             },

@@ -496,3 +496,18 @@ def test_through_the_extension(clean_scene, tmp_path):
     assert rmse(image, expected) <= TOLERANCE
     osl_material.remove_osl(obj)
     assert not obj.hide_render and osl_material.box_name(obj.name) not in bpy.data.objects
+
+
+def test_back_to_cycles_switches_osl_shading_off_again(clean_scene):
+    """The OSL backend switches Cycles' OSL shading on; the native backend switches it off again when no OSL box is
+    left (left on, Cycles' own volumes render through OSL, on the CPU only), but not where the user had it on."""
+    assert bpy.ops.voxel_optics.add_sample_volume(resolution=8) == {"FINISHED"}
+    clean_scene.cycles.shading_system = False
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="OSL") == {"FINISHED"}
+    assert clean_scene.cycles.shading_system
+    assert bpy.ops.voxel_optics.set_mode(engine="CYCLES") == {"FINISHED"}
+    assert not clean_scene.cycles.shading_system
+    clean_scene.cycles.shading_system = True  # the user's own choice stays
+    assert bpy.ops.voxel_optics.set_mode(engine="OSL") == {"FINISHED"}
+    assert bpy.ops.voxel_optics.set_mode(engine="CYCLES") == {"FINISHED"}
+    assert clean_scene.cycles.shading_system

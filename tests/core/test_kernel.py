@@ -166,6 +166,27 @@ def test_emission_is_the_integral_of_colour_times_extinction(classification):
     np.testing.assert_allclose(image.reshape(-1, 3), np.tile(exact, (16, 1)), rtol=2e-3)
 
 
+def test_xray_stops_only_below_the_transmittance_floor():
+    """A dense slab (T ≈ e^−8 ≈ 3e-4) with early termination at opacity 0.99: the radiograph keeps its dark tone
+    to within XRAY_TRANSMITTANCE_FLOOR (stopping at τ = −ln 0.01 once floored T at 0.01), in the kernel and the
+    reference alike."""
+    data, affine = analytic.slab_volume(shape=(10, 10, 16), axis=2, start=4, stop=12)
+    sigma = 1.0  # per voxel inside (7 voxels of value 1); the two face ramps add ∫₀¹ σ(v) dv each
+    alpha = -np.expm1(-sigma)
+    tf = TransferFunction("dense", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [1.0, alpha]])
+    values = np.linspace(0.0, 1.0, 100001)
+    depth = 7.0 * sigma + 2.0 * float(np.mean(tf.extinction(values, 1.0)))
+    centre = centre_of(data.shape, affine)
+    camera = Camera.look_at(centre + [0.0, 0.0, 40.0], centre, type="ORTHO", ortho_scale=4.0, resolution_x=4,
+                            resolution_y=4, clip_start=0.05, clip_end=1e3)  # fmt: skip
+    scene = kernel.prepare(data, affine, tf)
+    image, _, _ = kernel.render(scene, camera, "XRAY", step_voxels=0.1, early_termination=0.99)
+    ref = reference.render(data, affine, tf, camera, "XRAY", step_voxels=0.1, early_termination=0.99).image
+    assert np.exp(-depth) < 1e-3
+    for got in (image, ref):
+        assert np.max(np.abs(got - np.exp(-depth))) <= reference.XRAY_TRANSMITTANCE_FLOOR
+
+
 def test_emission_refuses_full_preintegration():
     data, affine, tf = gaussian_scene()
     scene = kernel.prepare(data, affine, tf)
