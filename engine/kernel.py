@@ -724,7 +724,8 @@ def light_volume(scene, to_light, **options):
     """SHADOWS' light pass: (T_light float32 (nx, ny, nz), samples). ``to_light`` points toward the light.
 
     ``early_termination`` (an opacity threshold, True for 0.99, None: off as in core.reference) stops a
-    light ray once 1 − T_light reaches it: T_light is then off by at most 1 − threshold. Other
+    light ray once 1 − T_light reaches it and T_light < 2⁻¹² (core.reference.XRAY_TRANSMITTANCE_FLOOR, the rule of
+    X-ray rays): T_light is then off by at most min(1 − threshold, 2⁻¹²). Other
     options as :func:`render` (step_voxels, cutting_planes, classification, empty_space_skipping, threads).
     """
     bricked, samples = _light_pass(scene, to_light, **options)
