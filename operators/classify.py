@@ -66,10 +66,7 @@ class VOXEL_OPTICS_OT_window_from_data(OnVolume, bpy.types.Operator):
             self.report({"ERROR"}, f"Low percentile {self.low_percentile} must be below high {self.high_percentile}")
             return {"CANCELLED"}
         lo, hi = core_transfer.percentile_window(values_volume(obj).data, self.low_percentile, self.high_percentile)
-        tf = apply_preset(context, obj, obj.data.voxel_optics_classify.preset, (lo, hi))
-        self.report(
-            {"INFO"}, f"{obj.name}: transfer function {tf.name} over {tf.value_range[0]:.4g} … {tf.value_range[1]:.4g}"
-        )
+        _report_tf(self, obj, apply_preset(context, obj, obj.data.voxel_optics_classify.preset, (lo, hi)))
         return {"FINISHED"}
 
 
