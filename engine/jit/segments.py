@@ -54,14 +54,18 @@ def _psi(psi_table, tau_back_d, tau_front_d):
 
 
 @njit(inline="always", **_JIT)
+def _tf_at(tables, v):
+    """(σ, r, g, b) of the transfer function at value v (its tables, interpolated)."""
+    i, f = _tf_pos(tables, v)
+    r, g, b = _lut_rgb(tables.color, i, f)
+    return _lut1(tables.sigma, i, f), r, g, b
+
+
+@njit(inline="always", **_JIT)
 def _partial_piece(tables, vf, vb, length):
     """Moreland–Angel segment with linear c and σ between the end values: (C rgb, opacity, optical depth)."""
-    i, f = _tf_pos(tables, vf)
-    sf = _lut1(tables.sigma, i, f)
-    rf, gf, bf = _lut_rgb(tables.color, i, f)
-    i, f = _tf_pos(tables, vb)
-    sb = _lut1(tables.sigma, i, f)
-    rb, gb, bb = _lut_rgb(tables.color, i, f)
+    sf, rf, gf, bf = _tf_at(tables, vf)
+    sb, rb, gb, bb = _tf_at(tables, vb)
     depth = 0.5 * (sf + sb) * length
     zeta = math.exp(-depth)
     psi = _psi(tables.psi, sb * length, sf * length)
@@ -145,12 +149,8 @@ def _post_segment(tables, mode, step, v, length):
 def _partial_emission(tables, vf, vb, length):
     """EMISSION's segment with c and σ linear between the end values, nothing absorbed: (C rgb, 0, τ) with
     C = ∫₀ᴰ c·σ = D·(c_f·(σ_f/3 + σ_b/6) + c_b·(σ_f/6 + σ_b/3)) exactly, τ = D·(σ_f + σ_b)/2."""
-    i, f = _tf_pos(tables, vf)
-    sf = _lut1(tables.sigma, i, f)
-    rf, gf, bf = _lut_rgb(tables.color, i, f)
-    i, f = _tf_pos(tables, vb)
-    sb = _lut1(tables.sigma, i, f)
-    rb, gb, bb = _lut_rgb(tables.color, i, f)
+    sf, rf, gf, bf = _tf_at(tables, vf)
+    sb, rb, gb, bb = _tf_at(tables, vb)
     wf = length * (sf / 3.0 + sb / 6.0)
     wb = length * (sf / 6.0 + sb / 3.0)
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, 0.0, 0.5 * (sf + sb) * length
