@@ -28,12 +28,12 @@ Tables (1D tables are one-row images read at t = 0.5):
   in bin i_hi cannot contribute (empty-space skipping; cheap to rebuild when the TF changes).
 - ``write_macrocell_atlas``: per macrocell (min, max, 0) of every voxel a sample inside it can
   read (core.march.Macrocells; +inf/−inf where it holds no finite voxel), border 0.
-- ``write_full_table``: core.preintegrate.full_table of the TF for segments of one step length,
-  RGBA = premultiplied colour and opacity, ``[i_front, i_back]`` on the value nodes
-  linspace(lo, hi, n) (row = front, column = back).
-- ``write_sigma_integral``: S(v) = ∫ σ dv on linspace(lo, hi, m) as (S_hi, S_lo, slope) texels, so a
-  segment's optical depth Δ·(S(v_b) − S(v_f))/(v_b − v_f) (as core.reference's pre-integrated
-  classifier computes it) survives float32 arithmetic.
+- ``write_full_table``: core.preintegrate.full_table of the TF as pre-integration samples it
+  (:func:`preintegration_nodes`) for segments of one step length, RGBA = premultiplied colour and
+  opacity, ``[i_front, i_back]`` on the value nodes linspace(lo, hi, n) (row = front, column = back).
+- ``write_preintegration_nodes``: the same nodes' colours, σ and S(v) = ∫ σ dv (two float32 words), so a
+  segment's mean extinction (as core.reference's pre-integrated classifier computes it) survives
+  float32 arithmetic, and pieces of short segments read the same sampling as the table.
 - ``write_psi_table``: core.preintegrate.psi_table, ``[i_front, i_back]`` on γ = τD/(1 + τD); it
   does not depend on the TF, so partial pre-integration needs no table rebuild when the TF changes.
 
@@ -58,8 +58,6 @@ except within one texel of a control point, where the error is at most |slope ch
 EMPTINESS_BINS = 256
 FULL_TABLE_SIZE = 256
 """n of the n × n full pre-integration table (core.reference's default)."""
-SIGMA_INTEGRAL_PER_NODE = 16
-"""Nodes of S(v) per full-table node (core.reference integrates σ on the same fine grid)."""
 PSI_TABLE_SIZE = 256
 """n of the n × n Ψ table (core.reference's default for odd-length segments)."""
 HALF_MAX = 65504.0
@@ -311,66 +309,58 @@ def write_lut(tf, path, n=LUT_TEXELS):
     return TableInfo(_write_exr(path, rgba[None, :, :]), low, high, n)
 
 
-def emptiness_table(tf, low, high, bins=EMPTINESS_BINS):
-    """bins × bins float32: [i_lo, i_hi] = the largest TF opacity over bins i_lo … i_hi of low … high (see above)."""
+def emptiness_table(tf, low, high, bins=EMPTINESS_BINS, nodes=None):
+    """bins × bins float32: [i_lo, i_hi] = the largest TF opacity over bins i_lo … i_hi of low … high (see above).
+
+    With ``nodes`` (a core.preintegrate.SampledTransferFunction) the table is pre-integration's: 1 where a
+    segment with values in those bins can have opacity, as the sampled function sees it, else 0.
+    """
     edges = low + (high - low) * np.arange(bins + 1) / bins
     lower = np.concatenate(([-np.inf], edges[1:-1]))
     upper = np.concatenate((edges[1:-1], [np.inf]))
     i_lo, i_hi = np.meshgrid(np.arange(bins), np.arange(bins), indexing="ij")
     finite_low = np.maximum(lower[i_lo], -np.finfo(np.float64).max)
     finite_high = np.minimum(upper[i_hi], np.finfo(np.float64).max)
-    table = max_opacity_over(tf, finite_low, finite_high)
-    # ends at ±inf: the TF holds its end opacities there, which max_opacity_over(±max) already sees
+    if nodes is None:
+        table = max_opacity_over(tf, finite_low, finite_high)
+        # ends at ±inf: the TF holds its end opacities there, which max_opacity_over(±max) already sees
+    else:
+        table = nodes.touches_opacity(finite_low, finite_high).astype(np.float64)
     return np.where(i_lo <= i_hi, table, 0.0).astype(np.float32)
 
 
-def write_emptiness_table(tf, path, bins=EMPTINESS_BINS):
+def write_emptiness_table(tf, path, bins=EMPTINESS_BINS, nodes=None):
     """Write :func:`emptiness_table` over the TF's value range as a 1-channel EXR; returns TableInfo."""
     low, high = tf.value_range
     if not high > low:
         low, high = low - 0.5, high + 0.5
-    table = emptiness_table(tf, low, high, bins)
+    table = emptiness_table(tf, low, high, bins, nodes)
     return TableInfo(_write_exr(path, table[:, :, None]), low, high, bins)
 
 
-def preintegration_range(tf, data_range):
-    """(lo, hi) of the pre-integration tables: the TF's range joined with the data's (as core.reference)."""
-    lo, hi = preintegrate.table_range(tf.value_range, data_range)
-    return float(lo), float(hi)
+def preintegration_nodes(tf, voxel_size, data_range, n=FULL_TABLE_SIZE):
+    """The transfer function as pre-integration samples it (core.preintegrate.sampled_tf), for these tables."""
+    return preintegrate.sampled_tf(tf, voxel_size, data_range, n)
 
 
-def write_full_table(tf, path, voxel_size, step, data_range, n=FULL_TABLE_SIZE):
-    """Write the full pre-integration table for segments of ``step`` scene units as an n × n RGBA EXR.
+def write_full_table(nodes, path, step):
+    """Write the full pre-integration table of ``nodes`` (:func:`preintegration_nodes`) for segments of ``step``
+    scene units as an n × n RGBA EXR; returns TableInfo."""
+    return TableInfo(_write_exr(path, nodes.table(step)), nodes.lo, nodes.hi, nodes.n)
 
-    ``voxel_size`` (scene units) sets the TF's reference length; ``data_range`` (min, max) joins the
-    TF's range in :func:`preintegration_range`. Returns TableInfo.
+
+def write_preintegration_nodes(nodes, path):
+    """Write ``nodes`` (:func:`preintegration_nodes`) as a 2-row RGB EXR of n texels; returns TableInfo.
+
+    Row 0 holds the node colours, row 1 (σ, S_hi, S_lo): σ at the node and S(v_i) = ∫ σ dv split into two
+    float32s (S_hi + S_lo carries ~48 bits). Read with linear interpolation at node coordinate u, row 0 and the
+    σ of row 1 are the sampled function itself; at whole u, S_hi and S_lo are the node's, and a difference
+    S(v_j) − S(v_i) taken word by word keeps float32's relative precision even when both are large.
     """
-    lo, hi = preintegration_range(tf, data_range)
-    return TableInfo(_write_exr(path, preintegrate.tf_full_table(tf, voxel_size, step, lo, hi, n)), lo, hi, n)
-
-
-def sigma_integral(tf, voxel_size, low, high, nodes):
-    """S(v) = ∫_low^v σ dv' (trapezoid on ``nodes`` values from low to high), float64 (nodes,)."""
-    return preintegrate.sigma_integral(tf, voxel_size, low, high, nodes)[2]
-
-
-def write_sigma_integral(tf, path, voxel_size, data_range, n=FULL_TABLE_SIZE):
-    """Write S(v) on SIGMA_INTEGRAL_PER_NODE·n + 1 nodes over :func:`preintegration_range` as a 1-row RGB EXR.
-
-    Texel i holds (S_hi, S_lo, slope): S(v_i) split into two float32s (S_hi + S_lo carries ~48 bits)
-    and the slope (S(v_{i+1}) − S(v_i))/h of S over the cell to the next node (the last texel
-    repeats the previous slope). Read with "closest", S(v) = S_hi + S_lo + (v − v_i)·slope, so the
-    difference S(v_b) − S(v_f) keeps float32's *relative* precision even when both are large.
-    Returns TableInfo (size = number of nodes).
-    """
-    lo, hi = preintegration_range(tf, data_range)
-    nodes = SIGMA_INTEGRAL_PER_NODE * n + 1
-    values = sigma_integral(tf, voxel_size, lo, hi, nodes)
-    high_part = values.astype(np.float32)
-    low_part = (values - high_part.astype(np.float64)).astype(np.float32)
-    slope = np.diff(values) / ((hi - lo) / (nodes - 1))
-    texels = np.stack([high_part, low_part, np.append(slope, slope[-1]).astype(np.float32)], axis=-1)
-    return TableInfo(_write_exr(path, texels[None, :, :]), lo, hi, nodes)
+    high_part = nodes.sigma_integral.astype(np.float32)
+    low_part = (nodes.sigma_integral - high_part.astype(np.float64)).astype(np.float32)
+    texels = np.stack([nodes.colors, np.stack([nodes.sigma, high_part, low_part], axis=-1)])
+    return TableInfo(_write_exr(path, texels), nodes.lo, nodes.hi, nodes.n)
 
 
 def write_psi_table(path, n=PSI_TABLE_SIZE):

@@ -36,8 +36,10 @@ import numpy as np
 MIDPOINT = "MIDPOINT"
 ENDS = "ENDS"
 
-_STEP_COUNT_TOLERANCE = 1e-9
-"""Slack, in steps, when counting steps: a ray whose length is a whole number of steps gets no extra sliver."""
+STEP_TOLERANCE = 1e-4
+"""Slack, in steps, of every marcher (this module, the kernel, the OSL shader): a ray whose length is within it
+of a whole number of steps gets no extra sliver, and a segment within it of a whole step counts as one. One
+rule for float64 and float32 alike: the OSL shader's step counts carry float32 rounding of ~1e-5 steps."""
 
 
 # -- fields -----------------------------------------------------------------------------------------
@@ -335,7 +337,7 @@ def walk(rays, field, step, visit, placement=MIDPOINT, phase=None, macrocells=No
     phase = np.ones(count) if phase is None else np.asarray(phase, dtype=np.float64)
     t_enter, t_exit = rays.t_enter, rays.t_exit
     beyond_first = (t_exit - t_enter) / step - phase
-    segments = 1 + np.maximum(np.ceil(beyond_first - _STEP_COUNT_TOLERANCE), 0).astype(np.int64)
+    segments = 1 + np.maximum(np.ceil(beyond_first - STEP_TOLERANCE), 0).astype(np.int64)
     k = np.zeros(count, dtype=np.int64)
     front_values = None
     samples_taken = 0
@@ -361,11 +363,11 @@ def walk(rays, field, step, visit, placement=MIDPOINT, phase=None, macrocells=No
                 steps_to_leave = (t_leave - t_enter[rows]) / step - phase[rows]
                 if placement == MIDPOINT:
                     # first j >= 1 whose (untruncated) midpoint t_enter + (j − 0.5 + u)·Δ is past the exit
-                    target = np.ceil(steps_to_leave + 0.5 - _STEP_COUNT_TOLERANCE).astype(np.int64)
+                    target = np.ceil(steps_to_leave + 0.5 - STEP_TOLERANCE).astype(np.int64)
                     target = np.maximum(target, k[rows] + 1)
                 else:
                     # first j whose back end t_enter + (j + u)·Δ is past the exit; no jump if that is j = k
-                    target = np.floor(steps_to_leave - _STEP_COUNT_TOLERANCE).astype(np.int64) + 1
+                    target = np.floor(steps_to_leave - STEP_TOLERANCE).astype(np.int64) + 1
                     moved = target > k[rows]
                     skipping[np.nonzero(skipping)[0][~moved]] = False
                     rows, target = rows[moved], target[moved]

@@ -16,6 +16,8 @@ Classifications are spelled one way, upper case (as Blender's enums and the Rend
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
+from . import march, preintegrate
+
 PROJECTION, OPTICAL, SURFACE = "PROJECTION", "OPTICAL", "SURFACE"
 
 
@@ -195,7 +197,10 @@ def enum_items(records):
 
 
 def osl_defines():
-    """The OSL shader's ``#define MODE_<NAME> <code>`` and ``CLASSIFY_<NAME> <code>`` lines."""
+    """The OSL shader's ``#define MODE_<NAME> <code>`` and ``CLASSIFY_<NAME> <code>`` lines, and the numbers it
+    shares with the other marchers (STEP_TOLERANCE, PREINTEGRATION_PIECES)."""
     lines = [f"#define MODE_{name} {code}" for name, code in codes().items()]
     lines += [f"#define CLASSIFY_{c.name} {c.code}" for c in CLASSIFICATIONS if c.code is not None]
+    lines += [f"#define STEP_TOLERANCE {march.STEP_TOLERANCE!r}"]
+    lines += [f"#define PREINTEGRATION_PIECES {preintegrate.PREINTEGRATION_PIECES}"]
     return "\n".join(lines) + "\n"

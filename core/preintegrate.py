@@ -32,6 +32,10 @@ import numpy as np
 
 from .analytic import dawson, erfcx, one_minus_exp_over
 
+PREINTEGRATION_PIECES = 32
+"""Sub-pieces of a pre-integrated segment whose length is not the table's (first jittered, last truncated),
+in every marcher."""
+
 _SERIES_BELOW = 1e-4
 """|β| below which Ψ uses its Taylor series in β (the closed forms lose ~ε/√|β| there)."""
 
@@ -297,20 +301,133 @@ def table_range(tf_range, data_range):
     return lo, hi
 
 
-def tf_full_table(tf, voxel_size, segment_length, lo, hi, n=256):
-    """:func:`full_table` of a transfer function (``tf.color``, ``tf.extinction``) on n values from lo to hi."""
-    values = np.linspace(lo, hi, n)
-    return full_table(values, tf.color(values), tf.extinction(values, voxel_size), segment_length, n)
-
-
 def cumulative_trapezoid(values, grid):
     """∫ from grid[0] to each grid point of ``values`` (trapezoid rule), starting at 0."""
     return np.concatenate(([0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(grid))))
 
 
-def sigma_integral(tf, voxel_size, lo, hi, nodes):
-    """(values, σ at them, S) on ``nodes`` values from lo to hi: S(v) = ∫_lo^v σ dv' by the trapezoid rule, the
-    integral pre-integration's mean extinction (S(b) − S(f))/(b − f) reads."""
-    values = np.linspace(lo, hi, nodes)
-    sigma = tf.extinction(values, voxel_size)
-    return values, sigma, cumulative_trapezoid(sigma, values)
+def _product_integral(length, p_a, p_b, q_a, q_b):
+    """∫ p·q over an interval of ``length`` where p and q are linear from (p_a, q_a) to (p_b, q_b): exact."""
+    return length * (p_a * (q_a / 3.0 + q_b / 6.0) + p_b * (q_a / 6.0 + q_b / 3.0))
+
+
+class SampledTransferFunction:
+    """A transfer function as pre-integration sees it: colour and extinction at ``n`` values from lo to hi,
+    linear in between, constant beyond.
+
+    One sampling serves everything pre-integration reads — the full table's colours and opacities, a
+    segment's optical depth and emission, the pieces of a short segment, and whether a value interval is
+    empty — so colour and opacity never come from two different samplings of the transfer function (a
+    feature narrower than the node spacing h = (hi − lo)/(n − 1) is seen as the nodes see it, in colour and
+    opacity alike). With σ linear between nodes, S(v) = ∫ σ and E(v) = ∫ c·σ are exact at the nodes
+    (trapezoid and product rule), and the mean over a value interval is computed cell by cell without
+    differencing two nearly equal numbers (:meth:`mean_extinction`).
+    """
+
+    def __init__(self, tf, voxel_size, lo, hi, n=256):
+        self.lo, self.hi, self.n = float(lo), float(hi), int(n)
+        self.values = np.linspace(self.lo, self.hi, self.n)
+        self.spacing = (self.hi - self.lo) / (self.n - 1)
+        self.colors = np.ascontiguousarray(tf.color(self.values), dtype=np.float64)
+        self.sigma = np.ascontiguousarray(tf.extinction(self.values, voxel_size), dtype=np.float64)
+        self.sigma_integral = cumulative_trapezoid(self.sigma, self.values)
+        cell_emission = _product_integral(
+            self.spacing, self.colors[:-1], self.colors[1:], self.sigma[:-1, None], self.sigma[1:, None]
+        )
+        self.emission_integral = np.concatenate((np.zeros((1, 3)), np.cumsum(cell_emission, axis=0)))
+
+    def _position(self, v):
+        """(cell index i ≤ n − 2, fraction f ∈ [0, 1]) of values v (clamped to [lo, hi])."""
+        inside = np.clip(np.asarray(v, dtype=np.float64), self.lo, self.hi)
+        u = np.clip((inside - self.lo) / self.spacing, 0.0, self.n - 1.0)
+        i = np.minimum(u.astype(np.int64), self.n - 2)
+        return i, u - i
+
+    @staticmethod
+    def _lerp(nodes, i, f):
+        if nodes.ndim > 1:
+            f = f[..., None]
+        return nodes[i] + f * (nodes[i + 1] - nodes[i])
+
+    def same_cell(self, front, back):
+        """True where both values lie in one cell between nodes (clamped): c and σ are linear between them."""
+        return self._position(front)[0] == self._position(back)[0]
+
+    def color(self, v):
+        return self._lerp(self.colors, *self._position(v))
+
+    def extinction(self, v):
+        return self._lerp(self.sigma, *self._position(v))
+
+    def _mean(self, front, back, nodes, integral, other=None):
+        """Mean over values from ``front`` to ``back`` of the node function ``nodes`` (times the node function
+        ``other``; ``integral`` their product's integral at the nodes).
+
+        The mean is a length-weighted average of the pieces — the parts of the two end cells by the exact
+        product rule, the whole cells between from ``integral``, the end values outside [lo, hi] — divided
+        by the sum of those same lengths, so it stays between the function's extremes however close the
+        two values are (no cutoff, no difference of nearly equal numbers).
+        """
+        a, b = np.minimum(front, back), np.maximum(front, back)
+        inner_a, inner_b = np.clip(a, self.lo, self.hi), np.clip(b, self.lo, self.hi)
+        ia, fa = self._position(a)
+        ib, fb = self._position(b)
+        q_nodes = np.ones(self.n) if other is None else other
+        colour = nodes.ndim > 1
+
+        def at(table, i, f):
+            value = self._lerp(table, i, f)
+            return value[..., None] if colour and table.ndim == 1 else value
+
+        def column(x):
+            return x[..., None] if colour else x
+
+        p_a, p_b, q_a, q_b = at(nodes, ia, fa), at(nodes, ib, fb), at(q_nodes, ia, fa), at(q_nodes, ib, fb)
+        p_1, q_1 = nodes[ia + 1], column(q_nodes[ia + 1])
+        p_2, q_2 = nodes[ib], column(q_nodes[ib])
+        x_1, x_2 = self.lo + (ia + 1) * self.spacing, self.lo + ib * self.spacing
+        tail, head = np.maximum(x_1 - inner_a, 0.0), np.maximum(inner_b - x_2, 0.0)
+        whole = np.maximum(x_2 - x_1, 0.0)
+        same = ia == ib
+        inside_length = np.where(same, inner_b - inner_a, tail + whole + head)
+        spread = (
+            column(tail) * _product_integral(1.0, p_a, p_1, q_a, q_1)
+            + (integral[ib] - integral[np.minimum(ia + 1, self.n - 1)])
+            + column(head) * _product_integral(1.0, p_2, p_b, q_2, q_b)
+        )
+        inside = np.where(column(same), column(inside_length) * _product_integral(1.0, p_a, p_b, q_a, q_b), spread)
+        below = np.maximum(np.minimum(b, self.lo) - a, 0.0)
+        above = np.maximum(b - np.maximum(a, self.hi), 0.0)
+        total = inside + column(below) * (nodes[0] * q_nodes[0]) + column(above) * (nodes[-1] * q_nodes[-1])
+        length = column(inside_length + below + above)
+        return np.where(length > 0.0, total / np.where(length > 0.0, length, 1.0), p_a * q_a)
+
+    def mean_extinction(self, front, back):
+        """Mean σ over values linear from ``front`` to ``back`` (σ(front) where they are equal)."""
+        return self._mean(np.asarray(front, np.float64), np.asarray(back, np.float64), self.sigma, self.sigma_integral)
+
+    def mean_emission(self, front, back):
+        """Mean c·σ (…, 3) over values linear from ``front`` to ``back`` (EMISSION's pre-integrated segment)."""
+        return self._mean(
+            np.asarray(front, np.float64), np.asarray(back, np.float64), self.colors, self.emission_integral, self.sigma
+        )
+
+    def table(self, segment_length):
+        """:func:`full_table` of these nodes for segments of ``segment_length``: exact for this function."""
+        return full_table(self.values, self.colors, self.sigma, segment_length, self.n)
+
+    def touches_opacity(self, low, high):
+        """Per value interval [low, high] (arrays): can a segment whose values stay inside it have opacity,
+        i.e. is σ > 0 at a node of a cell it reaches? False where low > high (no finite value)."""
+        low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+        valid = low <= high
+        i0, _ = self._position(np.where(valid, low, self.lo))
+        i1, _ = self._position(np.where(valid, high, self.lo))
+        prefix = np.concatenate(([0], np.cumsum(self.sigma > 0.0)))
+        return valid & (prefix[i1 + 2] - prefix[i0] > 0)
+
+
+def sampled_tf(tf, voxel_size, data_range, n=256):
+    """The :class:`SampledTransferFunction` of ``tf`` on the pre-integration range of the data's ``data_range``."""
+    lo, hi = table_range(tf.value_range, data_range)
+    return SampledTransferFunction(tf, voxel_size, lo, hi, n)

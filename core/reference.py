@@ -23,11 +23,14 @@ Classification of a segment (see core.march for the segments):
   σ = tf.extinction(v); the segment brings C_k = c·(1 − e^(−σΔ_k)) and τ_k = σΔ_k.
 - ``'PRE'``: classify the voxels first — grids σ_voxel and e_voxel = c·σ (emission) —
   interpolate both at the midpoint, c = e/σ (0 where σ = 0). A non-finite voxel is empty (σ = 0).
-- ``'PREINTEGRATED'``: sample v at both segment ends, value assumed linear in between:
-  C_k from core.preintegrate's full table (segments of length Δ; the first, jittered, and the
-  last, truncated, segments are integrated on 32 sub-pieces with Ψ), τ_k = Δ_k·(S(v_b) −
-  S(v_f))/(v_b − v_f) with S the integral of σ over values (Δ_k·σ(v) when v_f = v_b); EMISSION
-  likewise takes ∫ c σ ds = Δ_k·(E(v_b) − E(v_f))/(v_b − v_f), E the integral of c·σ.
+- ``'PREINTEGRATED'``: sample v at both segment ends, value assumed linear in between, and the
+  transfer function as core.preintegrate.sampled_tf samples it (``preintegration_table_size``
+  nodes over the TF's and the data's range, c and σ linear between nodes) for everything: τ_k =
+  Δ_k × the mean σ over [v_f, v_b] (exact for that function, no cutoff as v_b → v_f); C_k by
+  Moreland–Angel (exact) when v_f and v_b lie in one cell of the nodes, else from its full table
+  (segments of length Δ) or, for the first, jittered, and the last, truncated, segments, on 32
+  sub-pieces with Ψ; EMISSION takes ∫ c σ ds = Δ_k × the mean of c·σ. Empty-space skipping asks
+  the same function whether a macrocell's [min, max] can have opacity.
 
 Void samples (a NaN or infinite voxel in the trilinear stencil) are empty: no colour, no
 opacity, not counted by MIP/MINIP/AVERAGE. MIP, MINIP, AVERAGE and ISOSURFACE classify a
@@ -86,8 +89,7 @@ OPTICAL_MODES = modes.names(kind=modes.OPTICAL, marched=True)
 TERMINATING_MODES = modes.names(marched=True, terminating=True)
 DEFAULT_TERMINATION_OPACITY = 0.99
 ISO_BISECTIONS = 24
-PREINTEGRATION_PIECES = 32
-"""Sub-pieces of a segment whose length is not the table's (first jittered, last truncated)."""
+PREINTEGRATION_PIECES = preintegrate.PREINTEGRATION_PIECES
 CHUNK_RAYS = 32768
 """Rays processed together: bounds memory to a few tens of MB whatever the image size."""
 
@@ -187,55 +189,29 @@ class _PreClassifier:
 
 
 class _PreintegratedClassifier:
-    """Classify each segment from its end values with core.preintegrate's full table."""
+    """Classify each segment from its end values, with the transfer function as core.preintegrate's
+    SampledTransferFunction sees it (its full table, its value integrals, its emptiness)."""
 
     placement = march.ENDS
 
     def __init__(self, tf, voxel_size, value_field, step, value_range, table_size):
-        self.tf, self.voxel_size, self.field, self.step = tf, voxel_size, value_field, step
+        self.field, self.step = value_field, step
         self.light_field = value_field
-        lo, hi = preintegrate.table_range(tf.value_range, value_range)
-        self.lo, self.hi = lo, hi
-        self.table = preintegrate.tf_full_table(tf, voxel_size, step, lo, hi, table_size)
+        self.nodes = preintegrate.sampled_tf(tf, voxel_size, value_range, table_size)
+        self.lo, self.hi = self.nodes.lo, self.nodes.hi
+        self.table = self.nodes.table(step)
         self.psi_table = preintegrate.psi_table(256)
-        # value integrals of σ and of c·σ, for τ_k and EMISSION (trapezoid on a fine grid)
-        fine, sigma, self._sigma_integral = preintegrate.sigma_integral(tf, voxel_size, lo, hi, 16 * table_size + 1)
-        emission = tf.color(fine) * sigma[:, None]
-        self._fine = fine
-        self._sigma_end = (sigma[0], sigma[-1])
-        self._emission_integral = [preintegrate.cumulative_trapezoid(emission[:, c], fine) for c in range(3)]
-        self._emission_end = [(emission[0, c], emission[-1, c]) for c in range(3)]
 
-    def _mean(self, front, back, integral, end_values, function):
-        """Mean of ``function`` over values linear from ``front`` to ``back``, from its value ``integral``.
-
-        (F(b) − F(f))/(b − f), with F extended linearly beyond the table range (where the TF is
-        constant, ``end_values`` = function at lo and hi); ``function`` at the midpoint when b ≈ f.
-        """
-
-        def primitive(values):
-            inside = np.interp(values, self._fine, integral)
-            return inside + np.where(
-                values < self.lo,
-                (values - self.lo) * end_values[0],
-                np.where(values > self.hi, (values - self.hi) * end_values[1], 0.0),
-            )
-
-        span = back - front
-        close = np.abs(span) <= 1e-9 * (self.hi - self.lo)
-        mean = (primitive(back) - primitive(front)) / np.where(close, 1.0, span)
-        return np.where(close, function(0.5 * (front + back)), mean)
-
-    def _mean_extinction(self, front, back):
-        return self._mean(
-            front, back, self._sigma_integral, self._sigma_end, lambda v: self.tf.extinction(v, self.voxel_size)
-        )
+    @staticmethod
+    def _ends(batch):
+        """(valid, front, back): the segments with two finite end values, and those values (lo elsewhere)."""
+        front, back = batch.values_front, batch.values
+        valid = np.isfinite(front) & np.isfinite(back)
+        return valid, np.where(valid, front, 0.0), np.where(valid, back, 0.0)
 
     def light_depth(self, batch):
-        valid = np.isfinite(batch.values_front) & np.isfinite(batch.values)
-        front = np.where(valid, batch.values_front, self.lo)
-        back = np.where(valid, batch.values, self.lo)
-        return np.where(valid, self._mean_extinction(front, back) * batch.lengths, 0.0)
+        valid, front, back = self._ends(batch)
+        return np.where(valid, self.nodes.mean_extinction(front, back) * batch.lengths, 0.0)
 
     @staticmethod
     def lit_voxels(data):
@@ -246,8 +222,8 @@ class _PreintegratedClassifier:
         """Premultiplied colour of segments of any length: composite of PREINTEGRATION_PIECES linear pieces."""
         u = np.linspace(0.0, 1.0, PREINTEGRATION_PIECES + 1)
         values = front[:, None] + (back - front)[:, None] * u
-        color = self.tf.color(values)
-        sigma = self.tf.extinction(values, self.voxel_size)
+        color = self.nodes.color(values)
+        sigma = self.nodes.extinction(values)
         piece = (lengths / PREINTEGRATION_PIECES)[:, None]
         piece_color, piece_opacity = preintegrate.partial_segment(
             color[:, :-1], color[:, 1:], sigma[:, :-1], sigma[:, 1:], piece, table=self.psi_table
@@ -256,47 +232,42 @@ class _PreintegratedClassifier:
         return np.sum(before[..., None] * piece_color, axis=1)
 
     def segment(self, batch):
-        front, back, lengths = batch.values_front, batch.values, batch.lengths
-        valid = np.isfinite(front) & np.isfinite(back)
-        front, back = np.where(valid, front, self.lo), np.where(valid, back, self.lo)
-        depth = np.where(valid, self._mean_extinction(front, back) * lengths, 0.0)
+        valid, front, back = self._ends(batch)
+        lengths = batch.lengths
+        depth = np.where(valid, self.nodes.mean_extinction(front, back) * lengths, 0.0)
         opacity = composite.opacity_of_depth(depth)
-        regular = np.abs(lengths - self.step) <= 1e-9 * self.step
+        regular = np.abs(lengths - self.step) <= march.STEP_TOLERANCE * self.step
         color = np.zeros((len(front), 3))
-        if np.any(regular):
-            color[regular] = preintegrate.full_from_table(self.table, self.lo, self.hi, front[regular], back[regular])[
-                :, :3
-            ]
-        odd = ~regular & valid
+        # end values in one cell of the nodes: c and σ linear along the segment, Moreland–Angel is exact
+        linear = valid & self.nodes.same_cell(front, back)
+        if np.any(linear):
+            f, b = front[linear], back[linear]
+            color[linear] = preintegrate.partial_segment(
+                self.nodes.color(f),
+                self.nodes.color(b),
+                self.nodes.extinction(f),
+                self.nodes.extinction(b),
+                lengths[linear],
+                table=self.psi_table,
+            )[0]
+        whole = regular & valid & ~linear
+        if np.any(whole):
+            color[whole] = preintegrate.full_from_table(self.table, self.lo, self.hi, front[whole], back[whole])[:, :3]
+        odd = ~regular & valid & ~linear
         if np.any(odd):
             color[odd] = self._pieces(front[odd], back[odd], lengths[odd])
-        color[~valid] = 0.0
         return color, depth, opacity
 
     def emission(self, batch):
-        """∫ c σ ds = Δ_k·(E(v_b) − E(v_f))/(v_b − v_f), E the integral of c·σ over values; and τ_k."""
-        front, back, lengths = batch.values_front, batch.values, batch.lengths
-        valid = np.isfinite(front) & np.isfinite(back)
-        front, back = np.where(valid, front, self.lo), np.where(valid, back, self.lo)
-        mean_emission = np.stack(
-            [
-                self._mean(
-                    front,
-                    back,
-                    self._emission_integral[c],
-                    self._emission_end[c],
-                    lambda v, c=c: self.tf.color(v)[..., c] * self.tf.extinction(v, self.voxel_size),
-                )
-                for c in range(3)
-            ],
-            axis=-1,
-        )
-        depth = self._mean_extinction(front, back) * lengths
-        return np.where(valid[:, None], mean_emission * lengths[:, None], 0.0), np.where(valid, depth, 0.0)
+        """∫ c σ ds = Δ_k × the mean of c·σ over the values from v_f to v_b; and τ_k."""
+        valid, front, back = self._ends(batch)
+        emitted = self.nodes.mean_emission(front, back) * batch.lengths[:, None]
+        depth = self.nodes.mean_extinction(front, back) * batch.lengths
+        return np.where(valid[:, None], emitted, 0.0), np.where(valid, depth, 0.0)
 
     def empty_macrocells(self, data, size):
         cells = march.Macrocells(data, size)
-        return cells, max_opacity_over(self.tf, cells.minimum, cells.maximum) <= 0.0
+        return cells, ~self.nodes.touches_opacity(cells.minimum, cells.maximum)
 
 
 def _cell_ranges(values):

@@ -25,9 +25,10 @@ last (truncated at the ray's exit); core.march):
   on the TF's first and last control values; linear interpolation between texels). Full segments
   read a per-step table of α′_i = 1 − e^(−σ_i Δ) = 1 − (1 − α_i)^(Δ/Δ0) and premultiplied colour
   c_i·α′_i (rebuilt when the step changes); first/last segments use 1 − e^(−σ(v)Δ_k).
-- 'PREINTEGRATED': values at both segment ends; colour from core.preintegrate.full_table (the
-  reference's table, same grid), optical depth Δ_k·(S(v_b) − S(v_f))/(v_b − v_f) with S the
-  integral of σ; first/last segments on 32 Moreland–Angel pieces (Ψ table).
+- 'PREINTEGRATED': values at both segment ends, the transfer function as
+  core.preintegrate.sampled_tf samples it (the reference's nodes): optical depth Δ_k × its mean σ
+  over [v_f, v_b]; colour by one Moreland–Angel piece when both ends lie in one cell of the nodes,
+  else from its full table, first/last segments on 32 Moreland–Angel pieces (Ψ table).
 - 'PARTIAL': one Moreland–Angel segment: C = c_f·(1 − Ψ) + c_b·(Ψ − ζ), α = 1 − ζ,
   ζ = e^(−(σ_f + σ_b)·Δ_k/2), Ψ = Ψ(σ_b Δ_k, σ_f Δ_k) from core.preintegrate.psi_table (kernel only;
   not in core.reference, which it approaches as Δ → 0).
@@ -90,7 +91,7 @@ DEFAULT_LUT_SIZE = 4096
 DEFAULT_MACROCELL = 3
 COARSE = 3
 """MIP/MINIP's cells: COARSE × DEFAULT_MACROCELL steps a side."""
-PREINTEGRATION_PIECES = 32
+PREINTEGRATION_PIECES = preintegrate.PREINTEGRATION_PIECES
 PSI_TABLE_SIZE = 256
 BAND_ROWS = 32
 """Rows per kernel call when a tile_callback is given (progress and cancellation between bands)."""
@@ -291,33 +292,22 @@ class KernelScene:
         return self._psi
 
     def preintegration(self, step):
-        """core.reference's pre-integration tables for segments of length ``step`` (cached)."""
+        """core.reference's pre-integration for segments of length ``step`` (cached): the transfer function as
+        core.preintegrate.SampledTransferFunction samples it, its full table, and the macrocells it leaves
+        empty."""
         key = float(step)
         found = self._preintegration.get(key)
         if found is not None:
             return found
-        tf, n = self.tf, self.preintegration_table_size
-        lo, hi = preintegrate.table_range(tf.value_range, self.value_range)
-        grid_sigma = tf.extinction(np.linspace(lo, hi, n), self.voxel_size)
-        table = preintegrate.tf_full_table(tf, self.voxel_size, key, lo, hi, n)
-        fine, sigma, integral = preintegrate.sigma_integral(tf, self.voxel_size, lo, hi, 16 * n + 1)
+        nodes = preintegrate.sampled_tf(self.tf, self.voxel_size, self.value_range, self.preintegration_table_size)
+        # a macrocell is empty for pre-integration when σ is 0 on every node any lookup in it can touch
+        empty = ~nodes.touches_opacity(self.cell_min, self.cell_max)
         found = {
-            "lo": lo,
-            "hi": hi,
-            "table": np.ascontiguousarray(table, dtype=np.float32),
-            "table_scale": (n - 1) / (hi - lo),
-            "s_table": np.ascontiguousarray(integral, dtype=np.float64),
-            "s_scale": (len(fine) - 1) / (hi - lo),
-            "sigma_lo": float(tf.extinction(lo, self.voxel_size)),
-            "sigma_hi": float(tf.extinction(hi, self.voxel_size)),
-            "empty": None,
+            "nodes": nodes,
+            "table": np.ascontiguousarray(nodes.table(key), dtype=np.float32),
+            "empty": np.ascontiguousarray(empty, dtype=np.uint8),
+            "leap": leap_codes(empty),
         }
-        # a macrocell is empty for pre-integration when σ is 0 on every node any lookup can touch
-        empty = self.cell_empty.astype(bool)
-        empty &= ~_touches_nonzero(grid_sigma > 0, lo, found["table_scale"], self.cell_min, self.cell_max)
-        empty &= ~_touches_nonzero(sigma > 0, lo, found["s_scale"], self.cell_min, self.cell_max)
-        found["empty"] = np.ascontiguousarray(empty, dtype=np.uint8)
-        found["leap"] = leap_codes(empty)
         if len(self._preintegration) > 4:
             self._preintegration.clear()
         self._preintegration[key] = found
@@ -633,7 +623,7 @@ _DUMMY = {}
 def _dummies():
     if not _DUMMY:
         _DUMMY["table"] = np.zeros((2, 2, 4), dtype=np.float32)
-        _DUMMY["s_table"] = np.zeros(2, dtype=np.float64)
+        _DUMMY["nodes"] = (np.zeros((2, 3)), np.zeros(2), np.zeros(2))
         _DUMMY["psi"] = np.zeros((2, 2), dtype=np.float64)
         _DUMMY["light"] = np.ones(1, dtype=np.float32)
     return _DUMMY
@@ -650,24 +640,25 @@ def _tables(scene, step, classification):
         lo=scene.lut_lo,
         scale=scene.lut_scale,
         preint=dummies["table"],
-        s=dummies["s_table"],
+        node_color=dummies["nodes"][0],
+        node_sigma=dummies["nodes"][1],
+        node_lo=0.0,
+        node_scale=1.0,
+        s=dummies["nodes"][2],
         psi=scene.psi_table() if classification in ("PARTIAL", "PREINTEGRATED") else dummies["psi"],
         pieces=PREINTEGRATION_PIECES,
     )
     leap = scene.cell_leap
     if classification == "PREINTEGRATED":
         pre = scene.preintegration(step)
+        nodes = pre["nodes"]
         values.update(
             preint=pre["table"],
-            preint_lo=pre["lo"],
-            preint_scale=pre["table_scale"],
-            s=pre["s_table"],
-            s_lo=pre["lo"],
-            s_hi=pre["hi"],
-            s_scale=pre["s_scale"],
-            sigma_lo=pre["sigma_lo"],
-            sigma_hi=pre["sigma_hi"],
-            close=1e-9 * (pre["hi"] - pre["lo"]),
+            node_color=nodes.colors,
+            node_sigma=nodes.sigma,
+            node_lo=nodes.lo,
+            node_scale=1.0 / nodes.spacing,
+            s=nodes.sigma_integral,
         )
         leap = pre["leap"]
     return jit.make(jit.Tables, **values), leap

@@ -195,7 +195,8 @@ def write_tables(
     """Write (or find in ``cache_dir``) every image the shader reads; returns {name: AtlasInfo/TableInfo/value}.
 
     Keys: values, macrocells, macrocell_size, lut, emptiness, data_range, and for
-    classification 'PREINTEGRATED' full and sigma_integral, for 'PREINTEGRATED'/'PARTIAL' psi.
+    classification 'PREINTEGRATED' full and nodes (and an emptiness table of the TF as pre-integration
+    samples it), for 'PREINTEGRATED'/'PARTIAL' psi.
     """
     data = np.asarray(data)
     data_key = _digest(data.shape, str(data.dtype), memoryview(np.ascontiguousarray(data)).cast("B"))
@@ -221,17 +222,21 @@ def write_tables(
         "macrocells", _digest(data_key, macrocell), lambda path: atlas.write_macrocell_atlas(data, path, macrocell)[0]
     )
     tables["lut"] = cached("lut", tf_key, lambda path: atlas.write_lut(tf, path))
-    tables["emptiness"] = cached("emptiness", tf_key, lambda path: atlas.write_emptiness_table(tf, path))
     if classification == "PREINTEGRATED":
-        key = _digest(tf_key, voxel_size, step, data_range)
+        # one sampling of the TF for everything pre-integration reads: table, nodes and emptiness
+        nodes = atlas.preintegration_nodes(tf, voxel_size, data_range)
+        nodes_key = _digest(tf_key, voxel_size, data_range)
+        tables["emptiness"] = cached(
+            "preintegration-emptiness",
+            nodes_key,
+            lambda path: atlas.write_emptiness_table(tf, path, nodes=nodes),
+        )
         tables["full"] = cached(
-            "full", key, lambda path: atlas.write_full_table(tf, path, voxel_size, step, data_range)
+            "full", _digest(nodes_key, step), lambda path: atlas.write_full_table(nodes, path, step)
         )
-        tables["sigma_integral"] = cached(
-            "sigma",
-            _digest(tf_key, voxel_size, data_range),
-            lambda path: atlas.write_sigma_integral(tf, path, voxel_size, data_range),
-        )
+        tables["nodes"] = cached("nodes", nodes_key, lambda path: atlas.write_preintegration_nodes(nodes, path))
+    else:
+        tables["emptiness"] = cached("emptiness", tf_key, lambda path: atlas.write_emptiness_table(tf, path))
     if classification in ("PREINTEGRATED", "PARTIAL"):
         tables["psi"] = cached("psi", atlas.PSI_TABLE_SIZE, lambda path: atlas.write_psi_table(path))
     return tables
@@ -327,17 +332,14 @@ def shader_parameters(
         "PlaneCount": len(planes),
     }
     if "full" in tables:
-        full, sigma = tables["full"], tables["sigma_integral"]
+        full = tables["full"]
         params.update(
             {
                 "FullTable": full.path,
                 "FullTableSize": full.size,
                 "TableLow": full.low,
                 "TableHigh": full.high,
-                "SigmaIntegral": sigma.path,
-                "SigmaIntegralNodes": sigma.size,
-                "SigmaBelow": float(tf.extinction(full.low, voxel_size)),
-                "SigmaAbove": float(tf.extinction(full.high, voxel_size)),
+                "PreintegrationNodes": tables["nodes"].path,
             }
         )
     if "psi" in tables:

@@ -21,7 +21,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ...core import modes
+from ...core import march, modes
 
 # fastmath without 'nnan'/'ninf': NaN marks void samples and must survive comparisons.
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -143,22 +143,19 @@ Tables = _record(
         "lo",
         "scale",
         "preint:a",
-        "preint_lo",
-        "preint_scale",
+        "node_color:a",
+        "node_sigma:a",
+        "node_lo",
+        "node_scale",
         "s:a",
-        "s_lo",
-        "s_scale",
-        "s_hi",
-        "sigma_lo",
-        "sigma_hi",
-        "close",
         "psi:a",
         "pieces:i",
     ],
-    "The transfer function's tables (colour, σ, one step's premultiplied RGBA; node i at lo + i/scale), the "
-    "full pre-integration table (preint, its lo and scale), the integral S of σ (s, s_lo, s_scale, s_hi and "
-    "the slopes beyond it), 'close' (end values nearer than it use σ(mid)), Ψ's table, the pieces of a "
-    "pre-integrated segment shorter than a step.",
+    "The transfer function's tables (colour, σ, one step's premultiplied RGBA; node i at lo + i/scale); what "
+    "full pre-integration reads, all on one sampling of the transfer function (core.preintegrate."
+    "SampledTransferFunction): its table (preint), its nodes (node_color, node_sigma at node_lo + i/node_scale) "
+    "and the integral S of σ at them (s); Ψ's table; the pieces of a pre-integrated segment "
+    "shorter than a step.",
 )
 Ray = namedtuple("Ray", "ox oy oz dx dy dz rx ry rz wx wy wz t0 t1 u", module=__name__)
 Ray.__doc__ = (
@@ -194,7 +191,7 @@ def make(cls, **values):
     return cls(**fields)
 
 
-_STEP_TOL = 1e-9
+_STEP_TOL = march.STEP_TOLERANCE
 DENSE = 128
 """Leap codes at or above it mark non-empty cells (kernel.leap_codes)."""
 

@@ -11,29 +11,46 @@ from .sampling import _lut1, _lut_pos, _lut_rgb, _tf_pos
 
 
 @njit(inline="always", **_JIT)
+def _node_at(tables, v):
+    """(σ, r, g, b) at value v of the transfer function as pre-integration samples it (its nodes, linear between;
+    core.preintegrate.SampledTransferFunction)."""
+    i, f = _lut_pos(v, tables.node_lo, tables.node_scale, tables.node_sigma.shape[0])
+    r, g, b = _lut_rgb(tables.node_color, i, f)
+    return _lut1(tables.node_sigma, i, f), r, g, b
+
+
+@njit(inline="always", **_JIT)
 def _mean_sigma(tables, vf, vb):
-    """Mean extinction over values linear from vf to vb: (S(vb) − S(vf))/(vb − vf), σ(mid) when close."""
-    span = vb - vf
-    if abs(span) <= tables.close:
-        return math.nan  # caller uses σ(mid)
-    s_table = tables.s
-    n = s_table.shape[0]
-    total = 0.0
-    sign = 1.0
-    for q in range(2):
-        v = vb if q == 0 else vf
-        lo = tables.s_lo
-        hi = tables.s_hi
-        if v < lo:
-            s = (v - lo) * tables.sigma_lo
-        elif v > hi:
-            s = s_table[n - 1] + (v - hi) * tables.sigma_hi
-        else:
-            i, f = _lut_pos(v, lo, tables.s_scale, n)
-            s = _lut1(s_table, i, f)
-        total += sign * s
-        sign = -1.0
-    return total / span
+    """Mean σ over values linear from vf to vb (core.preintegrate.SampledTransferFunction.mean_extinction): the
+    parts of the two end cells exactly, the whole cells between from the node integral S, the end values beyond
+    the nodes; divided by the sum of the same lengths, so no cutoff is needed however close vf and vb are."""
+    a = min(vf, vb)
+    b = max(vf, vb)
+    sig = tables.node_sigma
+    n = sig.shape[0]
+    lo = tables.node_lo
+    h = 1.0 / tables.node_scale
+    hi = lo + (n - 1) * h
+    ia = _lut_pos(a, lo, tables.node_scale, n)[0]
+    ib = _lut_pos(b, lo, tables.node_scale, n)[0]
+    sa = _node_at(tables, a)[0]
+    sb = _node_at(tables, b)[0]
+    inner_a = min(max(a, lo), hi)
+    inner_b = min(max(b, lo), hi)
+    if ia == ib:
+        length = inner_b - inner_a
+        total = length * 0.5 * (sa + sb)
+    else:
+        j = ia + 1
+        tail = max(lo + j * h - inner_a, 0.0)
+        head = max(inner_b - (lo + ib * h), 0.0)
+        length = tail + max((ib - j) * h, 0.0) + head
+        total = tail * 0.5 * (sa + sig[j]) + (tables.s[ib] - tables.s[j]) + head * 0.5 * (sig[ib] + sb)
+    below = max(min(b, lo) - a, 0.0)
+    above = max(b - max(a, hi), 0.0)
+    total += below * sig[0] + above * sig[n - 1]
+    length += below + above
+    return total / length if length > 0.0 else sa
 
 
 @njit(inline="always", **_JIT)
@@ -62,34 +79,44 @@ def _tf_at(tables, v):
 
 
 @njit(inline="always", **_JIT)
-def _partial_piece(tables, vf, vb, length):
-    """Moreland–Angel segment with linear c and σ between the end values: (C rgb, opacity, optical depth)."""
-    sf, rf, gf, bf = _tf_at(tables, vf)
-    sb, rb, gb, bb = _tf_at(tables, vb)
+def _moreland_angel(psi_table, front, back, length):
+    """Moreland–Angel segment with c and σ linear between ``front`` and ``back`` ((σ, r, g, b) each):
+    (C rgb, opacity, optical depth)."""
+    sf, rf, gf, bf = front
+    sb, rb, gb, bb = back
     depth = 0.5 * (sf + sb) * length
     zeta = math.exp(-depth)
-    psi = _psi(tables.psi, sb * length, sf * length)
+    psi = _psi(psi_table, sb * length, sf * length)
     wf = 1.0 - psi
     wb = psi - zeta
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, -math.expm1(-depth), depth
 
 
 @njit(inline="always", **_JIT)
+def _partial_piece(tables, vf, vb, length):
+    """PARTIAL's segment: Moreland–Angel with the transfer function's tables at the end values."""
+    return _moreland_angel(tables.psi, _tf_at(tables, vf), _tf_at(tables, vb), length)
+
+
+@njit(inline="always", **_JIT)
 def _preint_segment(tables, step, vf, vb, length):
-    """Pre-integrated segment (core.reference._PreintegratedClassifier): (C rgb, opacity, optical depth); a
-    segment of one step reads the full table, a shorter one (the last) sums pieces of the partial form."""
-    ms = _mean_sigma(tables, vf, vb)
-    if ms != ms:
-        i, f = _tf_pos(tables, 0.5 * (vf + vb))
-        ms = _lut1(tables.sigma, i, f)
-    depth = ms * length
+    """Pre-integrated segment (core.reference._PreintegratedClassifier): (C rgb, opacity, optical depth). A
+    segment whose end values lie in one cell of the nodes has c and σ linear along it: Moreland–Angel, exact. Else
+    a segment of one step reads the full table, a shorter one (the first or last) sums pieces of the partial form."""
+    n_nodes = tables.node_sigma.shape[0]
+    if (
+        _lut_pos(vf, tables.node_lo, tables.node_scale, n_nodes)[0]
+        == _lut_pos(vb, tables.node_lo, tables.node_scale, n_nodes)[0]
+    ):
+        return _moreland_angel(tables.psi, _node_at(tables, vf), _node_at(tables, vb), length)
+    depth = _mean_sigma(tables, vf, vb) * length
     opacity = -math.expm1(-depth)
-    if abs(length - step) <= 1e-9 * step:
+    if abs(length - step) <= _STEP_TOL * step:
         table = tables.preint
         n = table.shape[0]
-        scale = tables.preint_scale
-        u = min(max((vf - tables.preint_lo) * scale, 0.0), n - 1.0)
-        w = min(max((vb - tables.preint_lo) * scale, 0.0), n - 1.0)
+        scale = tables.node_scale
+        u = min(max((vf - tables.node_lo) * scale, 0.0), n - 1.0)
+        w = min(max((vb - tables.node_lo) * scale, 0.0), n - 1.0)
         i = min(int(u), n - 2)
         j = min(int(w), n - 2)
         fu = u - i
@@ -111,7 +138,7 @@ def _preint_segment(tables, step, vf, vb, length):
     for q in range(pieces):
         va = vf + (vb - vf) * (q / pieces)
         vz = vf + (vb - vf) * ((q + 1) / pieces)
-        pr, pg, pb, pa, _ = _partial_piece(tables, va, vz, piece)
+        pr, pg, pb, pa, _ = _moreland_angel(tables.psi, _node_at(tables, va), _node_at(tables, vz), piece)
         r += t * pr
         g += t * pg
         b += t * pb
@@ -133,7 +160,7 @@ def _post_segment(tables, mode, step, v, length):
         r, g, b = _lut_rgb(tables.color, i, f)
         tau = _lut1(tables.sigma, i, f) * length
         return r * tau, g * tau, b * tau, 0.0, tau
-    if abs(length - step) <= 1e-9 * step:
+    if abs(length - step) <= _STEP_TOL * step:
         t = tables.step_rgba
         a = t[i, 3] + f * (t[i + 1, 3] - t[i, 3])
         r = t[i, 0] + f * (t[i + 1, 0] - t[i, 0])

@@ -381,6 +381,34 @@ def test_emission_adds_up_and_never_stops_early(classification, tmp_path):
     np.testing.assert_allclose(image.reshape(-1, 3), np.tile(exact, (16, 1)), rtol=1e-2)
 
 
+@pytest.mark.parametrize(
+    "value, opacity_points",
+    [
+        (0.5, [[0.0, 0.0], [0.499, 0.0], [0.5, 0.9], [0.501, 0.0], [1.0, 0.0]]),  # a spike between nodes
+        (0.5, [[0.0, 0.0], [0.495, 0.0], [0.5, 0.9], [0.505, 0.0], [1.0, 0.0]]),  # a spike over two nodes
+        (0.299, [[0.0, 0.0], [0.3, 0.0], [0.301, 0.8], [1.0, 0.8]]),  # just below an opacity edge
+    ],
+)
+def test_preintegration_takes_colour_and_opacity_from_one_sampling(value, opacity_points, tmp_path):
+    """A homogeneous cube 8 voxels deep, pre-integrated: C = c̃(v)·α, α = 1 − e^(−8·σ̃(v)·voxel) with c̃, σ̃ the
+    transfer function as pre-integration samples it (core.preintegrate.sampled_tf), as in the kernel and the
+    reference (tests/core/test_kernel.py); the shader once read σ from a 16× finer S table than the colours."""
+    tf = TransferFunction("one-sampling", [[0.0, 1.0, 0.2, 0.1], [1.0, 0.1, 0.3, 1.0]], opacity_points)
+    affine = np.eye(4)
+    affine[:3, 3] = -3.5
+    camera = Camera.look_at((0.0, 0.0, 0.5), (0.0, 0.0, 0.0), type="ORTHO", ortho_scale=0.04, resolution_x=4,
+                            resolution_y=4, clip_start=0.01, clip_end=10.0)  # fmt: skip
+    setup = Scene("cube", np.full((8, 8, 8), value), affine, tf, camera, 0.5)
+    image, expected = render_both(
+        setup, "EMISSION_ABSORPTION", tmp_path, classification="PREINTEGRATED", step_voxels=0.5
+    )
+    nodes = preintegrate.sampled_tf(tf, setup.voxel_size, (value, value))
+    alpha = -np.expm1(-8.0 * setup.voxel_size * float(nodes.extinction(value)))
+    colour = nodes.color(value) * alpha
+    np.testing.assert_allclose(expected.reshape(-1, 3), np.tile(colour, (16, 1)), atol=1e-5)
+    np.testing.assert_allclose(image.reshape(-1, 3), np.tile(colour, (16, 1)), atol=1e-3)
+
+
 def test_half_float_atlas_stays_within_tolerance(tmp_path):
     image, expected = render_both(scene_named("mri"), "EMISSION_ABSORPTION", tmp_path, half=True)
     assert rmse(image, expected) <= TOLERANCE

@@ -148,26 +148,57 @@ def test_emptiness_table_is_conservative_and_finds_the_empty_range(tf, tmp_path)
     assert table[0, 0] == 0 and table[0, -1] == pytest.approx(0.8)
 
 
-def test_sigma_integral_keeps_relative_precision_of_small_differences(tf, tmp_path):
-    voxel_size = 0.01
-    info = atlas.write_sigma_integral(tf, tmp_path / "s.exr", voxel_size, (0.0, 1.0), n=64)
-    texels = atlas.read_exr(info.path)[0]
-    exact = atlas.sigma_integral(tf, voxel_size, info.low, info.high, info.size)
-    np.testing.assert_allclose(texels[:, 0].astype(np.float64) + texels[:, 1], exact, rtol=1e-12, atol=1e-12)
+def _shader_mean_sigma(texels, info, front, back):
+    """The OSL shader's preintegrated_mean_sigma in float32 (texture reads emulated as float32 lerps)."""
+    f32 = np.float32
+    n = info.size
+    row = texels[1].astype(np.float32)
 
-    def shader_s(v):  # the shader's sigma_integral in float32
-        h = np.float32((info.high - info.low) / (info.size - 1))
-        i = np.minimum(np.floor(np.clip((v - info.low) / h, 0, info.size - 1)).astype(int), info.size - 1)
-        node = np.float32(info.low) + i * h
-        return (texels[i, 0] + texels[i, 1]) + (np.float32(v) - node) * texels[i, 2]
+    def node(u):
+        i = min(int(np.floor(u)), n - 2)
+        return row[i] + f32(u - f32(i)) * (row[i + 1] - row[i])
 
-    nodes = np.linspace(info.low, info.high, info.size)
-    front = np.float32(0.7)
-    for back in (np.float32(0.7003), np.float32(0.75), np.float32(0.95)):
-        mean = (shader_s(back) - shader_s(front)) / (back - front)
-        # core.reference: (S(b) − S(f))/(b − f) with S interpolated linearly in float64
-        expected = (np.interp(back, nodes, exact) - np.interp(front, nodes, exact)) / (float(back) - float(front))
-        assert mean == pytest.approx(expected, rel=1e-4)  # float32 values carry ~6e-8 each
+    def coordinate(v):
+        return f32(np.clip((f32(v) - f32(info.low)) / (f32(info.high) - f32(info.low)) * f32(n - 1), 0, n - 1))
+
+    a, b = min(f32(front), f32(back)), max(f32(front), f32(back))
+    h = (f32(info.high) - f32(info.low)) / f32(n - 1)
+    ua, ub = coordinate(a), coordinate(b)
+    ia, ib = min(int(np.floor(ua)), n - 2), min(int(np.floor(ub)), n - 2)
+    sa, sb = node(ua)[0], node(ub)[0]
+    if ia == ib:
+        length = (ub - ua) * h
+        total = length * f32(0.5) * (sa + sb)
+    else:
+        j = ia + 1
+        node_j, node_b = row[j], row[ib]
+        tail, head = (f32(j) - ua) * h, (ub - f32(ib)) * h
+        length = tail + f32(ib - j) * h + head
+        total = tail * f32(0.5) * (sa + node_j[0]) + ((node_b[1] - node_j[1]) + (node_b[2] - node_j[2]))
+        total += head * f32(0.5) * (node_b[0] + sb)
+    below, above = max(min(b, f32(info.low)) - a, f32(0)), max(b - max(a, f32(info.high)), f32(0))
+    total += below * row[0, 0] + above * row[n - 1, 0]
+    length += below + above
+    return float(total / length) if length > 0 else float(sa)
+
+
+def test_preintegration_nodes_keep_the_mean_extinction_precise_in_float32(tmp_path):
+    """The shader's mean σ over a value interval, in float32, against core.preintegrate's float64 mean, on a CT
+    range (16 HU between nodes) and an opaque TF (S large): spans from 0.002 HU to the whole range. Adding
+    S_hi + S_lo before differencing (as before) gave a relative error of 1e-3 at a 0.1 HU span."""
+    tf = TransferFunction("ct", [[-1024, 0.2, 0.1, 0.1], [3071, 1, 1, 0.9]], [[-1024, 0.0], [200, 0.6], [3071, 0.95]])
+    voxel_size = 0.0005
+    nodes = atlas.preintegration_nodes(tf, voxel_size, (-1024.0, 3071.0), n=256)
+    info = atlas.write_preintegration_nodes(nodes, tmp_path / "nodes.exr")
+    texels = atlas.read_exr(info.path)
+    assert (info.low, info.high, info.size) == (-1024.0, 3071.0, 256) and texels.shape == (2, 256, 3)
+    np.testing.assert_allclose(texels[0], nodes.colors, atol=1e-7)
+    np.testing.assert_allclose(texels[1, :, 1].astype(np.float64) + texels[1, :, 2], nodes.sigma_integral, rtol=1e-12)
+    for front in (1000.0, 2047.0 + 16.0 * 0.5, 2560.0):
+        for span in (0.002, 0.1, 1.0, 40.0, 900.0):
+            back = float(np.float32(front + span))
+            expected = nodes.mean_extinction(np.float64(np.float32(front)), np.float64(back))
+            assert _shader_mean_sigma(texels, info, front, back) == pytest.approx(float(expected), rel=2e-5)
 
 
 def test_macrocell_atlas_holds_core_macrocells(grid, tmp_path):
@@ -183,7 +214,7 @@ def test_macrocell_atlas_holds_core_macrocells(grid, tmp_path):
 
 
 def test_preintegration_tables_round_trip(tf, tmp_path):
-    full = atlas.write_full_table(tf, tmp_path / "full.exr", 0.01, 0.005, (0.1, 1.2), n=32)
+    full = atlas.write_full_table(atlas.preintegration_nodes(tf, 0.01, (0.1, 1.2), n=32), tmp_path / "full.exr", 0.005)
     assert (full.low, full.high, full.size) == (0.0, 1.2, 32)
     grid = np.linspace(0.0, 1.2, 32)
     expected = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, 0.01), 0.005, 32)

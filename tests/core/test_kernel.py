@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("numba")
 
-from voxel_optics.core import analytic, march, reference  # noqa: E402
+from voxel_optics.core import analytic, march, preintegrate, reference  # noqa: E402
 from voxel_optics.core.camera import Camera  # noqa: E402
 from voxel_optics.core.composite import ShadingParams  # noqa: E402
 from voxel_optics.core.transfer import TransferFunction  # noqa: E402
@@ -130,6 +130,43 @@ def test_preintegrated_classification_matches_the_reference(mode):
     assert rmse(image, ref.image) <= TOLERANCE
     assert rmse(alpha, ref.alpha) <= TOLERANCE
     assert stats["samples"] == ref.stats["samples"]  # ENDS placement: same samples as the reference walk
+
+
+ONE_SAMPLING_CASES = {
+    # (value of the cube, opacity points): a spike of half-width 0.001 between the table's nodes 127 and 128, a
+    # spike wide enough to hold both, data just below an opacity edge at 0.3 (node 77 above it)
+    "spike between nodes": (0.5, [[0.0, 0.0], [0.499, 0.0], [0.5, 0.9], [0.501, 0.0], [1.0, 0.0]]),
+    "spike over nodes": (0.5, [[0.0, 0.0], [0.495, 0.0], [0.5, 0.9], [0.505, 0.0], [1.0, 0.0]]),
+    "below an edge": (0.299, [[0.0, 0.0], [0.3, 0.0], [0.301, 0.8], [1.0, 0.8]]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ONE_SAMPLING_CASES))
+def test_preintegration_takes_colour_and_opacity_from_one_sampling(case):
+    """A homogeneous cube of value v seen along an axis (8 voxels deep), pre-integrated: opacity and colour are
+    those of the transfer function as pre-integration samples it (core.preintegrate.sampled_tf, 256 nodes), in the
+    kernel and the reference alike: α = 1 − e^(−8σ̃(v)), C ≈ c̃(v)·α. Colour once came from the table's nodes and
+    opacity from a 16× finer integral: the spike between nodes rendered black and opaque (C = 0, α = 1) and the
+    cube below the edge emitted colour with α = 0."""
+    value, opacity_points = ONE_SAMPLING_CASES[case]
+    tf = TransferFunction("one-sampling", [[0.0, 1.0, 0.2, 0.1], [1.0, 0.1, 0.3, 1.0]], opacity_points)
+    data = np.full((8, 8, 8), value)
+    affine = np.eye(4)
+    nodes = preintegrate.sampled_tf(tf, 1.0, (value, value))
+    alpha = -np.expm1(-8.0 * float(nodes.extinction(value)))
+    colour = nodes.color(value) * alpha
+    camera = Camera.look_at((3.5, 3.5, 40.0), (3.5, 3.5, 3.5), type="ORTHO", ortho_scale=4.0, resolution_x=4,
+                            resolution_y=4, clip_start=0.05, clip_end=1e3)  # fmt: skip
+    image, got_alpha, _, ref = compare(
+        data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=0.5, classification="PREINTEGRATED", jitter=False
+    )
+    for pixels, alphas in ((image, got_alpha), (ref.image, ref.alpha)):
+        np.testing.assert_allclose(alphas.reshape(-1), alpha, atol=1e-6)
+        np.testing.assert_allclose(pixels.reshape(-1, 3), np.tile(colour, (16, 1)), atol=0.02 * alpha + 1e-6)
+    if case == "spike between nodes":
+        assert alpha == 0.0  # the nodes miss the spike: transparent, not black and opaque
+    else:
+        assert alpha > 0.5
 
 
 def test_partial_preintegration_approaches_full_preintegration():

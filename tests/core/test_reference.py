@@ -295,6 +295,28 @@ def test_empty_space_skipping_changes_nothing_but_the_work(mode, classification)
         assert skipping.stats["light_samples"] < plain.stats["light_samples"]
 
 
+def test_skipping_keeps_preintegrated_values_the_table_sees():
+    """A block of 0.29 just below an opacity edge at 0.3: on a 64-node table 0.29 lies in the cell whose upper
+    node (0.302) is opaque, so pre-integration gives it colour and opacity, and a macrocell holding only values
+    up to 0.29 is not empty. The skipping test once asked the TF itself (transparent there) and dropped the
+    block: the image went from α ≈ 0.9 to nothing."""
+    data = np.zeros((24, 24, 24))
+    data[8:16, 8:16, 8:16] = 0.29
+    tf = TransferFunction(
+        "edge", [[0.0, 1.0, 0.8, 0.6], [1.0, 1.0, 0.8, 0.6]], [[0, 0], [0.3, 0], [0.301, 0.8], [1, 0.8]]
+    )
+    camera = ortho_view((11.5, 11.5, 11.5), 36.0, 12)
+    options = dict(step_voxels=0.5, classification="PREINTEGRATED", preintegration_table_size=64)
+    plain = reference.render(data, np.eye(4), tf, camera, "EMISSION_ABSORPTION", **options)
+    skipping = reference.render(
+        data, np.eye(4), tf, camera, "EMISSION_ABSORPTION", empty_space_skipping=True, macrocell=4, **options
+    )
+    assert plain.alpha.max() > 0.5
+    assert np.max(np.abs(plain.image - skipping.image)) <= 1e-12
+    assert np.max(np.abs(plain.alpha - skipping.alpha)) <= 1e-12
+    assert skipping.stats["samples"] < plain.stats["samples"]
+
+
 @pytest.mark.parametrize("threshold", [0.9, 0.99])
 def test_early_ray_termination_error_is_bounded(threshold):
     data, affine, _, camera = blob_scene()
