@@ -326,7 +326,7 @@ class NaiveScene:
             links.new(to_values.outputs[0], tf_node.inputs["Value"])
         else:
             links.new(info.outputs["Density"], tf_node.inputs["Value"])
-        links.new(tf_node.outputs["Alpha"], ext.inputs["Alpha"])
+        links.new(tf_node.outputs["Thickness"], ext.inputs["Thickness"])
         links.new(ext.outputs["Extinction"], principled.inputs["Density"])
         links.new(ext.outputs["Extinction"], principled.inputs["Emission Strength"])
         links.new(tf_node.outputs["Color"], principled.inputs["Emission Color"])

@@ -15,12 +15,16 @@ lerp in z. Tiles beyond nz are zero. Grids read with "closest" (the macrocells) 
 Stored values. ``value = value_offset + value_scale · stored``: raw values (offset 0, scale 1)
 unless ``value_range`` (lo, hi) is given, which stores (v − lo)/(hi − lo); half-float atlases are
 always normalised that way (to the data's finite range when no range is given), so their 11-bit
-mantissa is spent on the data's own span. NaN stays NaN (a void sample), ±inf is kept.
+mantissa is spent on the data's own span. A non-finite voxel (void) of a scalar grid is stored as the
+finite sentinel ``VOID_TEXEL`` and found by ``stored < void_below``: Cycles 5.2+ turns NaN and ±inf
+texels into 0 when it loads an image, which would make a void voxel a value. (Multi-channel atlases,
+the macrocells', keep ±inf: a 0 there only costs a skip.)
 
 Tables (1D tables are one-row images read at t = 0.5):
 
-- ``write_lut``: the transfer function sampled at n texels, RGBA = linear colour and opacity α
-  per reference length. Texel i holds the TF at lo + i·h (h = (hi − lo)/(n − 1)): the LUT range is
+- ``write_lut``: the transfer function sampled at n texels, RGBA = linear colour and optical
+  thickness per reference length −ln(1 − α) = σ·Δ0 (linear between texels, as in every renderer).
+  Texel i holds the TF at lo + i·h (h = (hi − lo)/(n − 1)): the LUT range is
   widened by h/2 at both ends so that texel *centres* fall on lo and hi and clamp-to-edge gives the
   TF's end values beyond its range exactly.
 - ``write_emptiness_table``: bins × bins, ``[i_lo, i_hi]`` = the largest TF opacity over the values
@@ -61,6 +65,11 @@ FULL_TABLE_SIZE = 256
 PSI_TABLE_SIZE = 256
 """n of the n × n Ψ table (core.reference's default for odd-length segments)."""
 HALF_MAX = 65504.0
+VOID_TEXEL = {"float": -3.0e38, "half": -HALF_MAX}
+"""The stored value of a void (non-finite) voxel in a scalar atlas, per pixel type."""
+VOID_BELOW = {"float": -1.0e38, "half": -1.0e4}
+"""A stored value (interpolated) below it is void: a sample whose stencil holds a void voxel with weight above
+~1e-4 (half) or ~1e-38 (float); finite data never come near it (half atlases hold [0, 1])."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,7 @@ class AtlasInfo:
     width, height  the image size: tiles_x·(nx + 2·border) × tiles_y·(ny + 2·border).
     value_offset, value_scale   value = offset + scale · stored.
     pixel_type     "float" or "half".
+    void_below     a stored value below it is void (VOID_BELOW; −inf for multi-channel atlases).
     """
 
     path: str
@@ -88,6 +98,7 @@ class AtlasInfo:
     value_offset: float
     value_scale: float
     pixel_type: str
+    void_below: float = -float("inf")
 
     @property
     def tile_width(self):
@@ -256,11 +267,15 @@ def write_atlas(data, path, value_range=None, half=False, border=BORDER_TEXELS):
             hi = lo + 1.0
         offset, scale = lo, hi - lo
         stored = (np.asarray(data, dtype=np.float64) - lo) / scale
-    elif data.dtype.kind == "f" and np.any(np.abs(data[np.isfinite(data)]) > np.finfo(np.float32).max):
-        raise ValueError("values beyond float32's range: give value_range so they are stored normalised")
+    elif data.dtype.kind == "f" and np.any(np.abs(data[np.isfinite(data)]) >= -VOID_BELOW["float"]):
+        raise ValueError("values beyond ±1e38 (void marks there): give value_range so they are stored normalised")
     pixels, (tiles_x, tiles_y) = atlas_pixels(stored, border)
     if half and np.any(np.abs(pixels[np.isfinite(pixels)]) > HALF_MAX):
         raise ValueError(f"values beyond half-float's range ±{HALF_MAX} after normalising to {value_range}")
+    pixel_type = "half" if half else "float"
+    scalar = pixels.shape[2] == 1
+    if scalar:
+        pixels = np.where(np.isfinite(pixels), pixels, np.float32(VOID_TEXEL[pixel_type]))
     nx, ny, nz = data.shape[:3]
     written = _write_exr(path, pixels, half)
     return AtlasInfo(
@@ -276,7 +291,8 @@ def write_atlas(data, path, value_range=None, half=False, border=BORDER_TEXELS):
         pixels.shape[2],
         offset,
         scale,
-        "half" if half else "float",
+        pixel_type,
+        VOID_BELOW[pixel_type] if scalar else -float("inf"),
     )
 
 
@@ -305,7 +321,7 @@ def write_lut(tf, path, n=LUT_TEXELS):
     if n < 2:
         raise ValueError(f"a LUT needs at least 2 texels, found {n}")
     low, high = lut_range(tf, n)
-    _, _, rgba = tf.lut(n, (low, high))
+    _, _, rgba = tf.lut(n, (low, high), thickness=True)
     return TableInfo(_write_exr(path, rgba[None, :, :]), low, high, n)
 
 

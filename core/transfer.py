@@ -129,8 +129,12 @@ class TransferFunction:
         xs = np.concatenate([self.color_points[:, 0], self.opacity_points[:, 0]])
         return float(xs.min()), float(xs.max())
 
-    def lut(self, n=256, value_range=None):
-        """Sampled table ``(lo, hi, rgba)``; rgba is float32 (n, 4), alpha = opacity α (not σ).
+    def lut(self, n=256, value_range=None, thickness=False):
+        """Sampled table ``(lo, hi, rgba)``; rgba is float32 (n, 4), alpha = opacity α (not σ), or with
+        ``thickness`` the optical thickness per reference length −ln(1 − α) = σ·Δ0 (computed in float64).
+
+        Every renderer's table holds the thickness and interpolates it linearly between texels (the kernel,
+        the OSL shader and Blender's node groups: one rule, and no ln(1 − α) in float32 at render time).
 
         Texel i holds the TF at the *centre* of its cell, v_i = lo + (i + 0.5)·(hi − lo)/n, so a
         texture read at u = (v − lo)/(hi − lo) with linear filtering and clamp-to-edge (Blender's
@@ -143,7 +147,7 @@ class TransferFunction:
         values = lo + (np.arange(n) + 0.5) / n * (hi - lo)
         rgba = np.empty((n, 4), dtype=np.float32)
         rgba[:, :3] = self.color(values)
-        rgba[:, 3] = self.opacity(values)
+        rgba[:, 3] = extinction_from_opacity(self.opacity(values), 1.0) if thickness else self.opacity(values)
         return lo, hi, rgba
 
     def remapped(self, source, target):

@@ -81,7 +81,6 @@ from ..core import modes, preintegrate
 from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.geometry import plane_point_normal, unit_vector
-from ..core.optics import extinction_from_opacity
 from ..core.reference import DEFAULT_TERMINATION_OPACITY, termination_depth, termination_opacity, voxel_size_of
 
 MODES = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].modes
@@ -382,11 +381,11 @@ def _tf_tables(tf, voxel_size, n):
     if not hi > lo:
         lo, hi = lo - 0.5, hi + 0.5
     spacing = (hi - lo) / (n - 1)
-    _, _, rgba = tf.lut(n, value_range=(lo - 0.5 * spacing, hi + 0.5 * spacing))
+    _, _, rgba = tf.lut(n, value_range=(lo - 0.5 * spacing, hi + 0.5 * spacing), thickness=True)
     color = np.ascontiguousarray(rgba[:, :3], dtype=np.float32)
-    alpha = rgba[:, 3].astype(np.float64)
-    sigma = np.ascontiguousarray(extinction_from_opacity(alpha, tf.reference_length(voxel_size)), dtype=np.float32)
-    return float(lo), float(1.0 / spacing), color, sigma, np.ascontiguousarray(alpha, dtype=np.float32)
+    thickness = rgba[:, 3].astype(np.float64)
+    sigma = np.ascontiguousarray(thickness / tf.reference_length(voxel_size), dtype=np.float32)
+    return float(lo), float(1.0 / spacing), color, sigma, np.ascontiguousarray(-np.expm1(-thickness), dtype=np.float32)
 
 
 def _touches_nonzero(nonzero, lo, scale, cell_min, cell_max):

@@ -1,8 +1,8 @@
 """Builds a volume's material for one optical model and sets only the render settings that model needs.
 
 Every model starts from the same classification chain: Volume Info density + the volume's value
-offset (= the data's own values) → `VO TF <name>` (colour, opacity per reference length) → `VO Extinction` (σ per scene
-unit) → cutting-plane masks. Then, per model (docs/CONVENTIONS.md):
+offset (= the data's own values) → `VO TF <name>` (colour, optical thickness per reference length) →
+`VO Extinction` (σ per scene unit) → cutting-plane masks. Then, per model (docs/CONVENTIONS.md):
 
   EMISSION_ABSORPTION  Volume Absorption (black, σ) + Emission (colour, strength σ)
   XRAY                 Volume Absorption (black, σ) in front of a white world: the image is T
@@ -113,7 +113,7 @@ def _classification_chain(tree, settings, tf, engine, planes):
     ext_node.node_tree = transfer.build_extinction_group()
     ext_node.inputs["Reference Length"].default_value = tf.unit_distance_voxels * settings.voxel_size
     ext_node.inputs["Scale"].default_value = settings.opacity_scale
-    links.new(tf_node.outputs["Alpha"], ext_node.inputs["Alpha"])
+    links.new(tf_node.outputs["Thickness"], ext_node.inputs["Thickness"])
     sigma = clip.apply_masks(tree, ext_node.outputs["Extinction"], planes)
     colour = tf_node.outputs["Color"]
     return sigma, colour

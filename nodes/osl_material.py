@@ -217,7 +217,9 @@ def write_tables(
         return info
 
     tables = {"data_range": data_range, "macrocell_size": int(macrocell)}
-    tables["values"] = cached("values", _digest(data_key, half), lambda path: atlas.write_atlas(data, path, half=half))
+    tables["values"] = cached(
+        "values", _digest(data_key, half, "void-sentinel"), lambda path: atlas.write_atlas(data, path, half=half)
+    )
     tables["macrocells"] = cached(
         "macrocells", _digest(data_key, macrocell), lambda path: atlas.write_macrocell_atlas(data, path, macrocell)[0]
     )
@@ -298,6 +300,7 @@ def shader_parameters(
         "AtlasHeight": float(values.height),
         "ValueOffset": values.value_offset,
         "ValueScale": values.value_scale,
+        "ValueVoidBelow": values.void_below,
         "TransferLUT": lut.path,
         "LUTSize": lut.size,
         "LUTLow": lut.low,

@@ -1,12 +1,13 @@
-"""Builds one shader node group per transfer function: data value → colour and opacity, through an exact LUT image.
+"""Builds one shader node group per transfer function: data value → colour and thickness, through an exact LUT image.
 
 The group `VO TF <name>` has an input `Value` (the data's own units, e.g. HU) and outputs `Color`
-(linear RGB) and `Alpha` (opacity per reference length). It maps the value onto the LUT's texel
-centres, which sit on the TF's first and last control points and evenly between
-(texel_centred_range), so Blender's linear image interpolation reproduces the piecewise-linear
-function between texel centres and clamps beyond its ends as the TF does, with no 32-stop limit
-of a ColorRamp. Rebuilt in place
-when the function changes (materials that use it keep their links).
+(linear RGB) and `Thickness`, the optical thickness per reference length −ln(1 − α) = σ·Δ0 (computed
+in float64 when the LUT is made, and interpolated linearly between texels as every renderer does). It
+maps the value onto the LUT's texel centres, which sit on the TF's first and last control points and
+evenly between (texel_centred_range), so Blender's linear image interpolation reproduces the
+piecewise-linear function between texel centres and clamps beyond its ends as the TF does, with no
+32-stop limit of a ColorRamp. Rebuilt in place when the function changes (materials that use it keep
+their links).
 
 EEVEE samples "Linear" images with mipmaps, and the screen-space derivatives that choose the mip
 level are meaningless inside a volume shader: the LUT then shows as stripes (seen here). For
@@ -20,7 +21,6 @@ import numpy as np
 LUT_SIZE = 4096
 INTERPOLATION = {"CYCLES": "Linear", "EEVEE": "Closest"}
 EXTINCTION_GROUP = "VO Extinction"
-ALPHA_MAX = 1.0 - 1e-6
 
 
 def group_name(tf_name):
@@ -70,8 +70,8 @@ def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
     _clear(tree)
     tree.interface.new_socket("Value", in_out="INPUT", socket_type="NodeSocketFloat")
     tree.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
-    tree.interface.new_socket("Alpha", in_out="OUTPUT", socket_type="NodeSocketFloat")
-    lo, hi, rgba = tf.lut(lut_size, value_range=texel_centred_range(tf.value_range, lut_size))
+    tree.interface.new_socket("Thickness", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    lo, hi, rgba = tf.lut(lut_size, value_range=texel_centred_range(tf.value_range, lut_size), thickness=True)
     image = _lut_image(f"VO LUT {tf.name}", rgba)
 
     nodes, links = tree.nodes, tree.links
@@ -91,20 +91,20 @@ def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
     links.new(to_unit.outputs["Result"], to_uv.inputs["X"])
     links.new(to_uv.outputs["Vector"], lut.inputs["Vector"])
     links.new(lut.outputs["Color"], group_out.inputs["Color"])
-    links.new(lut.outputs["Alpha"], group_out.inputs["Alpha"])
+    links.new(lut.outputs["Alpha"], group_out.inputs["Thickness"])
     for x, node in enumerate((group_in, to_unit, to_uv, lut, group_out)):
         node.location = (x * 220, 0)
     return tree
 
 
 def build_extinction_group():
-    """`VO Extinction`: σ = −ln(1 − min(α, 1 − 1e-6)) / Δ0 × scale (opacity per reference length → per scene unit)."""
+    """`VO Extinction`: σ = thickness / Δ0 × scale (optical thickness per reference length → σ per scene unit)."""
     tree = bpy.data.node_groups.get(EXTINCTION_GROUP)
     if tree is None:
         tree = bpy.data.node_groups.new(EXTINCTION_GROUP, "ShaderNodeTree")
     _clear(tree)
     iface = tree.interface
-    iface.new_socket("Alpha", in_out="INPUT", socket_type="NodeSocketFloat")
+    iface.new_socket("Thickness", in_out="INPUT", socket_type="NodeSocketFloat")
     length = iface.new_socket("Reference Length", in_out="INPUT", socket_type="NodeSocketFloat")
     length.default_value = 1.0
     scale = iface.new_socket("Scale", in_out="INPUT", socket_type="NodeSocketFloat")
@@ -112,22 +112,13 @@ def build_extinction_group():
     iface.new_socket("Extinction", in_out="OUTPUT", socket_type="NodeSocketFloat")
     nodes, links = tree.nodes, tree.links
     group_in, group_out = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
-
-    def math(op, a=None, b=None):
-        node = nodes.new("ShaderNodeMath")
-        node.operation = op
-        for socket, value in zip(node.inputs, (a, b)):
-            if isinstance(value, bpy.types.NodeSocket):
-                links.new(value, socket)
-            elif value is not None:
-                socket.default_value = value
-        return node.outputs[0]
-
-    alpha = math("MINIMUM", group_in.outputs["Alpha"], ALPHA_MAX)
-    transparency = math("SUBTRACT", 1.0, alpha)
-    log_t = math("LOGARITHM", transparency, float(np.e))
-    per_length = math("DIVIDE", log_t, group_in.outputs["Reference Length"])
-    scaled = math("MULTIPLY", per_length, group_in.outputs["Scale"])
-    sigma = math("MULTIPLY", scaled, -1.0)
-    links.new(sigma, group_out.inputs["Extinction"])
+    per_length = nodes.new("ShaderNodeMath")
+    per_length.operation = "DIVIDE"
+    links.new(group_in.outputs["Thickness"], per_length.inputs[0])
+    links.new(group_in.outputs["Reference Length"], per_length.inputs[1])
+    scaled = nodes.new("ShaderNodeMath")
+    scaled.operation = "MULTIPLY"
+    links.new(per_length.outputs[0], scaled.inputs[0])
+    links.new(group_in.outputs["Scale"], scaled.inputs[1])
+    links.new(scaled.outputs[0], group_out.inputs["Extinction"])
     return tree

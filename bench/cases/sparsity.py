@@ -310,7 +310,7 @@ def blender_render(
     out = nodes.new("ShaderNodeOutputMaterial")
     links.new(info.outputs["Density"], to_data.inputs[0])
     links.new(to_data.outputs[0], group.inputs["Value"])
-    links.new(group.outputs["Alpha"], ext.inputs["Alpha"])
+    links.new(group.outputs["Thickness"], ext.inputs["Thickness"])
     links.new(ext.outputs["Extinction"], absorb.inputs["Density"])
     links.new(ext.outputs["Extinction"], emit.inputs["Strength"])
     links.new(group.outputs["Color"], emit.inputs["Color"])

@@ -409,6 +409,31 @@ def test_preintegration_takes_colour_and_opacity_from_one_sampling(value, opacit
     np.testing.assert_allclose(image.reshape(-1, 3), np.tile(colour, (16, 1)), atol=1e-3)
 
 
+@pytest.mark.parametrize("half", [False, True])
+@pytest.mark.parametrize("mode", ["XRAY", "MINIP", "AVERAGE"])
+def test_a_void_voxel_voids_every_sample_whose_stencil_holds_it(mode, half, tmp_path):
+    """A NaN slice (k = 4) across a cube of 0.5, seen along z at one-voxel steps: the samples fall on slices
+    (z = 7 … 0, float32-exact scene units), and the two whose trilinear stencil holds slice 4 (z = 3, with
+    weight 0, and z = 4) are void, as in core.reference and the kernel: XRAY counts six samples, MINIP and
+    AVERAGE see 0.5 only. Cycles 5.2+ loads NaN texels as 0, which once made the slice a value (MINIP 0.175), and
+    the shader skipped slice k + 1 at fz = 0."""
+    data = np.full((8, 8, 8), 0.5)
+    data[:, :, 4] = np.nan
+    affine = np.eye(4)
+    affine[:3, 3] = -3.5
+    camera = Camera.look_at((0.0, 0.0, 2.0), (0.0, 0.0, 0.0), type="ORTHO", ortho_scale=0.25, resolution_x=4,
+                            resolution_y=4, clip_start=0.5, clip_end=8.0)  # fmt: skip
+    setup = Scene("void-slice", data, affine, GREY, camera, 0.5, scene_units_per_mm=0.0625)
+    image, expected = render_both(setup, mode, tmp_path, step_voxels=1.0, half=half)
+    if mode == "XRAY":
+        depth = 6.0 * setup.voxel_size * float(GREY.extinction(np.array([0.5]), setup.voxel_size)[0])
+        want = np.full(expected.shape, np.exp(-depth))
+    else:
+        want = np.tile(GREY.color(np.array([0.5]))[0], expected.shape[:2] + (1,))
+    np.testing.assert_allclose(expected, want, rtol=1e-9)
+    np.testing.assert_allclose(image, want, rtol=2e-3 if half else 1e-3)
+
+
 def test_half_float_atlas_stays_within_tolerance(tmp_path):
     image, expected = render_both(scene_named("mri"), "EMISSION_ABSORPTION", tmp_path, half=True)
     assert rmse(image, expected) <= TOLERANCE

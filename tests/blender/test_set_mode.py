@@ -91,6 +91,22 @@ def test_impossible_combinations_are_refused_clearly(clean_scene, mode, engine, 
     assert (obj.data.materials[0].name if obj.data.materials else None) == before
 
 
+def test_transfer_function_lut_holds_the_optical_thickness(clean_scene):
+    """The TF group's LUT holds −ln(1 − α) per reference length, computed in float64 when it is made (the
+    node tree only divides by Δ0): α = 3e-8, which ln(1 − α) in float32 once made σ = 0, keeps its σ."""
+    obj = _scene_with_mri(clean_scene)
+    settings = obj.data.voxel_optics
+    faint = TransferFunction("faint", [[0.0, 1, 1, 1], [255.0, 1, 1, 1]], [[0.0, 3e-8], [255.0, 0.9]])
+    settings.transfer_function_json = json.dumps(faint.to_dict())
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
+    group = bpy.data.node_groups["VO TF faint"]
+    assert "Thickness" in group.interface.items_tree
+    lut = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
+    thickness = np.array(lut.pixels[:]).reshape(-1, 4)[:, 3]
+    assert thickness[0] == pytest.approx(3e-8, rel=1e-6)
+    assert thickness[-1] == pytest.approx(-np.log1p(-0.9), rel=1e-6)
+
+
 def test_transfer_function_group_is_rebuilt_in_place(clean_scene):
     """Editing the TF rebuilds its node group and LUT in place: the same datablocks, new values."""
     obj = _scene_with_mri(clean_scene)

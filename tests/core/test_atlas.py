@@ -103,11 +103,21 @@ def test_float_atlas_round_trips_exactly_and_half_within_its_precision(grid, tmp
     np.testing.assert_allclose(got, data.ravel(), atol=np.ptp(data) * 2.0**-11)
 
 
-def test_nan_voxels_stay_void(tmp_path):
+@pytest.mark.parametrize("half", [False, True])
+def test_void_voxels_are_stored_as_a_finite_mark(half, tmp_path):
+    """NaN and ±inf voxels become VOID_TEXEL (Cycles 5.2+ loads non-finite texels as 0), below void_below as is
+    any bilinear mix that gives them weight; finite values stay far above it."""
     data = np.ones((4, 4, 4))
-    data[1, 2, 3] = np.nan
-    image = atlas.read_exr(atlas.write_atlas(data, tmp_path / "n.exr").path)
-    assert np.isnan(image).sum() == 1
+    data[1, 2, 3], data[0, 0, 0], data[3, 3, 1] = np.nan, np.inf, -np.inf
+    info = atlas.write_atlas(data, tmp_path / "n.exr", half=half)
+    image = atlas.read_exr(info.path)
+    kind = "half" if half else "float"
+    assert np.isfinite(image).all() and info.void_below == atlas.VOID_BELOW[kind]
+    void = image < info.void_below
+    # 3 voids, the two on the x/y edges of their tile repeated into the border (clamp-to-edge): 1 + 4 + 4 texels
+    assert void.sum() == 9 and np.all(image[void] == np.float32(atlas.VOID_TEXEL[kind]))
+    assert np.all(0.5 * image[void] + 0.5 * 1.0 < info.void_below)
+    assert np.all(np.abs(image[~void]) <= 1.0)
 
 
 @pytest.fixture
@@ -124,11 +134,11 @@ def test_lut_texel_centres_fall_on_the_tf_range_so_clamping_gives_its_ends(tf, t
     image = atlas.read_exr(info.path).astype(np.float64)
     assert image.shape == (1, 1024, 4)
     np.testing.assert_allclose(image[0, 0], [0, 0, 0, 0], atol=1e-7)
-    np.testing.assert_allclose(image[0, -1], [0.2, 1.0, 1.0, 0.5], atol=1e-7)
+    np.testing.assert_allclose(image[0, -1], [0.2, 1.0, 1.0, -np.log1p(-0.5)], atol=1e-7)  # thickness −ln(1 − α)
     values = np.linspace(-0.5, 1.5, 3001)
     got = bilinear_texture(image, (values - info.low) / (info.high - info.low), np.full_like(values, 0.5))
     np.testing.assert_allclose(got[:, :3], tf.color(values), atol=2e-3)
-    np.testing.assert_allclose(got[:, 3], tf.opacity(values), atol=2e-3)
+    np.testing.assert_allclose(got[:, 3], tf.extinction(values, 1.0) * tf.reference_length(1.0), atol=4e-3)
     outside = (values < 0) | (values > 1)
     np.testing.assert_allclose(got[outside, :3], tf.color(values[outside]), atol=1e-7)
 
