@@ -88,9 +88,15 @@ def phase_mie_hazy(cos_theta):
 
 
 def phase_mie_murky(cos_theta):
-    """Murky Mie approximation (Nishita et al.; Jensen 2001): (1/4π)·(1/2 + 33/2·((1 + cos θ)/2)^32)."""
+    """Murky Mie approximation of Nishita et al. (1987), as the seed chapter gives it, normalised:
+    (1/4π)·(33/83)·(1 + 50·((1 + cos θ)/2)^32), forward/back ratio 51.
+
+    Jensen (2001) prints the murky form as (1/4π)·(1/2 + 33/2·((1 + cos θ)/2)^32): normalised too, but a
+    different lobe (forward/back ratio 34), not a normalisation of Nishita's. The hazy form needs no such
+    choice: Nishita's 1 + 9·((1 + cos θ)/2)^8 normalised is Jensen's (1/2 + 9/2·…) exactly.
+    """
     mu = np.asarray(cos_theta, dtype=np.float64)
-    return _INV_4PI * (0.5 + 16.5 * (0.5 * (1.0 + mu)) ** 32)
+    return _INV_4PI * (33.0 / 83.0) * (1.0 + 50.0 * (0.5 * (1.0 + mu)) ** 32)
 
 
 def phase_henyey_greenstein(cos_theta, g):

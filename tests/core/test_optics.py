@@ -137,6 +137,13 @@ def test_henyey_greenstein_mean_cosine_is_g(g):
     assert np.sum(WEIGHTS * MU * optics.phase_henyey_greenstein(MU, g)) == pytest.approx(g, abs=1e-12)
 
 
+def test_mie_lobes_have_nishitas_forward_to_back_ratios():
+    """Nishita et al.'s hazy 1 + 9·x⁸ and murky 1 + 50·x³² (x = (1 + cos θ)/2), normalised: forward/back 10 and 51
+    (the murky form once followed Jensen's 1/2 + 33/2·x³², a different lobe with ratio 34)."""
+    assert optics.phase_mie_hazy(1.0) / optics.phase_mie_hazy(-1.0) == pytest.approx(10.0, rel=1e-14)
+    assert optics.phase_mie_murky(1.0) / optics.phase_mie_murky(-1.0) == pytest.approx(51.0, rel=1e-14)
+
+
 def test_sign_convention_forward():
     forward, backward = 1.0, -1.0
     assert optics.phase_henyey_greenstein(forward, 0.6) > optics.phase_henyey_greenstein(backward, 0.6)
