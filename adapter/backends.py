@@ -68,6 +68,11 @@ class Backend:
                 f"{self.noun} classifies {', '.join(offers.classifications)}; found "
                 f"{request.classification!r}{_offered_by(request.classification, 'classifications')}"
             )
+        if request.mode == "LIT" and request.phase not in offers.phases:
+            raise ModeError(
+                f"{self.noun} scatters with {', '.join(offers.phases)}; found {request.phase!r}"
+                f"{_offered_by(request.phase, 'phases')}"
+            )
 
     def apply(self, context, obj, request):  # pragma: no cover - every backend defines it
         raise NotImplementedError

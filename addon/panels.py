@@ -162,7 +162,8 @@ def draw_mode(layout, context):
     layout.prop(settings, "classification")
     if settings.mode == "LIT":
         layout.prop(classify, "phase")
-        layout.prop(classify, "anisotropy")
+        if classify.phase in ("HENYEY_GREENSTEIN", "SCHLICK", "DRAINE"):  # (the ones with a g)
+            layout.prop(classify, "anisotropy")
     layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")  # (the settings above)
 
 

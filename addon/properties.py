@@ -98,7 +98,10 @@ PRESET_ITEMS = [
     (name, name.replace("_", " ").title(), transfer_presets.preset(name).metadata["description"])
     for name in transfer_presets.PRESETS
 ]
-PHASE_ITEMS = [(p, p.replace("_", " ").title(), "") for p in core_spec.PHASE_FUNCTIONS]
+PHASE_ITEMS = [
+    (p, p.replace("_", " ").title(), "Lit mode in " + ", ".join(r.label for r in registry.RENDERERS if p in r.phases))
+    for p in core_spec.PHASE_FUNCTIONS
+]
 LIGHT_RIG_ITEMS = [
     ("NONE", "None", "No lights (emission–absorption, X-ray and emission need none)"),
     ("KEY", "Key", "One area light above and to the right of the camera"),

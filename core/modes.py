@@ -28,7 +28,8 @@ class Mode:
     description: str
     kind: str
     code: Optional[int]
-    """The kernel's and the OSL shader's code; None for a mode only Blender's own volumes render (LIT)."""
+    """The kernel's and the OSL shader's code; None for LIT, which Blender's volumes render, and the engine and
+    the reference as SHADOWS with single scattering (core.reference.lit_from_shadows)."""
     terminates_early: bool = False
     """Opacity accumulates, so a ray may stop once it is (nearly) opaque."""
     needs_gradient: bool = False
@@ -63,7 +64,8 @@ MODES = (
     Mode(
         "LIT",
         "Lit",
-        "Emission–absorption plus scattering with a phase function and a light rig",
+        "Light scattered by the volume (albedo = colour) with a phase function: Cycles and EEVEE scatter the "
+        "scene's lights many times, the engine a sun (or a headlight) once",
         OPTICAL,
         None,
         needs_light=True,
@@ -119,7 +121,12 @@ class Renderer:
     description: str
     modes: Tuple[str, ...]
     classifications: Tuple[str, ...]
+    phases: Tuple[str, ...] = ()
+    """The phase functions LIT scatters with (Blender's Volume Scatter; the engine's core.optics ones)."""
 
+
+BLENDER_PHASES = ("HENYEY_GREENSTEIN", "FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE")
+"""Volume Scatter's phase functions (4.3+; 4.2 has Henyey–Greenstein only: compat.set_scatter_phase)."""
 
 RENDERERS = (
     Renderer(
@@ -128,6 +135,7 @@ RENDERERS = (
         "Cycles' own volume ray marching",
         ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT"),
         ("POST", "PRE"),
+        BLENDER_PHASES,
     ),
     Renderer(
         "EEVEE",
@@ -135,6 +143,7 @@ RENDERERS = (
         "EEVEE's view-aligned volume slicing",
         ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "LIT"),
         ("POST", "PRE"),
+        BLENDER_PHASES,
     ),
     Renderer(
         "OSL",
@@ -147,11 +156,25 @@ RENDERERS = (
         "VOXEL_OPTICS",
         "Voxel Optics Engine",
         "The extension's own compiled ray caster: every mode, fastest",
-        ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP", "AVERAGE", "SHADED", "ISOSURFACE", "SHADOWS"),
+        (
+            "EMISSION_ABSORPTION",
+            "XRAY",
+            "EMISSION",
+            "MIP",
+            "MINIP",
+            "AVERAGE",
+            "SHADED",
+            "ISOSURFACE",
+            "SHADOWS",
+            "LIT",
+        ),
         ("POST", "PREINTEGRATED", "PARTIAL"),
+        ("HENYEY_GREENSTEIN", "RAYLEIGH", "SCHLICK", "MIE_HAZY", "MIE_MURKY"),
     ),
 )
 RENDERER_BY_NAME = {renderer.name: renderer for renderer in RENDERERS}
+PHASES = tuple(dict.fromkeys(p for renderer in RENDERERS for p in renderer.phases))
+"""Every phase function some renderer scatters with, Blender's first: the UI's and the spec's choices."""
 
 
 def names(kind=None, renderer=None, marched=None, terminating=None):

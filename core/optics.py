@@ -134,3 +134,19 @@ PHASE_FUNCTIONS = {
     "SCHLICK": phase_schlick,
 }
 """Phase functions by name; HENYEY_GREENSTEIN takes g and SCHLICK takes k after cos θ."""
+
+
+def phase_value(name, cos_theta, anisotropy=0.0):
+    """p(cos θ) of the phase function ``name`` (PHASE_FUNCTIONS): ``anisotropy`` is Henyey–Greenstein's g and
+    sets Schlick's k = schlick_k_from_g(g); the others have no parameter. cos θ is between the direction the
+    light travels and the direction it scatters to."""
+    if name not in PHASE_FUNCTIONS:
+        raise ValueError(f"phase function must be one of {', '.join(PHASE_FUNCTIONS)}, found {name!r}")
+    g = float(anisotropy)
+    if not -1.0 < g < 1.0:
+        raise ValueError(f"anisotropy must lie in (-1, 1), found {g}")
+    if name == "HENYEY_GREENSTEIN":
+        return phase_henyey_greenstein(cos_theta, g)
+    if name == "SCHLICK":
+        return phase_schlick(cos_theta, schlick_k_from_g(g))
+    return PHASE_FUNCTIONS[name](cos_theta)

@@ -76,14 +76,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import composite, march, modes, preintegrate, sparsity
+from . import composite, march, modes, optics, preintegrate, sparsity
 from .camera import Camera
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
 from .transfer import max_opacity_over
 
-MODES = modes.names(marched=True)
-"""Every mode but LIT (Blender's own scattering volumes); core/modes.py defines them."""
+MODES = modes.names(marched=True) + ("LIT",)
+"""Every mode (core/modes.py defines them); LIT as SHADOWS with single scattering (:func:`lit_from_shadows`)."""
 CLASSIFICATIONS = ("POST", "PRE", "PREINTEGRATED")
 OPTICAL_MODES = modes.names(kind=modes.OPTICAL, marched=True)
 TERMINATING_MODES = modes.names(marched=True, terminating=True)
@@ -341,7 +341,7 @@ class _Renderer:
         empty_space_skipping, macrocell = o["empty_space_skipping"], o["macrocell"]
         early_termination, preintegration_table_size = o["early_termination"], o["preintegration_table_size"]
         if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}: expected one of {MODES} ('LIT' is Blender-only)")
+            raise ValueError(f"unknown mode {mode!r}: expected one of {MODES}")
         if classification not in CLASSIFICATIONS:
             raise ValueError(f"unknown classification {classification!r}: expected one of {CLASSIFICATIONS}")
         if mode == "ISOSURFACE" and iso_value is None:
@@ -621,6 +621,9 @@ def render(
     iso_value=None,
     voxel_size=None,
     preintegration_table_size=256,
+    phase="HENYEY_GREENSTEIN",
+    anisotropy=0.0,
+    light_irradiance=1.0,
 ):
     """Render ``volume_data`` as ``camera`` sees it in ``mode``; returns a :class:`RenderResult`.
 
@@ -643,11 +646,21 @@ def render(
     iso_value       ISOSURFACE's value, in data units.
     voxel_size      scene units per voxel for steps and the TF's reference length (default: mean spacing).
     preintegration_table_size  n of the n × n full pre-integration table.
+    phase, anisotropy, light_irradiance  LIT's phase function (core.optics.phase_value), its g, and the
+                    irradiance E of the light (see :func:`lit_from_shadows`).
 
     stats: samples (field evaluations of the view pass, bisections included), light_samples
     (SHADOWS' light pass), rays (rays that reach the volume), rays_total, seconds, step (scene
     units), step_voxels, voxel_size.
     """
+    if mode == "LIT":
+        check_lit(phase, anisotropy, light_irradiance)
+        arguments = {key: value for key, value in locals().items() if key not in LIT_ONLY}
+        shadows = render(**dict(arguments, mode="SHADOWS", background=(0.0, 0.0, 0.0)))
+        image = lit_from_shadows(
+            shadows.image, shadows.alpha, camera, light_direction, phase, anisotropy, light_irradiance, background
+        )
+        return RenderResult(image, shadows.alpha, dict(shadows.stats, mode="LIT"))
     started = time.perf_counter()
     if not isinstance(camera, Camera):
         raise TypeError(f"camera must be a core.camera.Camera, found {type(camera).__name__}")
@@ -695,6 +708,32 @@ def render(
         "classification": classification,
     }
     return RenderResult(rgb.reshape(height, width, 3), alpha.reshape(height, width), stats)
+
+
+LIT_ONLY = ("mode", "background", "phase", "anisotropy", "light_irradiance")
+
+
+def check_lit(phase, anisotropy, light_irradiance):
+    """A ValueError, before any work, for LIT settings that cannot be rendered."""
+    optics.phase_value(phase, 1.0, anisotropy)
+    if not (np.isfinite(light_irradiance) and light_irradiance >= 0.0):
+        raise ValueError(f"light_irradiance must be a finite number >= 0, found {light_irradiance}")
+
+
+def lit_from_shadows(image, alpha, camera, light_direction, phase, anisotropy, light_irradiance, background):
+    """LIT's image (H, W, 3) from SHADOWS' (rendered on black) with the same light: single scattering.
+
+    With albedo = the TF colour c (σ_s = c·σ, σ_a = (1 − c)·σ, as nodes.modes builds Blender's LIT), the light
+    scattered toward the camera by a segment is E·p(cos θ)·c·(1 − e^(−σΔ_k))·T_light: SHADOWS' C_k times
+    E·p(cos θ), with θ between the direction the light travels (the camera's view axis for a headlight) and the
+    direction toward the camera, constant along each ray. P = E·p·C + T·B. Multiple scattering is left out.
+    """
+    travel = camera.forward if light_direction is None else light_direction
+    travel = np.asarray(travel, dtype=np.float64) / np.linalg.norm(travel)
+    _, directions = camera.rays()
+    factor = light_irradiance * optics.phase_value(phase, -(directions @ travel), anisotropy)
+    transmitted = (1.0 - np.asarray(alpha, dtype=np.float64))[..., None]
+    return image * factor[..., None] + transmitted * np.asarray(background, dtype=np.float64).reshape(3)
 
 
 _RENDERER_OPTIONS = (

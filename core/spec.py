@@ -45,7 +45,7 @@ ENGINE_MAX_SAMPLES = {"OSL": 4}  # nodes.osl_material.MAX_SAMPLES: the ray-march
 ENGINES = tuple(ENGINE_MODES)
 MODES = tuple(dict.fromkeys(m for modes in ENGINE_MODES.values() for m in modes))
 QUALITIES = ("DRAFT", "STANDARD", "FINAL")  # nodes.modes.QUALITY's keys (a Blender test checks they agree)
-PHASE_FUNCTIONS = ("HENYEY_GREENSTEIN", "FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE")  # nodes.modes'
+PHASE_FUNCTIONS = registry.PHASES  # every renderer's (core/modes.py): Blender's Volume Scatter's, the engine's
 UNIT_SCALES = ("AUTO", "MM", "UM", "ANGSTROM", "CUSTOM")  # the Import operator's unit_scale items
 UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 1.0e4}
 """Scene units per millimetre of the scan for each fixed unit scale (1 mm, 1 µm or 1 Å of the scan → 1 mm)."""
@@ -1205,7 +1205,8 @@ def _read_rendering(f, spec):
     spec.classification = f.choice("classification", ENGINE_CLASSIFICATIONS[spec.engine], "POST")
     spec.quality = f.choice("quality", QUALITIES, "STANDARD")
     spec.samples = f.integer("samples", None, lo=1, hi=ENGINE_MAX_SAMPLES.get(spec.engine, 1 << 20))
-    spec.phase = f.choice("phase", PHASE_FUNCTIONS, "HENYEY_GREENSTEIN")
+    phases = registry.RENDERER_BY_NAME[spec.engine].phases if spec.mode == "LIT" else PHASE_FUNCTIONS
+    spec.phase = f.choice("phase", phases, "HENYEY_GREENSTEIN")
     spec.anisotropy = f.number("anisotropy", 0.0, lo=-1.0, hi=1.0)
 
 

@@ -18,6 +18,7 @@ from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
 from ..core import vdb as core_vdb
 from ..core.camera import Camera
+from ..core.modes import RENDERER_BY_NAME
 from ..core.transfer import TransferFunction
 from . import kernel
 
@@ -86,13 +87,18 @@ def scene_planes(scene):
     return expand(cutting_planes(scene))
 
 
-def sun_direction(scene):
-    """The direction the scene's first visible Sun light travels (its local −Z in world space), or None: a headlight."""
+def sun_light(scene):
+    """(direction, irradiance) of the scene's first visible Sun light: the direction it travels (its local −Z in
+    world space) and its Strength (W/m², the irradiance Cycles gives it); (None, 1.0) without one: a headlight."""
     for ob in scene.objects:
         if ob.type == "LIGHT" and ob.data.type == "SUN" and not ob.hide_render:
             direction = -np.array(ob.matrix_world, dtype=np.float64)[:3, 2]
-            return direction / np.linalg.norm(direction)
-    return None
+            return direction / np.linalg.norm(direction), float(ob.data.energy)
+    return None, 1.0
+
+
+ANISOTROPY_LIMIT = 0.999
+"""|g| the engine scatters with at most (Henyey–Greenstein is singular at ±1, which the UI allows)."""
 
 
 def render_volume(scene, camera, obj, tile_callback=None, status=None):
@@ -101,6 +107,12 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None):
     if settings.mode not in kernel.MODES:
         raise EngineError(
             f"the Voxel Optics engine renders {', '.join(kernel.MODES)}; mode {settings.mode!r} needs Cycles or EEVEE"
+        )
+    classify = obj.data.voxel_optics_classify
+    if settings.mode == "LIT" and classify.phase not in RENDERER_BY_NAME["VOXEL_OPTICS"].phases:
+        raise EngineError(
+            f"the Voxel Optics engine scatters with {', '.join(RENDERER_BY_NAME['VOXEL_OPTICS'].phases)}; "
+            f"the {classify.phase} phase function needs Cycles"
         )
     prepared = prepared_scene(obj, status)
     matrix = np.array(obj.matrix_world, dtype=np.float64)
@@ -116,7 +128,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None):
     if world is not None and world.node_tree and "Background" in world.node_tree.nodes:
         background = tuple(world.node_tree.nodes["Background"].inputs["Color"].default_value[:3])
     tf = prepared.tf
-    light_direction = sun_direction(scene)
+    light_direction, irradiance = sun_light(scene)
     if light_direction is not None:
         light_direction = np.linalg.inv(matrix[:3, :3]) @ light_direction
     iso = settings.iso_value if settings.use_iso_value else 0.5 * sum(tf.value_range)
@@ -134,6 +146,9 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None):
         iso_value=iso,
         light_direction=light_direction,
         tile_callback=tile_callback,
+        phase=classify.phase,
+        anisotropy=float(np.clip(classify.anisotropy, -ANISOTROPY_LIMIT, ANISOTROPY_LIMIT)),
+        light_irradiance=irradiance,
     )
     report = {
         "engine": "VOXEL_OPTICS",
@@ -146,6 +161,10 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None):
         "threads": stats.get("threads"),
         "jit_seconds_first_render": dict(_jit_seconds),
     }
+    if settings.mode in ("LIT", "SHADOWS"):
+        report["light"] = "headlight (no Sun in the scene)" if light_direction is None else "the scene's first Sun"
+    if settings.mode == "LIT":
+        report.update(phase=classify.phase, light_irradiance=irradiance, scattering="single")
     return image, alpha, report
 
 

@@ -81,7 +81,15 @@ from ..core import modes, preintegrate
 from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.geometry import plane_point_normal, unit_vector
-from ..core.reference import DEFAULT_TERMINATION_OPACITY, termination_depth, termination_opacity, voxel_size_of
+from ..core.reference import (
+    DEFAULT_TERMINATION_OPACITY,
+    LIT_ONLY,
+    check_lit,
+    lit_from_shadows,
+    termination_depth,
+    termination_opacity,
+    voxel_size_of,
+)
 
 MODES = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].modes
 CLASSIFICATIONS = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].classifications
@@ -764,6 +772,9 @@ def render(
     tile_callback=None,
     band_rows=BAND_ROWS,
     threads=None,
+    phase="HENYEY_GREENSTEIN",
+    anisotropy=0.0,
+    light_irradiance=1.0,
 ):
     """Render ``scene`` as ``camera`` sees it in ``mode``: (image (H, W, 3) float32, alpha (H, W) float32, stats).
 
@@ -783,11 +794,19 @@ def render(
     tile_callback   called as tile_callback(row_start, row_stop, image, alpha) after each band of
                     ``band_rows`` rows; a True return cancels the render (stats['cancelled']).
     threads         worker threads (default: numba's, i.e. all cores; at most NUMBA_NUM_THREADS).
+    phase, anisotropy, light_irradiance  LIT: SHADOWS' image with single scattering of the light, E·p(cos θ)
+                    per ray (core.reference.lit_from_shadows; core.optics.phase_value's phase functions).
 
     stats: samples, light_samples, rays (that reach the volume), rays_total, rays_stopped
     (terminated early / hit), seconds, light_seconds, step, step_voxels, voxel_size, mode,
     classification, threads, cancelled.
     """
+    if mode == "LIT":
+        check_lit(phase, anisotropy, light_irradiance)
+        arguments = {key: value for key, value in locals().items() if key not in LIT_ONLY}
+        image, alpha, stats = render(**dict(arguments, mode="SHADOWS", background=(0.0, 0.0, 0.0)))
+        lit = lit_from_shadows(image, alpha, camera, light_direction, phase, anisotropy, light_irradiance, background)
+        return lit.astype(np.float32), alpha, dict(stats, mode="LIT")
     started = time.perf_counter()
     _jit()  # loads numba first: a clear ImportError when it is missing
     classification_used = _checked(mode, classification, camera, iso_value)

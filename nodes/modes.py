@@ -20,7 +20,7 @@ from ..core import modes as registry
 from . import clip, transfer
 
 NATIVE_MODES = registry.RENDERER_BY_NAME["CYCLES"].modes  # EEVEE's are the same (core/modes.py)
-PHASE_FUNCTIONS = ("HENYEY_GREENSTEIN", "FOURNIER_FORAND", "DRAINE", "RAYLEIGH", "MIE")
+PHASE_FUNCTIONS = registry.BLENDER_PHASES
 QUALITY = {
     # Cycles samples and step rate (multiplier of the voxel-size step); EEVEE slices and tile size.
     "DRAFT": {"samples": 16, "step_rate": 2.0, "eevee_slices": 64, "eevee_tile": "8"},

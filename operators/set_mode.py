@@ -7,7 +7,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ..adapter.backends import apply_mode
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
-from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, QUALITY_ITEMS
+from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
 from ..nodes import modes, osl_material
 from ._base import refusing, unset_from
 
@@ -24,9 +24,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
     classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS, default="POST")
-    phase: EnumProperty(
-        name="Phase Function", items=[(p, p.replace("_", " ").title(), "") for p in modes.PHASE_FUNCTIONS]
-    )
+    phase: EnumProperty(name="Phase Function", items=PHASE_ITEMS)
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
     jitter: BoolProperty(name="Jitter", description="Random start per pixel against wood-grain (OSL)", default=True)
     eevee_shadows: BoolProperty(

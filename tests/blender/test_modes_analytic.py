@@ -26,7 +26,7 @@ from mathutils import Matrix
 
 from blender_env import bpy, render_to_array
 from voxel_optics import compat
-from voxel_optics.core import analytic, reference
+from voxel_optics.core import analytic, optics, reference
 from voxel_optics.core.camera import Camera
 from voxel_optics.core.transfer import TransferFunction
 
@@ -147,6 +147,42 @@ def test_opacity_scale_is_one_optical_thickness_in_every_renderer(clean_scene, t
     image = render(clean_scene, tmp_path, "XRAY", engine, obj)
     want = float(analytic.slab_transmittance(0.1 * sigma, length))
     check(engine, image.mean(axis=2), want, inside, "X-ray at Opacity Scale 0.1")
+
+
+LIT_ALBEDO = 0.02  # low: what Cycles scatters more than once adds ~albedo of single scattering
+
+
+@pytest.mark.parametrize("phase, anisotropy", [("HENYEY_GREENSTEIN", 0.3), ("RAYLEIGH", 0.0)])
+@pytest.mark.parametrize("engine", ["CYCLES", "VOXEL_OPTICS"])
+def test_lit_slab_single_scattering(clean_scene, tmp_path, engine, phase, anisotropy):
+    """A slab 10 mm thick (40 × 40 × 10 voxels of 1 in a grid of 0s, the step TF), a Sun of strength E = 1250 W/m²
+    at 35° from the normal, seen from above: core.analytic.slab_single_scattering_reflected. The engine scatters
+    once (its LIT is SHADOWS times E·p; measured −0.8 % at the engine's one-voxel step, jittered); Cycles' LIT
+    scatters up to four times (volume bounces 4): measured +2.1 % (HG backward, g = 0.3) and +1.1 % (Rayleigh)
+    at albedo 0.02, with the noise of 64 samples (at 0.05: +5.0 % and +2.4 %)."""
+    data = np.zeros((44, 44, 14), np.float32)
+    data[2:42, 2:42, 2:12] = 1.0  # (a grid of 1s alone is one constant tile, with no bounds to render)
+    tf = step_tf(alpha=0.1, colour=(LIT_ALBEDO,) * 3)
+    obj = import_array(tmp_path, data, "slab", tf=tf)
+    obj.data.voxel_optics_classify.phase, obj.data.voxel_optics_classify.anisotropy = phase, anisotropy
+    ortho_camera(clean_scene, scale=0.01, res=8)
+    sun_data = bpy.data.lights.new("sun", "SUN")
+    sun_data.energy, sun_data.angle = 1250.0, 0.0
+    sun = bpy.data.objects.new("sun", sun_data)
+    clean_scene.collection.objects.link(sun)
+    theta = math.radians(35.0)
+    sun.matrix_world = Matrix.Rotation(theta, 4, "Y")  # its −Z (the way light travels) tilted toward +x
+    travel = -np.array(sun.matrix_world)[:3, 2]
+    image = render(clean_scene, tmp_path, "LIT", engine, obj)
+    if engine == "CYCLES":
+        clean_scene.cycles.samples = 64
+        image = render_to_array(clean_scene, tmp_path / "lit64.exr")[..., :3]
+    sigma = -math.log1p(-0.1) / MM
+    p = float(optics.phase_value(phase, float(travel @ np.array([0.0, 0.0, 1.0])), anisotropy))
+    want = float(analytic.slab_single_scattering_reflected(sigma, 10 * MM, LIT_ALBEDO, p, math.cos(theta), 1.0, 1250.0))
+    got = float(image.mean())
+    print(f"{engine} LIT {phase}: {got:.5f} vs closed form {want:.5f} ({got / want - 1:+.2%})")
+    assert got == pytest.approx(want, rel=0.015 if engine == "VOXEL_OPTICS" else 0.04)
 
 
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
