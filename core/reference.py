@@ -624,6 +624,7 @@ def render(
     phase="HENYEY_GREENSTEIN",
     anisotropy=0.0,
     light_irradiance=1.0,
+    outside=None,
 ):
     """Render ``volume_data`` as ``camera`` sees it in ``mode``; returns a :class:`RenderResult`.
 
@@ -648,11 +649,19 @@ def render(
     preintegration_table_size  n of the n × n full pre-integration table.
     phase, anisotropy, light_irradiance  LIT's phase function (core.optics.phase_value), its g, and the
                     irradiance E of the light (see :func:`lit_from_shadows`).
+    outside         the boundary rule (docs/CONVENTIONS.md): None, the marchers' (the kernel's, the OSL
+                    shader's): values clamp to the edge voxels within the box of cells; or a value v, Blender's
+                    (Cycles', EEVEE's): past the last voxel centres the values blend toward v, the grid's
+                    background (the import's value offset), over one voxel (:func:`blended_boundary`).
 
     stats: samples (field evaluations of the view pass, bisections included), light_samples
     (SHADOWS' light pass), rays (rays that reach the volume), rays_total, seconds, step (scene
     units), step_voxels, voxel_size.
     """
+    if outside is not None:
+        voxel_size = voxel_size_of(index_to_world) if voxel_size is None else voxel_size
+        volume_data, index_to_world, box = blended_boundary(volume_data, index_to_world, outside)
+        cutting_planes = list(cutting_planes) + box
     if mode == "LIT":
         check_lit(phase, anisotropy, light_irradiance)
         arguments = {key: value for key, value in locals().items() if key not in LIT_ONLY}
@@ -710,7 +719,26 @@ def render(
     return RenderResult(rgb.reshape(height, width, 3), alpha.reshape(height, width), stats)
 
 
-LIT_ONLY = ("mode", "background", "phase", "anisotropy", "light_irradiance")
+LIT_ONLY = ("mode", "background", "phase", "anisotropy", "light_irradiance", "outside")
+
+
+def blended_boundary(volume_data, index_to_world, outside):
+    """(data, index→scene, planes) of Blender's boundary rule in the marchers' terms: the grid with one layer of
+    ``outside`` around it and the matrix moved by one voxel, so that trilinear interpolation blends the edge
+    voxels toward ``outside`` over one voxel, as OpenVDB's sampler does with the grid's background value; and
+    the six planes (point, normal) through that layer's voxel centres, where Blender's volume ends (measured:
+    Cycles shows nothing beyond them, even where ``outside`` itself has opacity)."""
+    if not isinstance(volume_data, np.ndarray):
+        raise TypeError("outside= needs a voxel grid (an array), not a field")
+    data = np.asarray(volume_data, dtype=np.float64)
+    padded = np.pad(data, 1, constant_values=float(outside))
+    matrix = np.asarray(index_to_world, dtype=np.float64)
+    shift = np.eye(4)
+    shift[:3, 3] = -1.0
+    to_normal = np.linalg.inv(matrix[:3, :3]).T
+    low, high = matrix[:3, :3] @ np.full(3, -1.0) + matrix[:3, 3], matrix[:3, :3] @ np.array(data.shape) + matrix[:3, 3]
+    planes = [(low, to_normal[:, a]) for a in range(3)] + [(high, -to_normal[:, a]) for a in range(3)]
+    return padded, matrix @ shift, planes
 
 
 def check_lit(phase, anisotropy, light_irradiance):

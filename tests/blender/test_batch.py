@@ -395,7 +395,8 @@ def test_command_is_registered_and_the_spec_lists_agree_with_blender(module):
     modes, properties = module("nodes.modes"), module("addon.properties")
     assert cli._handles, "register() registered the command"
     assert spec.QUALITIES == tuple(modes.QUALITY)
-    assert spec.PHASE_FUNCTIONS == modes.PHASE_FUNCTIONS
+    assert set(modes.PHASE_FUNCTIONS) <= set(spec.PHASE_FUNCTIONS)  # Blender's, and the engine's besides
+    assert spec.PHASE_FUNCTIONS == tuple(key for key, *_ in properties.PHASE_ITEMS)
     assert set(spec.ENGINE_MODES["CYCLES"]) == set(spec.ENGINE_MODES["EEVEE"]) == set(modes.NATIVE_MODES)
     assert set(spec.ENGINES) <= {key for key, *_ in properties.ENGINE_ITEMS}
     osl = module("nodes.osl_material")

@@ -93,7 +93,45 @@ def test_saved_blend_renders_in_a_fresh_background_process(clean_scene, extensio
     assert pixels.shape[:2] == (40, 48) and pixels[..., :3].max() > 0.2
 
 
-def test_engine_refuses_lit_clearly(clean_scene, extension):
-    _mri_scene(clean_scene, extension)
-    with pytest.raises(RuntimeError, match="Voxel Optics engine renders"):
+def test_engine_lit_scatters_the_scenes_sun_and_refuses_a_phase_it_lacks(clean_scene, extension, tmp_path):
+    """LIT in the engine: the scene's Sun (direction, strength) scattered once with the volume's phase function,
+    as core.reference renders it; a phase function only Cycles has is refused, naming who has it, and the
+    scene's engine stays as it was."""
+    obj = _mri_scene(clean_scene, extension)
+    classify = obj.data.voxel_optics_classify
+    classify.phase = "DRAINE"
+    before = clean_scene.render.engine
+    with pytest.raises(RuntimeError, match="scatters with HENYEY_GREENSTEIN, RAYLEIGH, SCHLICK.*DRAINE needs Cycles"):
         bpy.ops.voxel_optics.set_mode(mode="LIT", engine="VOXEL_OPTICS")
+    assert clean_scene.render.engine == before
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy = 20.0
+    clean_scene.collection.objects.link(sun)
+    sun.rotation_euler = (0.6, 0.3, 0.0)
+    bpy.context.view_layer.update()
+    classify.phase, classify.anisotropy = "HENYEY_GREENSTEIN", 0.4
+    assert bpy.ops.voxel_optics.set_mode(mode="LIT", engine="VOXEL_OPTICS", jitter=False) == {"FINISHED"}
+    image = render_to_array(clean_scene, tmp_path / "lit.exr")[..., :3]
+    import importlib
+
+    volume_object = importlib.import_module(extension + ".adapter.volume_object")
+    camera = importlib.import_module(extension + ".adapter.scene_camera").core_camera(clean_scene)
+    want = reference.render(
+        volume_object.values_volume(obj).data,
+        np.array(json.loads(obj.data.voxel_optics.affine_json)),
+        GREY,
+        Camera.from_dict(camera.to_dict()),
+        "LIT",
+        step_voxels=1.0,
+        voxel_size=obj.data.voxel_optics.voxel_size,
+        early_termination=0.99,
+        light_direction=-np.array(sun.matrix_world)[:3, 2],
+        light_irradiance=20.0,
+        phase="HENYEY_GREENSTEIN",
+        anisotropy=0.4,
+    ).image
+    assert want.max() > 0.05
+    rmse = float(np.sqrt(np.mean((image - want) ** 2)))
+    assert rmse <= 1e-3, f"LIT: RMSE {rmse}"
+    report = json.loads(clean_scene["voxel_optics_last_render"])
+    assert report["mode"] == "LIT" and report["phase"] == "HENYEY_GREENSTEIN" and report["light_irradiance"] == 20.0

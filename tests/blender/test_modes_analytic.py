@@ -37,16 +37,16 @@ RES = 24
 ALPHA = 0.08  # opacity per voxel inside
 
 
-def scene_camera(scene):
+def scene_camera(scene, scale=0.03, res=RES):
     """The scene's orthographic test camera (ortho_camera) as a core.camera.Camera, for the reference."""
     return Camera(
         matrix_world=np.array(scene.camera.matrix_world),
         type="ORTHO",
-        ortho_scale=0.03,
+        ortho_scale=scale,
         clip_start=0.001,
         clip_end=1.0,
-        resolution_x=RES,
-        resolution_y=RES,
+        resolution_x=res,
+        resolution_y=res,
     )
 
 
@@ -268,6 +268,87 @@ def test_cutting_plane_removes_exactly_its_half_space(clean_scene, tmp_path, eng
     check(engine, image, 0.0, removed, "beyond the plane")
     want = float(np.mean(analytic.emission_absorption_constant(np.ones(3), sigma, length)))
     check(engine, image, want, kept, "kept side")
+
+
+def test_cycles_reads_a_cubes_depth_in_proportion(clean_scene, tmp_path):
+    """Cubes of 1, 16 and 32 voxels on a side in a border of 0s, a linear-opacity TF at Opacity Scale 0.1, Cycles
+    at STANDARD: −ln T and the emission grow with the depth as core.reference says under Blender's boundary rule
+    (ratio ≈ 2.007 both). A review once measured T16 = 0.332, T32 = 0.121 and I32/I16 = 1.944 (4 % short); on
+    5.3 this set-up gives T16 = 0.3325, T32 = 0.1097 and 2.007, within 0.1 % of the reference's ratio."""
+    tf = TransferFunction("linear", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.0], [1.0, 0.5]])
+    got, want = {}, {}
+    for n in (16, 32):
+        for item in list(bpy.data.objects):
+            bpy.data.objects.remove(item)
+        data = np.zeros((n + 4,) * 3, np.float32)
+        data[2:-2, 2:-2, 2:-2] = 1.0
+        obj = import_array(tmp_path, data, f"cube{n}", tf=tf)
+        obj.data.voxel_optics.opacity_scale = 0.1
+        ortho_camera(clean_scene, scale=0.004, res=4)
+        affine = np.diag([MM, MM, MM, 1.0])
+        affine[:3, 3] = -(n + 3) / 2 * MM + cycles_shift(obj)
+        for mode in ("XRAY", "EMISSION"):
+            image = render(clean_scene, tmp_path, mode, "CYCLES", obj).mean()
+            got[n, mode] = -math.log(image) if mode == "XRAY" else image
+            camera = scene_camera(clean_scene, 0.004, 4)
+            options = dict(step_voxels=0.1, voxel_size=MM, outside=0.0)
+            ref = reference.render(data, affine, tf.scaled(0.1), camera, mode, **options).image.mean()
+            want[n, mode] = -math.log(ref) if mode == "XRAY" else ref
+    for mode in ("XRAY", "EMISSION"):
+        ratio, expected = got[32, mode] / got[16, mode], want[32, mode] / want[16, mode]
+        print(f"{mode}: Cycles {ratio:.4f}, reference {expected:.4f}")
+        assert ratio == pytest.approx(expected, rel=5e-3)
+
+
+def _boundary_scene(name):
+    """(data, TF) of the boundary-rule cases: a box touching the grid's x faces, a linear sphere, a Gaussian blob;
+    a smooth TF (linear opacity), under which blending toward empty past the last voxel shows."""
+    c = np.arange(N) - (N - 1) / 2
+    x, y, z = np.meshgrid(c, c, c, indexing="ij")
+    if name == "edge box":
+        data = np.zeros((N, N, N), np.float32)
+        data[:, LO:HI, LO:HI] = 1.0
+    elif name == "sphere":
+        data = np.clip(1.0 - np.sqrt(x * x + y * y + z * z) / 9.0, 0.0, None).astype(np.float32)
+    else:
+        data = np.exp(-(x * x + y * y + z * z) / (2 * 4.0**2)).astype(np.float32)
+    tf = TransferFunction("smooth", [[0.0, 0.2, 0.5, 1.0], [1.0, 1.0, 0.9, 0.6]], [[0.0, 0.0], [1.0, 0.25]])
+    return data, tf
+
+
+@pytest.mark.parametrize("name", ["edge box", "sphere", "blob"])
+def test_cycles_matches_the_reference_under_blenders_boundary_rule(clean_scene, tmp_path, name):
+    """Cycles (64 samples, emission–absorption) against core.reference with Blender's boundary rule (values blend
+    toward the grid's background past the last voxel centres, reference.render(outside=...)): the largest pixel
+    error stays within twice Cycles' own noise floor (the largest difference between two seeds). Under the
+    marchers' clamp-to-edge rule the box touching the grid's faces is off by far more at those faces. Measured
+    (5.3): max error 0.0084, 0.0014, 0.0007 against noise floors 0.0093, 0.0014, 0.0008; under the clamp rule
+    0.58, 0.0014, 0.0102."""
+    data, tf = _boundary_scene(name)
+    obj = import_array(tmp_path, data, name.replace(" ", "_"), tf=tf)
+    ortho_camera(clean_scene)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="FINAL") == {"FINISHED"}
+    clean_scene.cycles.samples, clean_scene.cycles.filter_width = 64, 0.01
+    images = []
+    for seed in (0, 1):
+        clean_scene.cycles.seed = seed
+        images.append(render_to_array(clean_scene, tmp_path / f"seed{seed}.exr")[..., :3].astype(np.float64))
+    affine = np.diag([MM, MM, MM, 1.0])
+    affine[:3, 3] = -(N - 1) / 2 * MM + cycles_shift(obj)
+    camera = scene_camera(clean_scene)
+    outside = float(obj.data.voxel_optics.value_offset)
+    options = dict(step_voxels=0.05, voxel_size=MM)
+    blended = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", outside=outside, **options).image
+    clamped = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", **options).image
+    floor = float(np.max(np.abs(images[0] - images[1])))
+    error = float(np.max(np.abs(images[0] - blended)))
+    clamp_error = float(np.max(np.abs(images[0] - clamped)))
+    print(f"{name}: max error {error:.4f} (clamp rule {clamp_error:.4f}), noise floor {floor:.4f}")
+    assert np.ptp(blended) > 0.1
+    assert error <= 2.0 * floor, f"{name}: max error {error:.4f} > 2 × noise floor {floor:.4f}"
+    if name == "edge box":
+        assert clamp_error > 2.0 * floor  # the rule is what the faces show
 
 
 @pytest.mark.parametrize("classification", ["POST", "PRE"])

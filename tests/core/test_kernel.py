@@ -112,6 +112,8 @@ def test_every_mode_matches_the_reference_on_analytic_volumes(scene_name, mode):
     kind = "ORTHO" if scene_name in ("slab", "marschner_lobb") else "PERSP"
     camera = view(center, 3.0 * extent, kind)
     options = {"iso_value": 0.45} if mode == "ISOSURFACE" else {}
+    if mode == "LIT":  # (a bright sun: single scattering of a unit irradiance is dim)
+        options = {"light_irradiance": 20.0, "light_direction": (0.3, -1.0, -0.5)}
     image, alpha, stats, ref = compare(data, affine, tf, camera, mode, **options)
     assert image.dtype == np.float32 and image.shape == (20, 24, 3) and alpha.shape == (20, 24)
     assert rmse(image, ref.image) <= TOLERANCE, (rmse(image, ref.image), stats)
@@ -582,7 +584,7 @@ def test_errors_say_what_is_wrong():
     scene = kernel.prepare(data, affine, tf)
     camera = view((0.0, 0.0, 0.0), 40.0)
     with pytest.raises(ValueError, match="unknown mode"):
-        kernel.render(scene, camera, "LIT")
+        kernel.render(scene, camera, "PAINT")
     with pytest.raises(ValueError, match="iso_value"):
         kernel.render(scene, camera, "ISOSURFACE")
     with pytest.raises(ValueError, match="classification"):

@@ -436,7 +436,7 @@ def test_a_128_image_of_a_64_cube_renders_in_well_under_a_few_seconds():
 def test_errors_say_what_was_expected():
     data, affine, tf, camera = blob_scene()
     with pytest.raises(ValueError, match="unknown mode"):
-        reference.render(data, affine, tf, camera, "LIT")
+        reference.render(data, affine, tf, camera, "PAINT")
     with pytest.raises(ValueError, match="iso_value"):
         reference.render(data, affine, tf, camera, "ISOSURFACE")
     with pytest.raises(ValueError, match="classification"):

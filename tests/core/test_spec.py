@@ -147,7 +147,13 @@ def test_round_trip_of_a_full_spec(tmp_path):
         ({"camera": {"matrix_world": np.eye(4).tolist()}}, "camera.clip_start", "clip_start < clip_end", "null"),
         ({"camera": {"type": "FISHEYE"}}, "camera.type", "PERSP, ORTHO", '"FISHEYE"'),
         ({"mode": "MIP"}, "mode", "that mode needs engine OSL", '"MIP"'),
-        ({"mode": "LIT", "engine": "OSL"}, "mode", "for engine OSL (that mode needs engine CYCLES or EEVEE)", '"LIT"'),
+        (
+            {"mode": "LIT", "engine": "OSL"},
+            "mode",
+            "for engine OSL (that mode needs engine CYCLES or EEVEE or VOXEL_OPTICS)",
+            '"LIT"',
+        ),
+        ({"mode": "LIT", "engine": "VOXEL_OPTICS", "phase": "DRAINE"}, "phase", "SCHLICK, MIE_HAZY", '"DRAINE"'),
         ({"classification": "PARTIAL"}, "classification", "POST, PRE", '"PARTIAL"'),
         ({"engine": "OSL", "samples": 8}, "samples", "[1, 4]", "8"),
         ({"mode": "PAINT"}, "mode", "EMISSION_ABSORPTION, XRAY, EMISSION, LIT", '"PAINT"'),
@@ -516,7 +522,7 @@ def test_describe_gives_back_presets_and_inlines_the_rest():
 def test_spec_lists_agree_with_core():
     from voxel_optics.engine import kernel
 
-    assert set(core_spec.MODES) == set(kernel.MODES) | {"LIT"}  # the engine renders all but Blender's lit mode
+    assert set(core_spec.MODES) == set(kernel.MODES)  # the engine renders every mode
     assert core_spec.ENGINES == ("CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS")
     assert set(core_spec.ENGINE_MODES["VOXEL_OPTICS"]) == set(kernel.MODES)
     assert set(core_spec.ENGINE_CLASSIFICATIONS) == set(core_spec.ENGINES)
