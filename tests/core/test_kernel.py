@@ -26,6 +26,9 @@ HEAD = os.path.join(
 )
 OPTICAL = ("XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED", "SHADOWS")
 TOLERANCE = 1e-3
+MAX_ABS = 1e-4
+"""The largest pixel difference from the reference: measured ≤ 6e-5 on the analytic scenes (float32 tables and
+arithmetic against float64), so one pixel off by 0.02 fails where the RMSE bound alone would pass it."""
 
 
 def rmse(a, b):
@@ -118,6 +121,7 @@ def test_every_mode_matches_the_reference_on_analytic_volumes(scene_name, mode):
     assert image.dtype == np.float32 and image.shape == (20, 24, 3) and alpha.shape == (20, 24)
     assert rmse(image, ref.image) <= TOLERANCE, (rmse(image, ref.image), stats)
     assert rmse(alpha, ref.alpha) <= TOLERANCE
+    assert np.max(np.abs(image - ref.image)) <= MAX_ABS and np.max(np.abs(alpha - ref.alpha)) <= MAX_ABS
     assert stats["rays"] == ref.stats["rays"] > 0
     assert np.max(ref.image) > 0.05  # the scene shows something
 
@@ -131,6 +135,7 @@ def test_preintegrated_classification_matches_the_reference(mode):
     )
     assert rmse(image, ref.image) <= TOLERANCE
     assert rmse(alpha, ref.alpha) <= TOLERANCE
+    assert np.max(np.abs(image - ref.image)) <= MAX_ABS and np.max(np.abs(alpha - ref.alpha)) <= MAX_ABS
     assert stats["samples"] == ref.stats["samples"]  # ENDS placement: same samples as the reference walk
 
 
@@ -514,10 +519,14 @@ def test_void_voxels_and_integer_data():
     voids = data.astype(np.float64)
     voids[8:10, 5:12, 3:15] = np.nan
     voids[2, 2, 2] = np.inf
+    zeros = np.nan_to_num(voids, nan=0.0, posinf=0.0)
     for mode in ("EMISSION_ABSORPTION", "SHADED", "MINIP", "AVERAGE", "ISOSURFACE"):
         image, _, _, ref = compare(voids, affine, tf, camera, mode, iso_value=400.0)
         assert np.all(np.isfinite(image))
         assert rmse(image, ref.image) <= TOLERANCE
+        if mode in ("AVERAGE", "ISOSURFACE"):  # where a void voxel read as 0 would show
+            as_zero = reference.render(zeros, affine, tf, camera, mode, iso_value=400.0).image
+            assert rmse(image, as_zero) > 3 * TOLERANCE, mode
 
 
 def test_background_and_misses():
@@ -546,6 +555,28 @@ def test_jitter_is_deterministic_and_unbiased():
     assert np.max(np.abs(first - steady)) > 0
     fine = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=0.125).image
     assert abs(float(np.mean(first - fine))) < 2e-3  # noise, not bias
+
+
+def test_jittered_emission_through_a_sharp_slab_is_unbiased():
+    """EMISSION through a slab with sharp faces (8 voxels, step TF) at steps of 0.7 voxel: without jitter every
+    ray counts 11 or 12 whole steps (4–5 % off); with jitter the step grid's phase is uniform, so the mean over
+    pixels and seeds is c·σ·8 to within its noise (0.2 %; a phase drawn from half the interval would shift it by a
+    quarter step, 2 %)."""
+    data, affine = analytic.slab_volume(shape=(6, 6, 16), axis=2, start=4, stop=12)
+    tf = TransferFunction(
+        "step", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0, 0], [0.499, 0], [0.501, 0.2], [1, 0.2]]
+    )
+    exact = 8.0 * float(tf.extinction(np.array([1.0]), 1.0)[0])
+    centre = centre_of(data.shape, affine)
+    camera = Camera.look_at(centre + [0.0, 0.0, 40.0], centre, type="ORTHO", ortho_scale=3.0, resolution_x=4,
+                            resolution_y=4, clip_start=0.05, clip_end=1e3)  # fmt: skip
+    scene = kernel.prepare(data, affine, tf)
+    steady = kernel.render(scene, camera, "EMISSION", step_voxels=0.7)[0][..., 0]
+    jittered = [
+        kernel.render(scene, camera, "EMISSION", step_voxels=0.7, jitter=True, seed=s)[0][..., 0] for s in range(16)
+    ]
+    assert np.min(np.abs(steady / exact - 1.0)) > 0.03
+    assert float(np.mean(jittered)) == pytest.approx(exact, rel=0.01)
 
 
 def test_tile_callback_reports_bands_and_can_cancel():
