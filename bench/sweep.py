@@ -133,11 +133,35 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
             f"WARNING {mode}: the ground truth is nearly flat (range {truth.min():.3f}…{truth.max():.3f}): "
             "errors against it say little"
         )
+    # Blender's volumes follow Blender's boundary rule (values blend toward the grid's background past the last
+    # voxel centres, docs/CONVENTIONS.md): they are measured against the reference under that rule, at the step
+    # the ground truth converged at; the reference's own rows against the marchers' rule
+    blender_truth, _ = ctx.reference(
+        inputs, camera, mode, step_voxels=info["step_voxels"], outside=inputs.value_offset, empty_space_skipping=True
+    )
+    # Cycles 5.1+ also moves every volume object by up to 0.001 object units (compat.cycles_volume_offset): its
+    # rows are measured where Cycles puts our object's grid (the baseline's object is named otherwise)
+    shift = np.array(ctx.vo("compat").cycles_volume_offset(obj), dtype=np.float64)
+    cycles_truth = blender_truth
+    if np.any(shift):
+        moved = np.array(inputs.index_to_world, dtype=np.float64)
+        moved[:3, 3] += shift
+        cycles_inputs = type(inputs)(inputs.data, moved, inputs.tf, inputs.voxel_size, inputs.value_offset)
+        cycles_truth, _ = ctx.reference(
+            cycles_inputs, camera, mode, step_voxels=info["step_voxels"], outside=inputs.value_offset,
+            empty_space_skipping=True,
+        )  # fmt: skip
+        ctx.note(f"{mode}: Cycles' rows against the reference moved by Cycles' volume offset {shift.round(6).tolist()}")
+    truths = {"reference": truth, "cycles": cycles_truth, "cycles-unbiased": cycles_truth}
+    ctx.note(
+        f"{mode}: Cycles and EEVEE rows against the reference under Blender's boundary rule (outside = "
+        f"{inputs.value_offset:g}, RMSE {ctx.errors(blender_truth, truth)['rmse']:.1e} from the clamp-to-edge truth)"
+    )
     rows, best = [], _Best()
     best.offer("truth", truth, 0.0, f"converged, step {info['step_voxels']:g} voxel")
 
     def measure(renderer, curve, setting, params, image, seconds, **extra):
-        err = ctx.errors(image, truth)
+        err = ctx.errors(image, truths.get(renderer, blender_truth))
         best.offer(renderer, image, err["rmse"], setting)
         rows.append(_row(ctx, mode, renderer, curve, setting, params, seconds, err, **extra))
 
