@@ -33,7 +33,7 @@ Tables (1D tables are one-row images read at t = 0.5):
 - ``write_macrocell_atlas``: per macrocell (min, max, 0) of every voxel a sample inside it can
   read (core.march.Macrocells; +inf/−inf where it holds no finite voxel), border 0.
 - ``write_full_table``: core.preintegrate.full_table of the TF as pre-integration samples it
-  (:func:`preintegration_nodes`) for segments of one step length, RGBA = premultiplied colour and
+  (core.preintegrate.sampled_tf) for segments of one step length, RGBA = premultiplied colour and
   opacity, ``[i_front, i_back]`` on the value nodes linspace(lo, hi, n) (row = front, column = back).
 - ``write_preintegration_nodes``: the same nodes' colours, σ and S(v) = ∫ σ dv (two float32 words), so a
   segment's mean extinction (as core.reference's pre-integrated classifier computes it) survives
@@ -354,19 +354,14 @@ def write_emptiness_table(tf, path, bins=EMPTINESS_BINS, nodes=None):
     return TableInfo(_write_exr(path, table[:, :, None]), low, high, bins)
 
 
-def preintegration_nodes(tf, voxel_size, data_range, n=FULL_TABLE_SIZE):
-    """The transfer function as pre-integration samples it (core.preintegrate.sampled_tf), for these tables."""
-    return preintegrate.sampled_tf(tf, voxel_size, data_range, n)
-
-
 def write_full_table(nodes, path, step):
-    """Write the full pre-integration table of ``nodes`` (:func:`preintegration_nodes`) for segments of ``step``
+    """Write the full pre-integration table of ``nodes`` (core.preintegrate.sampled_tf) for segments of ``step``
     scene units as an n × n RGBA EXR; returns TableInfo."""
     return TableInfo(_write_exr(path, nodes.table(step)), nodes.lo, nodes.hi, nodes.n)
 
 
 def write_preintegration_nodes(nodes, path):
-    """Write ``nodes`` (:func:`preintegration_nodes`) as a 2-row RGB EXR of n texels; returns TableInfo.
+    """Write ``nodes`` (core.preintegrate.sampled_tf) as a 2-row RGB EXR of n texels; returns TableInfo.
 
     Row 0 holds the node colours, row 1 (σ, S_hi, S_lo): σ at the node and S(v_i) = ∫ σ dv split into two
     float32s (S_hi + S_lo carries ~48 bits). Read with linear interpolation at node coordinate u, row 0 and the

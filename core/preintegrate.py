@@ -419,12 +419,22 @@ class SampledTransferFunction:
     def touches_opacity(self, low, high):
         """Per value interval [low, high] (arrays): can a segment whose values stay inside it have opacity,
         i.e. is σ > 0 at a node of a cell it reaches? False where low > high (no finite value)."""
-        low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
-        valid = low <= high
-        i0, _ = self._position(np.where(valid, low, self.lo))
-        i1, _ = self._position(np.where(valid, high, self.lo))
-        prefix = np.concatenate(([0], np.cumsum(self.sigma > 0.0)))
-        return valid & (prefix[i1 + 2] - prefix[i0] > 0)
+        return touches_nonzero(self.sigma > 0.0, self.lo, 1.0 / self.spacing, low, high)
+
+
+def touches_nonzero(nonzero, lo, scale, low, high):
+    """Per value interval [low, high] (arrays): does a table lookup of any value in it read a node where
+    ``nonzero``? Nodes sit at lo + i/scale; a lookup at v reads nodes floor(u) and floor(u) + 1 (clamped).
+    False where low > high (no finite value). The emptiness test of every table (the kernel's LUT too)."""
+    n = len(nonzero)
+    prefix = np.concatenate(([0], np.cumsum(np.asarray(nonzero, dtype=np.int64))))
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    valid = low <= high
+    u0 = np.clip((np.where(valid, low, lo) - lo) * scale, 0.0, n - 1.0)
+    u1 = np.clip((np.where(valid, high, lo) - lo) * scale, 0.0, n - 1.0)
+    i0 = np.minimum(np.floor(u0).astype(np.int64), n - 2)
+    i1 = np.minimum(np.floor(u1).astype(np.int64), n - 2) + 1
+    return valid & (prefix[i1 + 1] - prefix[i0] > 0)
 
 
 def sampled_tf(tf, voxel_size, data_range, n=256):

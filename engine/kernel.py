@@ -312,7 +312,6 @@ class KernelScene:
         found = {
             "nodes": nodes,
             "table": np.ascontiguousarray(nodes.table(key), dtype=np.float32),
-            "empty": np.ascontiguousarray(empty, dtype=np.uint8),
             "leap": leap_codes(empty),
         }
         if len(self._preintegration) > 4:
@@ -396,23 +395,6 @@ def _tf_tables(tf, voxel_size, n):
     return float(lo), float(1.0 / spacing), color, sigma, np.ascontiguousarray(-np.expm1(-thickness), dtype=np.float32)
 
 
-def _touches_nonzero(nonzero, lo, scale, cell_min, cell_max):
-    """Per macrocell: does a table lookup of any value in [min, max] read a node where ``nonzero``?
-
-    Nodes sit at lo + i/scale; a lookup at v reads nodes floor(u) and floor(u) + 1 (clamped).
-    """
-    n = len(nonzero)
-    prefix = np.concatenate(([0], np.cumsum(nonzero.astype(np.int64))))
-    valid = cell_min <= cell_max
-    vmin = np.where(valid, cell_min, lo).astype(np.float64)
-    vmax = np.where(valid, cell_max, lo).astype(np.float64)
-    u0 = np.clip((vmin - lo) * scale, 0.0, n - 1.0)
-    u1 = np.clip((vmax - lo) * scale, 0.0, n - 1.0)
-    i0 = np.minimum(np.floor(u0).astype(np.int64), n - 2)
-    i1 = np.minimum(np.floor(u1).astype(np.int64), n - 2) + 1
-    return valid & (prefix[i1 + 1] - prefix[i0] > 0)
-
-
 LEAP_CAP = 255
 
 
@@ -481,7 +463,9 @@ def macrocell_shape(index_to_world, voxel_size, macrocell=None):
 
 
 def _empty_cells(scene):
-    touched = _touches_nonzero(scene.lut_alpha > 0, scene.lut_lo, scene.lut_scale, scene.cell_min, scene.cell_max)
+    touched = preintegrate.touches_nonzero(
+        scene.lut_alpha > 0, scene.lut_lo, scene.lut_scale, scene.cell_min, scene.cell_max
+    )
     return np.ascontiguousarray(~touched, dtype=np.uint8)
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from .. import compat
-from ..core import atlas, geometry, modes, reference
+from ..core import atlas, geometry, modes, preintegrate, reference
 from ..core.composite import ShadingParams
 
 SHADER_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl", "voxel_optics_march.osl")
@@ -226,7 +226,7 @@ def write_tables(
     tables["lut"] = cached("lut", tf_key, lambda path: atlas.write_lut(tf, path))
     if classification == "PREINTEGRATED":
         # one sampling of the TF for everything pre-integration reads: table, nodes and emptiness
-        nodes = atlas.preintegration_nodes(tf, voxel_size, data_range)
+        nodes = preintegrate.sampled_tf(tf, voxel_size, data_range, atlas.FULL_TABLE_SIZE)
         nodes_key = _digest(tf_key, voxel_size, data_range)
         tables["emptiness"] = cached(
             "preintegration-emptiness",

@@ -204,3 +204,8 @@ def summary(rows):
         for r in rows
     ]
     return markdown_table(["mode", "closed form", "renderer", "RMSE / mean", "max / mean", "time"], table)
+
+
+def plot(ctx, rows):
+    """Time against the error relative to the closed form (not against the converged reference)."""
+    return ctx.plot(NAME, rows, title="error against closed forms", error_key="relative_rmse")

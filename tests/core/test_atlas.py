@@ -198,7 +198,7 @@ def test_preintegration_nodes_keep_the_mean_extinction_precise_in_float32(tmp_pa
     S_hi + S_lo before differencing (as before) gave a relative error of 1e-3 at a 0.1 HU span."""
     tf = TransferFunction("ct", [[-1024, 0.2, 0.1, 0.1], [3071, 1, 1, 0.9]], [[-1024, 0.0], [200, 0.6], [3071, 0.95]])
     voxel_size = 0.0005
-    nodes = atlas.preintegration_nodes(tf, voxel_size, (-1024.0, 3071.0), n=256)
+    nodes = preintegrate.sampled_tf(tf, voxel_size, (-1024.0, 3071.0), n=256)
     info = atlas.write_preintegration_nodes(nodes, tmp_path / "nodes.exr")
     texels = atlas.read_exr(info.path)
     assert (info.low, info.high, info.size) == (-1024.0, 3071.0, 256) and texels.shape == (2, 256, 3)
@@ -224,7 +224,7 @@ def test_macrocell_atlas_holds_core_macrocells(grid, tmp_path):
 
 
 def test_preintegration_tables_round_trip(tf, tmp_path):
-    full = atlas.write_full_table(atlas.preintegration_nodes(tf, 0.01, (0.1, 1.2), n=32), tmp_path / "full.exr", 0.005)
+    full = atlas.write_full_table(preintegrate.sampled_tf(tf, 0.01, (0.1, 1.2), n=32), tmp_path / "full.exr", 0.005)
     assert (full.low, full.high, full.size) == (0.0, 1.2, 32)
     grid = np.linspace(0.0, 1.2, 32)
     expected = preintegrate.full_table(grid, tf.color(grid), tf.extinction(grid, 0.01), 0.005, 32)
