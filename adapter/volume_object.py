@@ -184,10 +184,7 @@ def grid_path(obj):
 
 def values_volume(obj):
     """The imported values as a core Volume in the data's own units (affine in mm)."""
-    settings = obj.data.voxel_optics
-    grid = core_vdb.read_vdb(grid_path(obj), grid_name="density")
-    grid.data = grid.data + np.float32(settings.value_offset)
-    return grid
+    return core_vdb.read_vdb(grid_path(obj), grid_name="density")  # read_vdb adds the stamped offset back
 
 
 _PREPARE_CACHES = {}  # values file → core.prepare cache (pyramid, cell ranges): reused across TF edits

@@ -51,6 +51,7 @@ def scene_matrix(affine_mm, scene_units_per_mm):
 
 
 _HASHED = (
+    "value_offset",
     "scene_units_per_mm",
     "background",
     "prune_tolerance",
@@ -78,7 +79,7 @@ def content_hash(volume, **write_options):
     o.update(write_options)
     scene_units_per_mm, background, prune_tolerance = o["scene_units_per_mm"], o["background"], o["prune_tolerance"]
     grid_name, extra_grids, active_mask, metadata = o["grid_name"], o["extra_grids"], o["active_mask"], o["metadata"]
-    extra_background, keep_bounds = o["extra_background"], o["keep_bounds"]
+    extra_background, keep_bounds, value_offset = o["extra_background"], o["keep_bounds"], o["value_offset"]
     digest = hashlib.blake2b(digest_size=20)
     options = {
         "version": _HASH_VERSION,
@@ -102,6 +103,8 @@ def content_hash(volume, **write_options):
         options["extra_background"] = float(extra_background)
     if keep_bounds and active_mask is not None:
         options["keep_bounds"] = True
+    if value_offset:
+        options["value_offset"] = float(value_offset)
     extras = extra_grids or {}
     for name in sorted(extras):
         if isinstance(extras[name], Volume):
@@ -176,9 +179,12 @@ def write_vdb(
     grid.name = grid_name
     grid.transform = transform
     hashed = dict(scene_units_per_mm=scene_units_per_mm, background=background, prune_tolerance=prune_tolerance)
+    hashed["value_offset"] = value_offset
     hashed.update(grid_name=grid_name, extra_grids=extra_grids, active_mask=active_mask, metadata=metadata)
     digest = content_hash(volume, extra_background=extra_background, keep_bounds=keep_bounds, **hashed)
     stamp = _stamp(volume, scene_units_per_mm, background, digest, nan_count, active_mask, flip, metadata)
+    if value_offset:
+        stamp["value_offset"] = float(value_offset)  # what read_vdb adds back: the argument, whatever metadata says
     for key, value in stamp.items():
         grid[key] = value
     shared_stamp = {
@@ -297,6 +303,8 @@ def _extra_grid_of(
         affine_mm=json.dumps(np.asarray(item.affine, dtype=np.float64).tolist()),
     )
     own.pop("index_flipped_axis", None)
+    if item.metadata.get("value_offset"):  # stored relative, as the value grid: read_vdb adds it back
+        own["value_offset"] = float(item.metadata["value_offset"])
     if own_flip is not None:
         own["index_flipped_axis"] = int(own_flip)
     own_matrix = scene_matrix(flipped_affine(item.affine, item.data.shape[:3], own_flip), scene_units_per_mm)
@@ -328,7 +336,9 @@ def _prepared_arguments(prepared, pyramid_levels=(), **write_options):
     extra = {PREPARED_GRID_NAMES.get(name, name): array for name, array in prepared.grids.items() if name != "density"}
     for index, level_volume in enumerate(pyramid_levels, start=1):
         relative = np.asarray(level_volume.data, dtype=np.float32) - np.float32(offset)
-        extra[f"density_lod{index}"] = Volume(data=relative, affine=level_volume.affine, name=level_volume.name)
+        extra[f"density_lod{index}"] = Volume(
+            data=relative, affine=level_volume.affine, name=level_volume.name, metadata={"value_offset": offset}
+        )
     sparsity = prepared.report.get("sparsity", {})
     stamp = {
         "lod_level": int(prepared.level),
@@ -414,7 +424,8 @@ def read_vdb_grids(path, scene_units_per_mm=None):
 def read_vdb(path, grid_name=None, scene_units_per_mm=None):
     """The first float grid (or grid_name) of a .vdb file as a Volume; metadata['grid_names'] lists all grids.
 
-    Inverse of write_vdb: values come back in their original dtype and the affine in mm.
+    Inverse of write_vdb: values come back as the data's own (the stamped ``value_offset`` added back), in
+    their original dtype where it holds them exactly, and the affine in mm.
     """
     volumes = read_vdb_grids(path, scene_units_per_mm)
     if grid_name is None:
@@ -521,6 +532,36 @@ def _write_atomically(openvdb, path, grids):
         raise
 
 
+def _data_values(stored, value_type, metadata):
+    """The data's own values from a grid's stored ones: + the stamped ``value_offset`` (write_vdb stores
+    value − offset), then in the stamped ``original_dtype`` where that holds them exactly. Casting before adding
+    the offset would wrap every value below the offset (−3331 as uint16 is 62205)."""
+    if value_type not in ("float", "double"):
+        return stored
+    offset = float(metadata.get("value_offset") or 0.0)
+    data = stored
+    if offset:
+        data = np.add(stored, stored.dtype.type(offset), dtype=stored.dtype)
+    original = metadata.get("original_dtype")
+    if not original or original == data.dtype.name:
+        return data
+    try:
+        target = np.dtype(original)
+    except TypeError:
+        return data
+    if target.kind in "iub" and data.size:
+        if not np.isfinite(data).all():
+            return data
+        info = np.iinfo(target) if target.kind in "iu" else None
+        if info is not None and (data.min() < info.min or data.max() > info.max):
+            return data
+        if not np.array_equal(data, np.rint(data)):
+            return data
+    elif target.kind not in "iubf":
+        return data
+    return data.astype(target)
+
+
 def _grid_volume(grid, name, path, scene_units_per_mm):
     """A Volume of one grid (None for grid types that hold no values on voxels, e.g. point data)."""
     metadata = {key: _jsonable(value) for key, value in grid.metadata.items()}
@@ -574,9 +615,7 @@ def _grid_volume(grid, name, path, scene_units_per_mm):
         tolerance = 1e-5 * np.abs(stamped_affine[:3, :3]).max()
         if stamped_affine.shape == (4, 4) and np.allclose(stamped_affine, affine, rtol=1e-5, atol=tolerance):
             affine = stamped_affine  # the exact float64 stamp (grid metadata floats are single precision)
-    original = metadata.get("original_dtype")
-    if original and value_type == "float" and original != "float32":
-        data = data.astype(original)
+    data = _data_values(data, value_type, metadata)
     if data.dtype == np.bool_:
         data = data.view(np.uint8)
     metadata.update(

@@ -61,8 +61,7 @@ def prepared_scene(obj, status=None):
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
     key = (path, settings.transfer_function_json, settings.value_offset, settings.opacity_scale)
     if key not in _prepared:
-        grid = core_vdb.read_vdb(path, grid_name="density")
-        data = grid.data + np.float32(settings.value_offset)  # the imported values file's offset
+        data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
         tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json)).scaled(settings.opacity_scale)
         index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
         _prepared.clear()  # one volume's tables at a time: memory stays bounded

@@ -1,5 +1,6 @@
 """Importing real volume files in Blender: true physical size and orientation, exact grid values, clean failures."""
 
+import importlib
 import json
 import os
 
@@ -95,6 +96,17 @@ def test_real_file_imports_true_to_size_with_exact_values(clean_scene, extension
         assert got_value == pytest.approx(want, rel=1e-6, abs=1e-6), ijk
     assert settings.units == volume.units and settings.modality == volume.modality
     assert settings.transfer_function_json
+    # what the engine, OSL and the prepared grids read back: the file's own values, also those below the
+    # offset (stored negative; cast to uint16 before the offset was added they wrapped to ~65 000)
+    values = importlib.import_module(extension + ".adapter.volume_object").values_volume(obj).data
+    finite = np.isfinite(volume.data)
+    assert values.shape == volume.shape and np.all(values[~finite] == np.float32(settings.value_offset))
+    ulp = np.finfo(np.float32).eps * max(float(np.abs(volume.data[finite]).max()), abs(settings.value_offset))
+    np.testing.assert_allclose(values[finite], volume.data[finite], rtol=0, atol=2 * ulp)  # float32 (v − o) + o
+    if volume.data.dtype.kind in "iu":
+        np.testing.assert_array_equal(values, volume.data)
+    if name == "microscopy_nuclei.tif":
+        assert (volume.data < settings.value_offset).any()  # the case that wrapped
 
 
 def test_raw_file_imports_with_raw_options(clean_scene, tmp_path):

@@ -271,14 +271,15 @@ def test_write_prepared_with_extra_grids_and_pyramid_levels(ov, tmp_path):
     assert report["grid_names"] == ["density", "vo_gradient", "density_lod1", "density_lod2"]
     grids = vdb.read_vdb_grids(tmp_path / "prepared.vdb")
     density = grids["density"]
-    # stored relative to the offset: inactive voxels (and empty space) read exactly 0
+    # stored relative to the offset: inactive voxels (and empty space) store exactly 0; read_vdb adds it back
     assert density.metadata["value_offset"] == pytest.approx(prepared.value_offset)
-    np.testing.assert_array_equal(density.data[~prepared.active_mask], 0.0)
-    np.testing.assert_allclose(
-        density.data + np.float32(prepared.value_offset), prepared.grids["density"], rtol=0, atol=1e-3
-    )
+    np.testing.assert_array_equal(density.data[~prepared.active_mask], np.float32(prepared.value_offset))
+    np.testing.assert_allclose(density.data, prepared.grids["density"], rtol=0, atol=1e-3)
     grid = ov.read(str(tmp_path / "prepared.vdb"), "density")
     assert grid.background == 0.0 and grid.activeVoxelCount() <= prepared.active_mask.sum() + 8
+    stored = np.zeros(volume.shape, np.float32)
+    grid.copyToArray(stored, ijk=(0, 0, 0))
+    np.testing.assert_array_equal(stored[~prepared.active_mask], 0.0)
     # the active box stays the whole grid (EEVEE's texture and froxel culling follow it)
     assert grid.evalActiveVoxelBoundingBox() == ((0, 0, 0), tuple(n - 1 for n in volume.shape))
     np.testing.assert_allclose(grids["vo_gradient"].data[~prepared.active_mask], 0.0)
@@ -286,9 +287,7 @@ def test_write_prepared_with_extra_grids_and_pyramid_levels(ov, tmp_path):
         grids["vo_gradient"].data[prepared.active_mask], prepared.grids["gradient"][prepared.active_mask], rtol=1e-6
     )
     np.testing.assert_allclose(grids["density_lod1"].affine, levels[1].affine, atol=1e-9)
-    np.testing.assert_allclose(
-        grids["density_lod2"].data + np.float32(prepared.value_offset), levels[2].data, atol=1e-3
-    )
+    np.testing.assert_allclose(grids["density_lod2"].data, levels[2].data, atol=1e-3)
     assert density.metadata["lod_level"] == 0
     assert report["content_hash"] == vdb.prepared_content_hash(prepared, pyramid_levels=pyramid)
     assert report["content_hash"] != vdb.prepared_content_hash(prepare.prepare(volume, two_band_tf(), "SHADED"))

@@ -48,6 +48,34 @@ def test_round_trip_values_affine_and_transform(ov, tmp_path):
     json.dumps(back.metadata)
 
 
+@pytest.mark.parametrize(
+    ("dtype", "offset"), [(np.uint16, 5518.0), (np.uint16, 24418.5), (np.int16, -1000.0), (np.uint8, 100.0)]
+)
+def test_values_below_the_offset_come_back_exactly(ov, tmp_path, dtype, offset):
+    """The import stores value − the scan's outside value; values below it are negative in the file and must
+    come back as the data's own, in its dtype (casting before adding the offset wrapped them: −3331 → 62205)."""
+    info = np.iinfo(dtype)
+    rng = np.random.default_rng(3)
+    data = rng.integers(max(info.min, -2000), min(info.max, 60000), size=(6, 7, 8), endpoint=True).astype(dtype)
+    data[0, 0, 0], data[1, 1, 1] = info.min if info.min > -2000 else -2000, min(info.max, 60000)
+    volume = Volume(data=data, affine=np.eye(4), name="offset")
+    vdb.write_vdb(volume, tmp_path / "o.vdb", value_offset=offset)
+    grid = ov.read(str(tmp_path / "o.vdb"), "density")
+    assert grid.getConstAccessor().getValue((0, 0, 0)) == float(data[0, 0, 0]) - offset  # stored relative
+    back = vdb.read_vdb(tmp_path / "o.vdb")
+    assert back.data.dtype == dtype
+    np.testing.assert_array_equal(back.data, data)
+
+
+def test_a_stored_value_the_original_dtype_cannot_hold_stays_float(ov, tmp_path):
+    data = np.arange(27, dtype=np.float32).reshape(3, 3, 3) + np.float32(0.25)
+    volume = Volume(data=data, affine=np.eye(4), name="means", metadata={})
+    vdb.write_vdb(volume, tmp_path / "f.vdb", metadata={"original_dtype": "uint16"}, value_offset=3.0)
+    back = vdb.read_vdb(tmp_path / "f.vdb")
+    assert back.data.dtype == np.float32
+    np.testing.assert_array_equal(back.data, data)
+
+
 def test_metadata_stamped_on_the_grid(ov, tmp_path):
     volume = oblique_volume()
     vdb.write_vdb(volume, tmp_path / "v.vdb")
