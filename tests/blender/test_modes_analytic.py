@@ -7,7 +7,9 @@ Tolerances, and why:
           the ±1-step count of samples inside, plus the noise of 16 samples (single pixels: 3×).
   EEVEE   RMSE 8 % of the mean (+0.01): froxel slicing integrates σ piecewise-constant over a fixed
           number of view-aligned slices between volumetric start and end, so the box's near and far
-          faces are quantised to a slice.
+          faces are quantised to a slice; and it keeps each froxel's values in 11/10-bit floats
+          (EEVEE_FROXEL_PRECISION, 2^-6).
+Where a closed form is sensitive to it, a test also shows that its bound tells σ = −ln(1 − α)/Δ from α/Δ.
 
 Cycles 5.1+ translates every volume object by up to 0.001 object units per axis, from a hash of its name
 (compat.cycles_volume_offset): with these 1 mm voxels, up to one voxel. The expectations of the tests whose
@@ -94,9 +96,9 @@ def pixel_centres(scale=0.03, res=RES):
     return np.meshgrid(c, -c, indexing="xy")
 
 
-def render(scene, tmp_path, mode, engine, obj):
+def render(scene, tmp_path, mode, engine, obj, quality="STANDARD"):
     bpy.context.view_layer.objects.active = obj
-    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality="STANDARD") == {"FINISHED"}
+    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, quality=quality) == {"FINISHED"}
     scene.cycles.samples = 16
     scene.cycles.filter_width = 0.01  # point-sample each pixel's centre, as the closed forms do
     scene.render.filter_size = 0.0  # EEVEE's pixel filter, likewise
@@ -104,15 +106,21 @@ def render(scene, tmp_path, mode, engine, obj):
     return render_to_array(scene, tmp_path / f"{mode}_{engine}.exr")[..., :3]
 
 
-def box(scene, tmp_path):
+def box(scene, tmp_path, touching=False):
+    """The box of voxels LO..HI-1 (``touching``: along x it runs the grid's whole width, to its faces, where
+    Blender's volumes end) in a grid of 0s; (object, inside mask, outside mask, σ, length along the view)."""
     data = np.zeros((N, N, N), np.float32)
-    data[LO:HI, LO:HI, LO:HI] = 1.0
-    obj = import_array(tmp_path, data, "box", tf=step_tf())
+    if touching:
+        data[:, LO:HI, LO:HI] = 1.0
+    else:
+        data[LO:HI, LO:HI, LO:HI] = 1.0
+    obj = import_array(tmp_path, data, "edge_box" if touching else "box", tf=step_tf())
     ortho_camera(scene)
     x, y = pixel_centres()
     half = (HI - LO) / 2 * MM
-    inside = (np.abs(x) < half - 1.5 * MM) & (np.abs(y) < half - 1.5 * MM)
-    outside = (np.abs(x) > half + 1.5 * MM) | (np.abs(y) > half + 1.5 * MM)
+    half_x = N / 2 * MM if touching else half
+    inside = (np.abs(x) < half_x - 1.5 * MM) & (np.abs(y) < half - 1.5 * MM)
+    outside = (np.abs(x) > half_x + 1.5 * MM) | (np.abs(y) > half + 1.5 * MM)
     sigma = -math.log1p(-ALPHA) / MM  # per scene unit: reference length one voxel
     return obj, inside, outside, sigma, (HI - LO) * MM
 
@@ -129,9 +137,10 @@ def check(engine, got, want, mask, what):
     assert np.abs(err).max() <= 3 * bound, f"{engine} {what}: max error {np.abs(err).max():.4f} > {3 * bound:.4f}"
 
 
+@pytest.mark.parametrize("touching", [False, True], ids=["inside", "touching the grid's faces"])
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
-def test_xray_of_a_box_is_exp_minus_sigma_L(clean_scene, tmp_path, engine):
-    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+def test_xray_of_a_box_is_exp_minus_sigma_L(clean_scene, tmp_path, engine, touching):
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path, touching)
     image = render(clean_scene, tmp_path, "XRAY", engine, obj)
     want = float(analytic.slab_transmittance(sigma, length))
     check(engine, image.mean(axis=2), want, inside, "X-ray inside")
@@ -147,6 +156,167 @@ def test_opacity_scale_is_one_optical_thickness_in_every_renderer(clean_scene, t
     image = render(clean_scene, tmp_path, "XRAY", engine, obj)
     want = float(analytic.slab_transmittance(0.1 * sigma, length))
     check(engine, image.mean(axis=2), want, inside, "X-ray at Opacity Scale 0.1")
+
+
+BOX_CLOSED_FORMS = {
+    "XRAY": lambda sigma, length: float(analytic.slab_transmittance(sigma, length)),
+    "EMISSION_ABSORPTION": lambda sigma, length: float(analytic.emission_absorption_constant(1.0, sigma, length)),
+    "EMISSION": lambda sigma, length: float(analytic.emission_only_constant(1.0, sigma, length)),
+}
+
+
+EEVEE_FROXEL_PRECISION = 2.0**-6
+"""EEVEE keeps each froxel's extinction, emission and scattering in R11F_G11F_B10F textures (6-bit mantissas in red
+and green, 5 in blue): its volume values are good to about 2^-6 of themselves (seen: the box's emission 1.4 % low
+at 64, 128 and 256 slices alike, its X-ray within 0.1 %)."""
+
+
+@pytest.mark.parametrize("mode", sorted(BOX_CLOSED_FORMS))
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_the_box_shows_extinction_not_opacity(clean_scene, tmp_path, engine, mode):
+    """σ = −ln(1 − α)/Δ, not α/Δ (4.2 % less at α = 0.08): at FINAL quality each native renderer's image of the
+    white box is within half the gap between the closed forms of σ and of α-as-σ (plus, in EEVEE, its froxels'
+    precision), and that bound is smaller than the gap: a material that used α as σ fails. Measured (5.3): Cycles
+    ≤ 1e-3 of the gap in every mode; EEVEE 0.03 of it (X-ray), 0.35 (emission, 1.4 % low) and 0.64 (EA: its
+    froxels' 2^-6 is as large as EA's 2 % gap here, so EEVEE's EA cannot tell; its X-ray and emission do)."""
+    obj, inside, _, sigma, length = box(clean_scene, tmp_path)
+    image = render(clean_scene, tmp_path, mode, engine, obj, quality="FINAL").mean(axis=2)
+    closed_form = BOX_CLOSED_FORMS[mode]
+    want, wrong = closed_form(sigma, length), closed_form(ALPHA / MM, length)
+    error = float(np.sqrt(np.mean((image[inside] - want) ** 2)))
+    bias = float(np.mean(image[inside]) - want)
+    gap = abs(want - wrong)
+    allowed = 0.5 * gap + (EEVEE_FROXEL_PRECISION * want if engine == "EEVEE" else 0.0)
+    print(f"{engine} {mode}: RMSE {error:.5f} (bias {bias:+.5f}), allowed {allowed:.5f}, α-as-σ gap {gap:.5f}")
+    assert gap / want > 0.015
+    assert error < allowed, f"{engine} {mode}: RMSE {error:.4f} > {allowed:.4f} (the α-as-σ gap is {gap:.4f})"
+    if not (engine == "EEVEE" and mode == "EMISSION_ABSORPTION"):
+        assert allowed < gap  # the bound tells σ from α
+
+
+ROTATION = Matrix.Rotation(math.radians(30.0), 3, "Z") @ Matrix.Rotation(math.radians(90.0), 3, "X")
+SPACING = (1.0, 2.0, 1.5)  # mm: the view ray runs along index j (2 mm voxels); i and k lie in the image
+
+
+def rotated_affine(shape):
+    """Index → world mm of a grid of ``shape`` on voxels of SPACING turned by ROTATION (index j → world +z, i and
+    k in the image plane), centred on the origin."""
+    affine = np.eye(4)
+    affine[:3, :3] = np.array(ROTATION) @ np.diag(SPACING)
+    affine[:3, 3] = -affine[:3, :3] @ ((np.array(shape) - 1) / 2)
+    return affine
+
+
+def rotated_import(tmp_path, data, name, tf):
+    """``data`` imported on rotated_affine's voxels; returns (object, its index → world mm matrix)."""
+    affine = rotated_affine(data.shape)
+    path = tmp_path / f"{name}.npz"
+    np.savez(path, volume=data.astype(np.float32), affine=affine)
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(path), unit_scale="MM") == {"FINISHED"}
+    obj = bpy.context.active_object
+    obj.data.voxel_optics.transfer_function_json = json.dumps(tf.to_dict())
+    return obj, affine
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS"])
+def test_xray_and_emission_absorption_through_rotated_anisotropic_voxels(clean_scene, tmp_path, engine):
+    """The box on voxels of 1 × 2 × 1.5 mm, turned so that the view runs along its 2 mm axis and its other two
+    axes lie at 30° in the image: T = e^(−σL) with L = 16 × 2 mm and σ per reference length (one mean voxel,
+    1.5 mm), and the footprint a 16 × 24 mm rectangle at 30°. A renderer that took index space for world space, or
+    the mean spacing for the spacing along the ray, misses by far more than the tolerance."""
+    data = np.zeros((N, N, N), np.float32)
+    data[LO:HI, LO:HI, LO:HI] = 1.0
+    colour = np.array([0.9, 0.5, 0.2])
+    obj, affine = rotated_import(tmp_path, data, "turned", step_tf(colour=tuple(colour)))
+    voxel = obj.data.voxel_optics.voxel_size
+    assert voxel == pytest.approx(np.mean(SPACING) * MM, rel=1e-6)  # the reference length: the mean spacing
+    ortho_camera(clean_scene, scale=0.04, res=32)
+    x, y = pixel_centres(scale=0.04, res=32)
+    shift = cycles_shift(obj, engine) / MM
+    world = np.stack([x.ravel() / MM - shift[0], y.ravel() / MM - shift[1], np.zeros(x.size)], axis=1)
+    index = (np.linalg.inv(affine) @ np.c_[world, np.ones(len(world))].T)[:3].T  # (i, ·, k) of each pixel's ray
+    u, w = index[:, 0].reshape(x.shape), index[:, 2].reshape(x.shape)
+    lo, hi = LO - 0.5, HI - 0.5  # the box's cell faces in index units
+    margin = 1.5  # voxels (1.5 mm along i, 2.25 mm along k): the blended faces and Cycles' shift
+    inside = (u > lo + margin) & (u < hi - margin) & (w > lo + margin) & (w < hi - margin)
+    outside = (u < lo - margin) | (u > hi + margin) | (w < lo - margin) | (w > hi + margin)
+    assert inside.sum() > 60 and outside.sum() > 60
+    sigma = -math.log1p(-ALPHA) / voxel
+    length = (HI - LO) * SPACING[1] * MM
+    if engine == "VOXEL_OPTICS":
+        # one jittered sample per pixel at a one-voxel (1.5 mm) step: 32 mm is 21.3 steps, so each pixel's τ is
+        # 21 or 22 steps' worth (σΔ = 0.083 apart): noise of 0.47·σΔ in τ around an unbiased mean. The pixels'
+        # mean is held to the engine's bound, each pixel to that noise (three of its standard deviations).
+        def measure(image, want, mask, what):
+            check(engine, np.atleast_1d(image[mask].mean()), want, np.ones(1, bool), what + " (mean)")
+            noise = 0.47 * -math.log1p(-ALPHA) * float(np.mean(want))
+            assert np.abs(image[mask] - want).max() <= 3 * noise + 1e-4, what
+    else:
+
+        def measure(image, want, mask, what):
+            check(engine, image, want, mask, what)
+
+    image = render(clean_scene, tmp_path, "XRAY", engine, obj).mean(axis=2)
+    measure(image, float(analytic.slab_transmittance(sigma, length)), inside, "rotated anisotropic X-ray")
+    measure(image, 1.0, outside, "rotated anisotropic X-ray outside")
+    image = render(clean_scene, tmp_path, "EMISSION_ABSORPTION", engine, obj)
+    want = analytic.emission_absorption_constant(colour, sigma, length)
+    for channel in range(3):
+        measure(image[..., channel], float(want[channel]), inside, f"rotated anisotropic EA {channel}")
+        measure(image[..., channel], 0.0, outside, "rotated anisotropic EA outside")
+
+
+def shaded_sphere_closed_form(b, radius, sigma, colour, shading, samples=4000):
+    """Blinn–Phong emission–absorption of the sphere f = 0.5 + (R − r)/2R (the step TF: σ and colour c where
+    f ≥ 0.5, i.e. r ≤ R; f slopes all the way in, so the gradient is radial everywhere inside) under a headlight
+    along the view (l = v = h = +z), in one dimension: along the ray at impact parameter b the normal is the radial
+    direction, n·l = z/r, and I(b) = ∫ σ e^(−σs) (c (k_a + k_d max(0, n·l)) + k_s max(0, n·l)^p) ds over the
+    chord. Independent of the renderers' grids, gradients and marching."""
+    out = np.zeros_like(b, dtype=np.float64)
+    for index, impact in np.ndenumerate(b):
+        if impact >= radius:
+            continue
+        half = math.sqrt(radius * radius - impact * impact)
+        s = (np.arange(samples) + 0.5) / samples * 2 * half
+        z = half - s
+        n_l = np.maximum(z / np.sqrt(impact * impact + z * z), 0.0)
+        shade = colour * (shading.ambient + shading.diffuse * n_l) + shading.specular * n_l**shading.shininess
+        weight = sigma * np.exp(-sigma * s) * (2 * half / samples)
+        out[index] = float(np.sum(weight * shade))
+    return out
+
+
+@pytest.mark.parametrize("engine", ["OSL", "VOXEL_OPTICS"])
+def test_shaded_sphere_has_radial_normals_on_rotated_anisotropic_voxels(clean_scene, tmp_path, engine):
+    """A sphere of radius 8 mm (f = 0.5 + (R − r)/2R: a radial gradient) sampled on the turned 1 × 2 × 1.5 mm
+    voxels, SHADED under the headlight, against shaded_sphere_closed_form. Measured (5.3): RMSE 0.008 (OSL) and
+    0.014 (the engine, jittered); core.reference's 0.007 at a 0.1-voxel step (0.0012 on unturned 1 mm voxels: the
+    rest is central differences over 2 mm); the same image without its diffuse and specular terms is 0.32 off.
+    Normals taken in index space tilt by tens of degrees here."""
+    from voxel_optics.core.composite import ShadingParams
+
+    radius = 8.0  # mm
+    shape = (30, 15, 20)  # 30 × 30 × 30 mm around the centre
+    affine = rotated_affine(shape)
+    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in shape], indexing="ij"), axis=-1).reshape(-1, 3)
+    r = np.linalg.norm(ijk @ affine[:3, :3].T + affine[:3, 3], axis=1).reshape(shape)
+    data = np.clip(0.5 + (radius - r) / (2 * radius), 0.0, 1.0)
+    alpha, colour = 0.3, 0.8
+    obj, _ = rotated_import(tmp_path, data, "shaded", step_tf(alpha=alpha, colour=(colour,) * 3))
+    ortho_camera(clean_scene, scale=0.024, res=24)
+    image = render(clean_scene, tmp_path, "SHADED", engine, obj, quality="FINAL").mean(axis=2)
+    x, y = pixel_centres(scale=0.024, res=24)
+    b = np.hypot(x, y) / MM
+    sigma = -math.log1p(-alpha) / np.mean(SPACING)  # per mm: the reference length is the mean spacing
+    want = shaded_sphere_closed_form(b, radius, sigma, colour, ShadingParams())
+    flat = shaded_sphere_closed_form(b, radius, sigma, colour, ShadingParams(diffuse=0.0, specular=0.0))
+    disc = b < 0.75 * radius  # off the silhouette, where a one-voxel shell under the pixel varies fast
+    error = float(np.sqrt(np.mean((image[disc] - want[disc]) ** 2)))
+    spread = float(np.sqrt(np.mean((want[disc] - flat[disc]) ** 2)))
+    largest = float(np.abs(image - want)[disc].max())
+    print(f"{engine} SHADED: RMSE {error:.4f} (max {largest:.4f}); the unshaded image is {spread:.4f} off")
+    assert spread > 0.2
+    assert error < 0.08 * spread, f"{engine} SHADED: RMSE {error:.4f} against radial normals"
 
 
 LIT_ALBEDO = 0.02  # low: what Cycles scatters more than once adds ~albedo of single scattering
@@ -185,9 +355,10 @@ def test_lit_slab_single_scattering(clean_scene, tmp_path, engine, phase, anisot
     assert got == pytest.approx(want, rel=0.015 if engine == "VOXEL_OPTICS" else 0.04)
 
 
+@pytest.mark.parametrize("touching", [False, True], ids=["inside", "touching the grid's faces"])
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
-def test_emission_absorption_of_a_box_is_c_times_one_minus_exp(clean_scene, tmp_path, engine):
-    obj, inside, outside, sigma, length = box(clean_scene, tmp_path)
+def test_emission_absorption_of_a_box_is_c_times_one_minus_exp(clean_scene, tmp_path, engine, touching):
+    obj, inside, outside, sigma, length = box(clean_scene, tmp_path, touching)
     colour = np.array([0.9, 0.5, 0.2])
     obj.data.voxel_optics.transfer_function_json = json.dumps(step_tf(colour=tuple(colour)).to_dict())
     image = render(clean_scene, tmp_path, "EMISSION_ABSORPTION", engine, obj)
