@@ -74,7 +74,6 @@ def prepared_scene(obj, status=None):
                 f"Voxel Optics: preparing the render kernel for {storage} grids (compiled once per install, "
                 "then loaded from its cache)"
             )
-        kernel.configure_cache_dir(_cache_dir())
         _jit_seconds[storage] = kernel.warm_up((storage,))
     return prepared
 
@@ -270,6 +269,9 @@ def _panels():
 
 
 def register():
+    # before anything imports engine.jit (kernel.available does, for set_mode's report): its functions take their
+    # cache folder as they are made, and the extension's own folder is replaced by every update
+    kernel.configure_cache_dir(_cache_dir())
     bpy.utils.register_class(VoxelOpticsRenderEngine)
     for panel in _panels():
         panel.COMPAT_ENGINES.add(VoxelOpticsRenderEngine.bl_idname)

@@ -64,10 +64,10 @@ samples; ISOSURFACE leaps over cells without a crossing. ``jitter`` (determinist
 u ∈ (0, 1] from a hash of the pixel index and ``seed``).
 
 JIT: the compiled functions are cached on disk (numba ``cache=True``) in ``__pycache__`` beside
-this file; when that folder is read-only (an installed Blender extension) numba falls back to its
-user-wide cache. Set the environment variable ``NUMBA_CACHE_DIR`` (or call
-:func:`configure_cache_dir` before the first render) to choose the folder. :func:`warm_up` compiles
-(or loads) everything and reports the seconds it took.
+engine/jit; when that folder is read-only numba falls back to its user-wide cache. Set the environment
+variable ``NUMBA_CACHE_DIR``, or call :func:`configure_cache_dir` before engine.jit is first imported (the
+Blender side does when the extension is enabled: its user folder, which survives updates), to choose it.
+:func:`warm_up` compiles (or loads) everything and reports the seconds it took.
 """
 
 import math
@@ -108,33 +108,42 @@ CHUNK_PIXELS = 256
 _jit_module = None
 
 
-def configure_cache_dir(path=None):
-    """Choose where numba caches the compiled kernel (before the first render in this process).
+_cache_dir = None
+"""The folder configure_cache_dir chose (None: NUMBA_CACHE_DIR, else numba's default)."""
 
-    ``path`` None keeps ``NUMBA_CACHE_DIR`` from the environment if set, else numba's default
-    (``__pycache__`` beside this file, or numba's user-wide cache when that is read-only).
-    Returns the folder in force (None: numba's default).
+
+def configure_cache_dir(path=None):
+    """Choose where numba caches the compiled kernel; returns the folder in force (None: numba's default).
+
+    The kernel's functions take the folder as they are made, when engine.jit is first imported (by
+    :func:`available`, :func:`prepare` or a render): call this before that, e.g. when the extension is enabled.
+    The folder is numba's cache folder only while engine.jit is made, so other numba users in the process keep
+    theirs. ``path`` None keeps the folder chosen before, else ``NUMBA_CACHE_DIR`` from the environment, else
+    numba's default (``__pycache__`` beside engine/jit, or numba's user-wide cache when that is read-only).
+    Once engine.jit exists the folder is fixed: the one in force is returned.
     """
+    global _cache_dir
+    if _jit_module is not None:
+        return os.path.dirname(_jit_module.CACHE_DIR)
     if path is not None:
         os.makedirs(path, exist_ok=True)
-        os.environ["NUMBA_CACHE_DIR"] = str(path)
-    chosen = os.environ.get("NUMBA_CACHE_DIR") or None
-    try:
-        import numba.core.config as config
-    except ImportError:
-        return chosen
-    if chosen:
-        config.CACHE_DIR = chosen
-    return chosen
+        _cache_dir = str(path)
+    return _cache_dir or os.environ.get("NUMBA_CACHE_DIR") or None
 
 
 def _jit():
     """The compiled module (imports numba on first use, with a clear message when it is missing)."""
     global _jit_module
     if _jit_module is None:
-        configure_cache_dir()
-        from . import jit
+        import numba.core.config as config
 
+        previous = config.CACHE_DIR
+        if _cache_dir:
+            config.CACHE_DIR = _cache_dir  # engine.jit reads it as it makes its functions (and restores it)
+        try:
+            from . import jit
+        finally:
+            config.CACHE_DIR = previous
         _jit_module = jit
     return _jit_module
 

@@ -1,6 +1,7 @@
 """The Voxel Optics render engine in Blender: F12 through bpy, a saved .blend rendered in a fresh process, and its
 images against the reference."""
 
+import importlib
 import json
 import os
 import subprocess
@@ -33,8 +34,6 @@ def _mri_scene(scene, extension):
 
 
 def _reference(scene, extension, obj, mode, step_voxels=1.0):
-    import importlib
-
     volume_object = importlib.import_module(extension + ".adapter.volume_object")
     camera = importlib.import_module(extension + ".adapter.scene_camera").core_camera(scene)
     index_to_scene = np.array(json.loads(obj.data.voxel_optics.affine_json))
@@ -63,6 +62,21 @@ def test_f12_render_matches_the_reference(clean_scene, extension, tmp_path, mode
     assert rmse <= 1e-3, f"{mode}: RMSE {rmse}"
     report = json.loads(clean_scene["voxel_optics_last_render"])
     assert report["engine"] == "VOXEL_OPTICS" and report["mode"] == mode
+
+
+def test_the_kernel_is_cached_in_the_extensions_user_folder(clean_scene, extension, tmp_path):
+    """numba caches the compiled kernel under extension_path_user("numba-cache"), which survives updates, not inside
+    the extension's own folder, which an update replaces (kernel.prepare once imported the kernel first, so numba
+    settled on engine/jit/__pycache__)."""
+    _mri_scene(clean_scene, extension)
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
+    render_to_array(clean_scene, tmp_path / "cached.exr")
+    jit = importlib.import_module(extension + ".engine.jit")
+    user_folder = bpy.utils.extension_path_user(extension, path="numba-cache")
+    assert os.path.commonpath([jit.CACHE_DIR, user_folder]) == user_folder, jit.CACHE_DIR
+    assert any(name.endswith(".nbi") for _, _, names in os.walk(jit.CACHE_DIR) for name in names)
+    own = os.path.join(os.path.dirname(jit.__file__), "__pycache__")
+    assert not (os.path.isdir(own) and any(name.startswith("voxel-optics-kernel-") for name in os.listdir(own)))
 
 
 def test_saved_blend_renders_in_a_fresh_background_process(clean_scene, extension, tmp_path):
