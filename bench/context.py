@@ -194,19 +194,14 @@ class Context:
         core.reference needs to render the same thing.
 
         The grid is read back from the object's values .vdb (``values_path`` while a pre-classified file is in
-        use) as float32, then ``value_offset`` is added (the extension stores value − the scan's outside value,
-        and its material adds the offset back), so the values are the data's own, as the TF expects."""
-        openvdb = self.vo("core._deps").openvdb()
+        use) by core.vdb.read_vdb, as float32: the extension stores value − the scan's outside value and its
+        material adds the offset back, so the values are the data's own, as the TF expects."""
         settings = obj.data.voxel_optics
         path = self.bpy.path.abspath(getattr(settings, "values_path", "") or obj.data.filepath)
-        grid = openvdb.read(path, "density")
-        shape = tuple(int(n) for n in grid["shape"])
-        data = np.zeros(shape, dtype=np.float32)
-        data[...] = grid.background
-        grid.copyToArray(data, ijk=(0, 0, 0))
+        # the extension's own reader: the stored value − offset plus the offset, and a grid written with an index
+        # axis reversed (a mirroring affine, core.vdb.mirrored_axis) turned back to the affine's order
+        data = np.asarray(self.vo("core.vdb").read_vdb(path, grid_name="density").data, dtype=np.float32)
         offset = float(getattr(settings, "value_offset", 0.0))
-        if offset:
-            data += np.float32(offset)
         index_to_world = np.array(json.loads(settings.affine_json), dtype=np.float64)
         tf = self.vo("adapter.volume_object").transfer_function(obj)
         return ReferenceInputs(data, index_to_world, tf, float(settings.voxel_size), offset)
