@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PIP_QUIET := --quiet --disable-pip-version-check
 
-.PHONY: venv build validate lint test test-core test-blender test-matrix test-binary demo bench clean
+.PHONY: venv build validate repo lint test test-core test-blender test-matrix test-binary demo bench clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,11 @@ build: venv
 
 validate: build
 	$(PY) tools/build.py validate
+
+# A static extension repository of the built zips (dist/repo: the zips, index.json, index.html): serve it, or add
+# its file:// URL in Blender's Preferences › Get Extensions; newer versions then arrive as updates.
+repo: build
+	$(PY) tools/build.py repo
 
 # ruff's linter and formatter (ruff.toml); `ruff format .` rewrites what --check finds.
 lint: venv

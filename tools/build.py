@@ -2,6 +2,8 @@
 
 python tools/build.py build      → dist/voxel_optics-<version>.zip
 python tools/build.py validate   → validates that zip
+python tools/build.py repo [DIR] → a static extension repository of the built zips in DIR (default dist/repo):
+                                   the zips and Blender's index.json (+ index.html), from `server-generate`
 python tools/build.py resolve    → downloads every pinned wheel for each Python and platform Blender ships
                                    and rewrites the manifest's wheels list (after a change in deps/)
 """
@@ -245,5 +247,35 @@ def validate():
         subprocess.run(extension_tool() + ["validate", path], check=True)
 
 
+def repo(folder=None, zips=None):
+    """A static extension repository in ``folder`` (default dist/repo): ``zips`` (default every built zip) and the
+    listing Blender's own `server-generate` writes over them (index.json, index.html). Serve the folder over
+    HTTP(S), or give Blender its file:// URL (Preferences › Get Extensions › Repositories › Add Remote
+    Repository); Blender then offers each newer version as an update. Returns the folder."""
+    folder = os.path.abspath(folder or os.path.join(ROOT, "dist", "repo"))
+    zips = list(zips) if zips is not None else list(zip_paths().values())
+    missing = [z for z in zips if not os.path.exists(z)]
+    if missing:
+        sys.exit(f"no built zip {missing}: run `make build` first")
+    os.makedirs(folder, exist_ok=True)
+    for old in glob.glob(os.path.join(folder, "*.zip")):
+        os.remove(old)
+    for path in zips:
+        target = os.path.join(folder, os.path.basename(path))
+        try:
+            os.link(path, target)  # the same bytes, no copy, where dist/ and the folder share a file system
+        except OSError:
+            import shutil
+
+            shutil.copyfile(path, target)
+    subprocess.run(extension_tool() + ["server-generate", "--repo-dir", folder, "--html"], check=True)
+    print(os.path.join(folder, "index.json"))
+    return folder
+
+
 if __name__ == "__main__":
-    {"build": build, "validate": validate, "resolve": resolve_wheels}[sys.argv[1] if len(sys.argv) > 1 else "build"]()
+    command = sys.argv[1] if len(sys.argv) > 1 else "build"
+    if command == "repo":
+        repo(sys.argv[2] if len(sys.argv) > 2 else None)
+    else:
+        {"build": build, "validate": validate, "resolve": resolve_wheels}[command]()

@@ -1,10 +1,13 @@
 """The built zip installs, enables, disables, re-enables and uninstalls cleanly through Blender's extension machinery,
-ten times in one session: what it registers is there while enabled and gone after, and it leaves no file behind."""
+ten times in one session: what it registers is there while enabled and gone after, and it leaves no file behind; and it
+installs and updates from the static repository `make repo` builds."""
 
 import os
 import subprocess
 import sys
 import textwrap
+
+import build
 
 from blender_env import ROOT, built_zip
 
@@ -87,3 +90,71 @@ def test_enable_disable_reenable_uninstall_ten_times_leaves_nothing(tmp_path):
     env = dict(os.environ, TMPDIR=str(tmp_path / "tmp"), HOME=str(tmp_path / "home"))
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=900, env=env)
     assert result.returncode == 0 and "TEN-CYCLES-OK" in result.stdout, result.stdout[-3000:] + result.stderr[-3000:]
+
+
+REPOSITORY_SCRIPT = textwrap.dedent("""
+    import os, sys, tomllib, zipfile
+    sys.path.insert(0, {tools!r})
+    import blender_session as s
+    import build
+    bpy = s.start({user!r})
+    prefs = bpy.context.preferences
+    prefs.system.use_online_access = True  # (a bpy module starts offline; a user allows it once in Preferences)
+
+    def bumped(zip_path, version, folder):
+        \"\"\"A copy of the built zip whose manifest says ``version``: the next release, as far as Blender knows.\"\"\"
+        target = os.path.join(folder, os.path.basename(zip_path).replace(build.manifest()["version"], version))
+        with zipfile.ZipFile(zip_path) as source, zipfile.ZipFile(target, "w") as out:
+            for info in source.infolist():
+                data = source.read(info)
+                if info.filename.endswith("blender_manifest.toml"):
+                    text = data.decode()
+                    old = tomllib.loads(text)["version"]
+                    data = text.replace(f'version = "{{old}}"', f'version = "{{version}}"', 1).encode()
+                out.writestr(info, data)
+        return target
+
+    def installed_version(index):
+        path = os.path.join(prefs.extensions.repos[index].directory, s.EXTENSION_ID, "blender_manifest.toml")
+        with open(path, "rb") as handle:
+            return tomllib.load(handle)["version"]
+
+    folder = build.repo({repo!r}, [{zip!r}])
+    assert bpy.ops.preferences.extension_repo_add(
+        name="Voxel Optics", remote_url="file://" + folder, type="REMOTE"
+    ) == {{"FINISHED"}}
+    index = next(i for i, r in enumerate(prefs.extensions.repos) if r.remote_url == "file://" + folder)
+    module = "bl_ext." + prefs.extensions.repos[index].module + "." + s.EXTENSION_ID
+    assert bpy.ops.extensions.repo_sync(repo_index=index) == {{"FINISHED"}}
+    assert bpy.ops.extensions.package_install(repo_index=index, pkg_id=s.EXTENSION_ID, enable_on_install=True) == {{
+        "FINISHED"
+    }}
+    first = installed_version(index)
+    assert module in prefs.addons and hasattr(bpy.ops.voxel_optics, "import_volume"), list(prefs.addons.keys())
+    major, minor, patch = (int(n) for n in build.manifest()["version"].split("."))
+    newer = bumped({zip!r}, f"{{major}}.{{minor}}.{{patch + 1}}", {scratch!r})
+    build.repo(folder, [newer])
+    assert bpy.ops.extensions.repo_sync(repo_index=index) == {{"FINISHED"}}
+    assert bpy.ops.extensions.package_upgrade_all() == {{"FINISHED"}}
+    print("VERSIONS", first, installed_version(index), module in prefs.addons)
+""")
+
+
+def test_installs_and_updates_from_the_repository_make_repo_builds(tmp_path):
+    """`make repo` (tools/build.py repo) over the built zip, added to Blender as a remote repository by its file://
+    URL: the extension installs from it and enables; a newer version placed in it arrives as an update."""
+    (tmp_path / "scratch").mkdir()
+    script = REPOSITORY_SCRIPT.format(
+        tools=os.path.join(ROOT, "tools"),
+        user=str(tmp_path / "user"),
+        repo=str(tmp_path / "repo"),
+        zip=built_zip(),
+        scratch=str(tmp_path / "scratch"),
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=900)
+    output = result.stdout[-3000:] + result.stderr[-3000:]
+    assert result.returncode == 0, output
+    version = [line for line in result.stdout.splitlines() if line.startswith("VERSIONS")]
+    current = build.manifest()["version"]
+    major, minor, patch = (int(n) for n in current.split("."))
+    assert version and version[-1].split()[1:] == [current, f"{major}.{minor}.{patch + 1}", "True"], output
