@@ -7,7 +7,7 @@ import numpy as np
 from ..core import spec as core_spec
 from ..core import transfer as core_transfer
 from .backends import apply_mode
-from .volume_object import transfer_function, transfer_spec_tf
+from .volume_object import describe_transfer_function, transfer_function, transfer_spec_tf, values_volume
 
 
 def rebuild_material(context, obj):
@@ -65,19 +65,40 @@ def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
         rebuild_material(context, obj)
 
 
+def automatic_transfer_function(obj):
+    """What the import chooses for the volume's modality from its values (core.transfer_presets.default_for)."""
+    settings = obj.data.voxel_optics
+    values = values_volume(obj).data
+    return core_transfer.default_for(settings.modality, (settings.value_min, settings.value_max), values)
+
+
 def apply_preset(context, obj, preset, window=None):
     """Give ``obj`` the transfer-function preset over ``window`` (min, max; None: the automatic one) and record
-    both in its Classify settings; returns the transfer function. The window's ends are single precision, as the
-    panel's properties hold them. Raises ValueError for an empty window or an unknown preset."""
+    both in its Classify settings; returns the transfer function. ``preset`` 'AUTOMATIC' is the import's choice
+    (its own window; with ``window``, its preset over that window), 'CUSTOM' the edited stops (a window does not
+    apply to them). The window's ends are single precision, as the panel's properties hold them. Raises
+    ValueError for an empty window, an unknown preset or a window on custom stops."""
     if window is not None:
         window = tuple(float(np.float32(v)) for v in window)
         if window[0] == window[1]:
             raise ValueError(
                 f"The window is empty ({window[0]} … {window[1]}): give Minimum and Maximum different values"
             )
-    tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=preset, window=window))
+    classify, choice = obj.data.voxel_optics_classify, None
+    if preset == "CUSTOM":
+        if window is not None:
+            raise ValueError("A window maps a preset onto the data: choose a preset (or Automatic) to use one")
+        tf = tf_from_stops(obj)
+    elif preset == "AUTOMATIC":
+        tf = automatic_transfer_function(obj)
+        choice = describe_transfer_function(tf)
+        if window is not None and tf.name in core_transfer.PRESETS:
+            tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=tf.name, window=window))
+    else:
+        tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=preset, window=window))
     store_transfer_function(context, obj, tf)
-    classify = obj.data.voxel_optics_classify
+    if choice is not None:
+        classify.automatic_choice = choice
     classify.preset, classify.use_window = preset, window is not None
     if window is not None:
         classify.window_min, classify.window_max = window

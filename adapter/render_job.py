@@ -214,8 +214,7 @@ def _build(context, spec, tf, with_histogram):
     classify = obj.data.voxel_optics_classify
     classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
     store_transfer_function(context, obj, tf, opacity_scale=tf_spec.opacity_scale, rebuild=False)  # prepare_render
-    if tf_spec.preset is not None:
-        classify.preset = tf_spec.preset
+    classify.preset = tf_spec.preset if tf_spec.preset is not None else "CUSTOM"  # (a file or inline points)
     classify.use_window = tf_spec.window is not None and tf_spec.window[0] != "percentile"
     classify.window_min, classify.window_max = tf.value_range
     if tf_spec.file is not None:

@@ -111,9 +111,15 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         index_to_scene = np.diag([scene_units_per_mm] * 3 + [1.0]) @ volume.affine
         settings.affine_json = json.dumps(index_to_scene.tolist())
         settings.grid_shape = tuple(int(n) for n in volume.data.shape[:3])
-        if tf is None:
+        automatic = tf is None
+        if automatic:
             tf = core_transfer.default_for(volume.modality, volume.value_range, volume.data)
         settings.transfer_function_json = json.dumps(tf.to_dict())
+        classify = data.voxel_optics_classify  # the Classify menu names the function in use
+        if automatic:
+            classify.preset, classify.automatic_choice = "AUTOMATIC", describe_transfer_function(tf)
+        else:
+            classify.preset = tf.name if tf.name in core_transfer.PRESETS else "CUSTOM"
         obj = bpy.data.objects.new(volume.name, data)
         store_histogram(obj, volume.data)  # the Classify panel draws it
         context.collection.objects.link(obj)
@@ -170,6 +176,12 @@ def apply_material(obj, scene):
         engine=engine,
         preclassified=settings.classification == "PRE" and settings.engine == engine,
     )
+
+
+def describe_transfer_function(tf):
+    """'mri_t1_head over 0 … 178': the TF's name and value window, as the Classify menu shows it."""
+    low, high = tf.value_range
+    return f"{tf.name} over {low:.4g} … {high:.4g}" + (f" {tf.units}" if tf.units else "")
 
 
 def voxel_optics_volumes(scene):

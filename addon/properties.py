@@ -95,9 +95,29 @@ class PlaneSettings(bpy.types.PropertyGroup):
 # -- classification, presentation and batch (operators/classify.py, presentation.py, render.py) ------------
 
 PRESET_ITEMS = [
-    (name, name.replace("_", " ").title(), transfer_presets.preset(name).metadata["description"])
-    for name in transfer_presets.PRESETS
+    (name, name.replace("_", " ").title(), transfer_presets.preset(name).metadata["description"], number)
+    for number, name in enumerate(transfer_presets.PRESETS)
 ]
+"""The presets, numbered (a saved file stores the number: new presets go at the end of core's list)."""
+AUTOMATIC, CUSTOM = "AUTOMATIC", "CUSTOM"
+TF_CHOICE_ITEMS = [
+    (AUTOMATIC, "Automatic", "What the import chose for the data's modality from its values", 1000),
+    (CUSTOM, "Custom", "Edited stops, a transfer-function file or a spec's own control points", 1001),
+    *PRESET_ITEMS,
+]
+"""What the Classify menu can name: the import's automatic choice, a custom function, or a preset."""
+_CHOICE_ITEMS = {}
+
+
+def _tf_choice_items(self, context):
+    """TF_CHOICE_ITEMS with the automatic entry naming what the import chose (``automatic_choice``)."""
+    label = f"Automatic: {self.automatic_choice}" if self.automatic_choice else "Automatic"
+    if label not in _CHOICE_ITEMS:  # Blender keeps no reference to the strings of dynamic items: keep them here
+        if len(_CHOICE_ITEMS) > 256:
+            _CHOICE_ITEMS.clear()
+        _CHOICE_ITEMS[label] = [(AUTOMATIC, label, *TF_CHOICE_ITEMS[0][2:]), *TF_CHOICE_ITEMS[1:]]
+    return _CHOICE_ITEMS[label]
+
 PHASE_ITEMS = [
     (p, p.replace("_", " ").title(), "Lit mode in " + ", ".join(r.label for r in registry.RENDERERS if p in r.phases))
     for p in core_spec.PHASE_FUNCTIONS
@@ -135,7 +155,15 @@ class OpacityStop(bpy.types.PropertyGroup):
 class ClassifySettings(bpy.types.PropertyGroup):
     """Editing state of a volume's transfer function: preset and window, editable stops, histogram, LIT phase."""
 
-    preset: EnumProperty(name="Preset", items=PRESET_ITEMS)
+    preset: EnumProperty(
+        name="Transfer Function",
+        description="The transfer function in use (Apply re-applies the one chosen here)",
+        items=_tf_choice_items,
+        default=1000,
+    )
+    automatic_choice: StringProperty(
+        name="Automatic Choice", description="The preset and window the import chose for the data's modality"
+    )
     use_window: BoolProperty(
         name="Window",
         description="Map the preset onto Minimum…Maximum (off: automatic, as a spec with no window)",

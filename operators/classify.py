@@ -13,7 +13,7 @@ from ..adapter.volume_object import (
     transfer_spec_tf,
     values_volume,
 )
-from ..addon.properties import PRESET_ITEMS
+from ..addon.properties import TF_CHOICE_ITEMS
 from ..core import spec as core_spec
 from ..core import transfer as core_transfer
 from ..nodes import modes
@@ -34,7 +34,7 @@ class VOXEL_OPTICS_OT_apply_preset(OnVolume, bpy.types.Operator):
     bl_idname = "voxel_optics.apply_preset"
     bl_label = "Apply Preset"
 
-    preset: EnumProperty(name="Preset", items=PRESET_ITEMS)
+    preset: EnumProperty(name="Transfer Function", items=TF_CHOICE_ITEMS, default="AUTOMATIC")
     use_window: BoolProperty(
         name="Window", default=False, description="Map the preset onto Minimum…Maximum (off: automatic)"
     )
@@ -98,6 +98,7 @@ class VOXEL_OPTICS_OT_load_transfer_function(OnVolume, bpy.types.Operator):
         store_transfer_function(context, obj, tf)
         classify = obj.data.voxel_optics_classify
         classify.tf_file, classify.tf_file_name = self.filepath, self.name
+        classify.preset = "CUSTOM"
         self.report({"INFO"}, f"{obj.name}: transfer function {tf.name} from {os.path.basename(path)}")
         return {"FINISHED"}
 
@@ -123,6 +124,7 @@ class VOXEL_OPTICS_OT_apply_stops(OnVolume, bpy.types.Operator):
     def execute(self, context):
         obj = active_volume(context)
         store_transfer_function(context, obj, tf_from_stops(obj))
+        obj.data.voxel_optics_classify.preset = "CUSTOM"
         return {"FINISHED"}
 
 

@@ -171,6 +171,37 @@ def test_preset_with_a_window(volume):
         bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=1.0, window_max=1.0)
 
 
+def _menu_label(classify):
+    return bpy.types.UILayout.enum_item_name(classify, "preset", classify.preset)
+
+
+@pytest.mark.parametrize("name", ["mri_head_colin27.nii.gz", "microscopy_nuclei.tif"])
+def test_the_classify_menu_names_the_transfer_function_in_use(vo_scene, mod, name):
+    """Right after an import the menu reads 'Automatic: <preset> over <window>' (it once read the first preset,
+    'Ct Bone', for every import); a preset applied, it names that preset; edited stops or a file: 'Custom'. Apply
+    with Automatic brings the import's choice back; a window on custom stops is refused and changes nothing."""
+    assert bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "volumes", name)) == {"FINISHED"}
+    obj = bpy.context.active_object
+    classify, chosen = obj.data.voxel_optics_classify, tf_of(obj)
+    assert classify.preset == "AUTOMATIC"
+    assert _menu_label(classify).startswith(f"Automatic: {chosen.name} over "), _menu_label(classify)
+    assert bpy.ops.voxel_optics.apply_preset(preset="grey_ramp", use_window=True, window_min=0.0, window_max=1.0) == {
+        "FINISHED"
+    }
+    assert (classify.preset, _menu_label(classify)) == ("grey_ramp", "Grey Ramp")
+    classify.opacity_stops[-1].alpha = 0.123
+    assert bpy.ops.voxel_optics.apply_stops() == {"FINISHED"}
+    assert (classify.preset, _menu_label(classify)) == ("CUSTOM", "Custom")
+    before = obj.data.voxel_optics.transfer_function_json
+    with pytest.raises(RuntimeError, match="window"):
+        bpy.ops.voxel_optics.apply_preset(preset="CUSTOM", use_window=True, window_min=0.0, window_max=1.0)
+    assert obj.data.voxel_optics.transfer_function_json == before and classify.preset == "CUSTOM"
+    assert bpy.ops.voxel_optics.apply_preset(preset="AUTOMATIC", use_window=False) == {"FINISHED"}
+    assert tf_of(obj) == chosen and classify.preset == "AUTOMATIC"
+    volume_object = mod("adapter.volume_object")
+    assert _menu_label(classify) == f"Automatic: {volume_object.describe_transfer_function(chosen)}"
+
+
 def test_automatic_window_and_window_from_data(volume, mod):
     data = mod("adapter.volume_object").values_volume(volume).data
     assert bpy.ops.voxel_optics.apply_preset(preset="mri_t1_head", use_window=False) == {"FINISHED"}
