@@ -21,6 +21,7 @@ from .paths import cache_dir
 from .scene_camera import core_camera
 from .volume_object import (
     cutting_planes,
+    describe_transfer_function,
     optical_tf,
     transfer_function,
     use_prepared,
@@ -221,4 +222,8 @@ def apply_mode(
     backend = get(engine)
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows)
     backend.check(request)
-    return backend.apply(context, obj, request)
+    report = backend.apply(context, obj, request)
+    classify = obj.data.voxel_optics_classify
+    chosen = "automatic" if classify.preset == "AUTOMATIC" else "custom" if classify.preset == "CUSTOM" else "preset"
+    report["transfer_function"] = f"{describe_transfer_function(transfer_function(obj))} ({chosen})"
+    return report

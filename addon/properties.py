@@ -118,6 +118,7 @@ def _tf_choice_items(self, context):
         _CHOICE_ITEMS[label] = [(AUTOMATIC, label, *TF_CHOICE_ITEMS[0][2:]), *TF_CHOICE_ITEMS[1:]]
     return _CHOICE_ITEMS[label]
 
+
 PHASE_ITEMS = [
     (p, p.replace("_", " ").title(), "Lit mode in " + ", ".join(r.label for r in registry.RENDERERS if p in r.phases))
     for p in core_spec.PHASE_FUNCTIONS

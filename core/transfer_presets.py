@@ -17,7 +17,7 @@ for the matplotlib maps are matplotlib's own 256-entry lists), imported only whe
 
 import numpy as np
 
-from .transfer import TransferFunction, percentile_window, srgb_to_linear, window_opacity_points
+from .transfer import TransferFunction, _subsample, percentile_window, srgb_to_linear, window_opacity_points
 
 HU_WINDOW = (-1024.0, 3071.0)
 UNIT_WINDOW = (0.0, 1.0)
@@ -184,12 +184,52 @@ def named_colormap(name, value_range, opacity=((0.0, 0.0), (1.0, 1.0))):
     )
 
 
+DENSITY_SIGMAS = 1.5
+"""A density map's automatic window starts this many standard deviations above its mean (the display level
+programs start a map at: solvent and noise below it stay clear)."""
+
+
+def otsu_threshold(data, bins=256):
+    """The value that best splits the finite values of ``data`` in two (Otsu 1979: the largest between-class
+    variance over a ``bins``-bin histogram of a strided sample); None for constant data."""
+    sample = np.asarray(_subsample(data), dtype=np.float64).ravel()
+    sample = sample[np.isfinite(sample)]
+    if sample.size == 0 or sample.min() == sample.max():
+        return None
+    counts, edges = np.histogram(sample, bins)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    below = np.cumsum(counts)[:-1].astype(np.float64)
+    above = sample.size - below
+    first = np.cumsum(counts * centres)[:-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        spread = below * above * (first / below - (first[-1] + counts[-1] * centres[-1] - first) / above) ** 2
+    spread[(below == 0) | (above == 0)] = -1.0
+    return float(edges[int(np.argmax(spread)) + 1])
+
+
+def _label_range(data, most=256):
+    """(background, largest label) when ``data`` looks like a label map — whole numbers, at most ``most`` distinct
+    values, the least of them the commonest (the background) — else None."""
+    sample = np.asarray(_subsample(data)).ravel()
+    if sample.size == 0 or (sample.dtype.kind == "f" and not np.all(np.isfinite(sample))):
+        return None
+    if sample.dtype.kind == "f" and not np.array_equal(sample, np.round(sample)):
+        return None
+    values, counts = np.unique(sample, return_counts=True)
+    if len(values) < 2 or len(values) > most or int(np.argmax(counts)) != 0:
+        return None
+    return float(values[0]), float(values[-1])
+
+
 def default_for(modality, data_range, data=None):
     """A sensible first TF for a volume of ``modality`` whose values span ``data_range`` (lo, hi).
 
     CT          "ct_skin_bone" when the data reach air (lo < −500 HU), else "ct_bone".
     MR          "mri_t1_head" over the percentile window of ``data`` (or over data_range).
-    MICROSCOPY  "microscopy_green" over the percentile window.
+    MICROSCOPY  "microscopy_green" from the background (Otsu's threshold, or the 1st percentile if higher: what
+                lies below is clear) to the 99.5th percentile; a label map (whole numbers, ≤ 256 of them, the
+                least the commonest) from its background (clear) to its largest label.
+    DENSITY     "grey_ramp" from mean + DENSITY_SIGMAS·σ (solvent and noise clear) to the 99.5th percentile.
     POTENTIAL   "potential_diverging" over (−m, m), m = the larger |v| of the 0.5/99.5
                 percentile window (of data_range without data), so that 0 is white.
     otherwise   "grey_ramp" over the percentile window.
@@ -205,7 +245,20 @@ def default_for(modality, data_range, data=None):
     if modality in ("MR", "MRI"):
         return preset("mri_t1_head", window())
     if modality == "MICROSCOPY":
-        return preset("microscopy_green", window())
+        lo_w, hi_w = window()
+        labels = _label_range(data) if data is not None else None
+        if labels is not None:  # a label map: the ramp is clear at its background and every label shows
+            return preset("microscopy_green", labels)
+        background = otsu_threshold(data) if data is not None else None
+        if background is not None and lo_w < background < hi_w:
+            lo_w = background
+        return preset("microscopy_green", (lo_w, hi_w))
+    if modality == "DENSITY" and data is not None:
+        sample = np.asarray(_subsample(data), dtype=np.float64).ravel()
+        sample = sample[np.isfinite(sample)]
+        lo_w, hi_w = window(1.0, 99.5)
+        level = float(sample.mean() + DENSITY_SIGMAS * sample.std()) if sample.size else lo_w
+        return preset("grey_ramp", (level, hi_w) if level < hi_w else (lo_w, hi_w))
     if modality == "POTENTIAL":
         m = max(abs(v) for v in window(0.5, 99.5)) or 1.0
         return preset("potential_diverging", (-m, m))

@@ -185,6 +185,8 @@ def test_the_classify_menu_names_the_transfer_function_in_use(vo_scene, mod, nam
     classify, chosen = obj.data.voxel_optics_classify, tf_of(obj)
     assert classify.preset == "AUTOMATIC"
     assert _menu_label(classify).startswith(f"Automatic: {chosen.name} over "), _menu_label(classify)
+    report = mod("adapter.backends").apply_mode(bpy.context, obj, "EMISSION_ABSORPTION", "CYCLES")
+    assert report["transfer_function"] == _menu_label(classify).removeprefix("Automatic: ") + " (automatic)"
     assert bpy.ops.voxel_optics.apply_preset(preset="grey_ramp", use_window=True, window_min=0.0, window_max=1.0) == {
         "FINISHED"
     }
