@@ -94,8 +94,16 @@ class PlaneSettings(bpy.types.PropertyGroup):
 
 # -- classification, presentation and batch (operators/classify.py, presentation.py, render.py) ------------
 
+_ACRONYMS = {"ct": "CT", "mri": "MRI", "t1": "T1", "xray": "X-Ray"}
+
+
+def preset_label(name):
+    """'ct_bone' → 'CT Bone', 'mri_t1_head' → 'MRI T1 Head', 'xray' → 'X-Ray': a preset's name as the UI shows it."""
+    return " ".join(_ACRONYMS.get(word, word.title()) for word in name.split("_"))
+
+
 PRESET_ITEMS = [
-    (name, name.replace("_", " ").title(), transfer_presets.preset(name).metadata["description"], number)
+    (name, preset_label(name), transfer_presets.preset(name).metadata["description"], number)
     for number, name in enumerate(transfer_presets.PRESETS)
 ]
 """The presets, numbered (a saved file stores the number: new presets go at the end of core's list)."""

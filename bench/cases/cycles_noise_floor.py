@@ -7,7 +7,9 @@ seeds 0 and 1, then again at a quarter-voxel step (volume step rate ¼) to show 
 step. The noise floor is the largest pixel difference between the two seeds; the error is the largest pixel
 difference between seed 0 and core.reference at ⅛ voxel under Blender's boundary rule (values blend toward the
 grid's background past the last voxel centres, ``outside = value_offset``), moved by Cycles 5.1+'s volume
-offset. The issue's bar: error ≤ 2 × noise floor; where a case does not meet it, the table says by how much.
+offset. The issue's bar: error ≤ 2 × noise floor; where a case does not meet it, the table says by how much, and
+the largest error off the grid box's silhouette (the pixels within 1 px of the edge of the reference's
+footprint, where Cycles' volume reaches a fraction of a voxel further than the reference's boundary rule).
 """
 
 import os
@@ -61,6 +63,17 @@ def _seeds(ctx, step_rate):
     return images, float(np.mean(seconds))
 
 
+def _silhouette(truth, width=1):
+    """Pixels within ``width`` px of the edge of the reference's footprint (where it is exactly 0 and where not)."""
+    empty = truth.max(axis=2) == 0.0
+    near = np.zeros_like(empty)
+    for dy in range(-width, width + 1):
+        for dx in range(-width, width + 1):
+            shifted = np.roll(np.roll(empty, dy, axis=0), dx, axis=1)
+            near |= shifted != empty
+    return near
+
+
 def _measure(ctx, obj, name):
     scene = ctx.scene
     ctx.frame_camera()
@@ -79,10 +92,13 @@ def _measure(ctx, obj, name):
     truth = np.clip(truth, 0.0, 1.0)
     row = {"renderer": "cycles", "setting": f"samples={SAMPLES} {name}", "scene": name}
     row["shape"] = list(inputs.data.shape)
+    silhouette = _silhouette(truth)
+    row["silhouette_pixels"] = int(silhouette.sum())
     for key, rate in (("", 1.0), ("_step_quarter", 0.25)):
         images, seconds = _seeds(ctx, rate)
         floor = float(np.max(np.abs(images[0] - images[1])))
         error = float(np.max(np.abs(images[0] - truth)))
+        row[f"max_error_off_silhouette{key}"] = float(np.max(np.abs(images[0] - truth)[~silhouette]))
         row.update(
             {
                 f"seconds{key}": seconds,
@@ -133,6 +149,7 @@ def summary(rows):
             "yes" if r["within_twice_the_floor"] else "no",
             f"{r['max_error_step_quarter']:.1e} / {r['noise_floor_step_quarter']:.1e} = {r['ratio_step_quarter']:.2f}",
             f"{r['rmse']:.1e} → {r['rmse_step_quarter']:.1e}",
+            f"{r['max_error_off_silhouette']:.1e} = {r['max_error_off_silhouette'] / r['noise_floor']:.2f}×",
         ]
         for r in rows
     ]
@@ -142,6 +159,7 @@ def summary(rows):
         "≤ 2×",
         "step rate ¼: max error / noise floor",
         "RMSE, step rate 1 → ¼",
+        "max error off the box's silhouette (±1 px), step rate 1",
     ]
     return markdown_table(header, table)
 

@@ -187,10 +187,10 @@ def test_the_classify_menu_names_the_transfer_function_in_use(vo_scene, mod, nam
     assert _menu_label(classify).startswith(f"Automatic: {chosen.name} over "), _menu_label(classify)
     report = mod("adapter.backends").apply_mode(bpy.context, obj, "EMISSION_ABSORPTION", "CYCLES")
     assert report["transfer_function"] == _menu_label(classify).removeprefix("Automatic: ") + " (automatic)"
-    assert bpy.ops.voxel_optics.apply_preset(preset="grey_ramp", use_window=True, window_min=0.0, window_max=1.0) == {
+    assert bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.0, window_max=1.0) == {
         "FINISHED"
     }
-    assert (classify.preset, _menu_label(classify)) == ("grey_ramp", "Grey Ramp")
+    assert (classify.preset, _menu_label(classify)) == ("ct_bone", "CT Bone")  # (it once read "Ct Bone")
     classify.opacity_stops[-1].alpha = 0.123
     assert bpy.ops.voxel_optics.apply_stops() == {"FINISHED"}
     assert (classify.preset, _menu_label(classify)) == ("CUSTOM", "Custom")
