@@ -299,15 +299,14 @@ class DATA_PT_voxel_optics(bpy.types.Panel):
 
 def _step_panel(parent, key, label, icon, draw, needs_volume):
     def poll(cls, context):
-        return parent is VIEW3D_PT_voxel_optics or context.volume is not None
+        if not (parent is VIEW3D_PT_voxel_optics or context.volume is not None):
+            return False
+        return not needs_volume or active_volume(context) is not None  # (Import says once what to select)
 
     def draw_header(self, context):
         self.layout.label(text="", icon=icon)
 
     def draw_panel(self, context):
-        if needs_volume and active_volume(context) is None:
-            self.layout.label(text="Select a Voxel Optics volume", icon="INFO")
-            return
         draw(self.layout, context)
 
     prefix = "VIEW3D_PT" if parent is VIEW3D_PT_voxel_optics else "DATA_PT"

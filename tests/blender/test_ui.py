@@ -143,9 +143,14 @@ def test_every_button_is_an_operator_and_undoable_where_it_changes_the_scene(vol
 
 
 def test_panels_draw_without_a_volume(vo_scene, mod):
+    """The Import panel says once what to select; the steps that need a volume stay hidden until there is one
+    (the empty sidebar once said "Select a Voxel Optics volume" four times)."""
+    panels = mod("addon.panels")
     log = []
-    mod("addon.panels").draw_import(FakeLayout(log), bpy.context)
+    panels.draw_import(FakeLayout(log), bpy.context)
     assert ("label", "Select a Voxel Optics volume") in log
+    for key, _, _, _, needs_volume in panels.STEPS:
+        assert getattr(bpy.types, f"VIEW3D_PT_voxel_optics_{key}").poll(bpy.context) == (not needs_volume), key
 
 
 def test_drawing_changes_nothing(volume, mod):
