@@ -87,6 +87,12 @@ def start_blender(work_dir):
 
     bpy = blender_session.start(os.path.join(work_dir, "user"))
     module = blender_session.install(built_zip())
+    import importlib
+
+    kernel = importlib.import_module(module + ".engine.kernel")  # enabling started the kernel's compile workers:
+    ahead = importlib.import_module(module + ".engine.compile_ahead")  # let them finish before anything is timed
+    for storage in ahead.STORAGE:
+        ahead.wait(kernel.configure_cache_dir(), storage)
     return bpy, module
 
 

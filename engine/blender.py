@@ -2,8 +2,9 @@
 
 F12, `blender --background -f N` and the batch CLI all go through `render()`; the viewport draws
 a half-resolution pass, then the full one, where a window exists (Blender's `gpu` module is not
-available in background mode). The kernel's JIT compile is cached on disk in the extension's
-user folder, so it is paid once per install; the first render reports it.
+available in background mode). The kernel is compiled once per install by worker processes that start when the
+extension is enabled (engine.compile_ahead) and cached in the extension's user folder: a render that comes
+before they finish waits for them (F12 and batch renders say so in the status line), the viewport draws a note.
 """
 
 import json
@@ -20,7 +21,7 @@ from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
 from ..core.transfer import TransferFunction
-from . import kernel
+from . import compile_ahead, kernel
 
 STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 CLASSIFICATION = {"POST": "POST", "PREINTEGRATED": "PREINTEGRATED", "PARTIAL": "PARTIAL"}
@@ -52,11 +53,17 @@ def target_volume(scene):
     return active if active in volumes else volumes[0]
 
 
-def prepared_scene(obj, status=None):
+class KernelCompiling(RuntimeError):
+    """The kernel for this grid type is being compiled by a worker (engine.compile_ahead): draw a note, not wait."""
+
+
+def prepared_scene(obj, status=None, cancelled=None, wait=True):
     """The kernel's prepared grid and tables for `obj` (cached while its file, TF, offset and Opacity Scale stay).
 
-    ``status`` (a callable taking a line of text) hears when the kernel is compiled for this grid's type, the
-    first time after an install (tens of seconds; later renders load it from the cache)."""
+    The first time after an install the kernel for this grid's type is compiled by a worker process
+    (engine.compile_ahead, started when the extension was enabled): with ``wait`` this waits for it, telling
+    ``status`` (a callable taking a line of text) how long, and stops when ``cancelled()`` says so; without,
+    it raises KernelCompiling (the viewport's choice: Blender's UI must not freeze)."""
     settings = obj.data.voxel_optics
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
     key = (path, settings.transfer_function_json, settings.value_offset, settings.opacity_scale)
@@ -68,13 +75,21 @@ def prepared_scene(obj, status=None):
         _prepared[key] = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
     prepared = _prepared[key]
     storage = prepared.data.dtype.name
-    if storage not in _jit_seconds:  # the kernel for this grid type: compiled once per install, then cached
-        if status is not None:
-            status(
-                f"Voxel Optics: preparing the render kernel for {storage} grids (compiled once per install, "
-                "then loaded from its cache)"
-            )
-        _jit_seconds[storage] = kernel.warm_up((storage,))
+    if storage not in _jit_seconds:  # compiled once per install (by a worker), then loaded from the cache
+        started = time.perf_counter()
+        cache = kernel.configure_cache_dir()
+        if cache is not None and not compile_ahead.ready(cache, storage):
+            if compile_ahead.wanted():  # a worker that died, or a cache cleared since enable: start another
+                compile_ahead.start(cache, ADDON_ID, (storage,))
+            if not wait and compile_ahead.pending(cache, storage):
+                raise KernelCompiling(storage)
+            if not compile_ahead.wait(cache, storage, status, cancelled):
+                if cancelled is not None and cancelled():
+                    raise EngineError("cancelled while the render kernel was compiling")
+                if status is not None:  # no worker: compiled here (VOXEL_OPTICS_COMPILE_AHEAD=0, or none could run)
+                    status(f"Voxel Optics: compiling the render kernel for {storage} grids (once per install)")
+        kernel.warm_up((storage,))  # loads what the worker compiled (or compiles here if no worker could run)
+        _jit_seconds[storage] = round(time.perf_counter() - started, 2)
     return prepared
 
 
@@ -99,7 +114,7 @@ ANISOTROPY_LIMIT = 0.999
 """|g| the engine scatters with at most (Henyey–Greenstein is singular at ±1, which the UI allows)."""
 
 
-def render_volume(scene, camera, obj, tile_callback=None, status=None):
+def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled=None, wait=True):
     """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report)."""
     settings = obj.data.voxel_optics
     if settings.mode not in kernel.MODES:
@@ -112,7 +127,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None):
             f"the Voxel Optics engine scatters with {', '.join(RENDERER_BY_NAME['VOXEL_OPTICS'].phases)}; "
             f"the {classify.phase} phase function needs Cycles"
         )
-    prepared = prepared_scene(obj, status)
+    prepared = prepared_scene(obj, status, cancelled, wait)
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
         inverse = np.linalg.inv(matrix)
@@ -192,7 +207,9 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
                 if bpy.app.background:
                     print(text, file=sys.stderr, flush=True)
 
-            image, alpha, report = render_volume(scene, camera, obj, tile_callback=progress, status=status)
+            image, alpha, report = render_volume(
+                scene, camera, obj, tile_callback=progress, status=status, cancelled=self.test_break
+            )
         except (EngineError, ValueError, ImportError) as error:
             self.report({"ERROR"}, str(error))
             return
@@ -218,7 +235,11 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         width, height = max(1, int(region.width * scale)), max(1, int(region.height * scale))
         try:
             camera = viewport_camera(context, width, height)
-            image, alpha, _ = render_volume(depsgraph.scene, camera, target_volume(depsgraph.scene))
+            image, alpha, _ = render_volume(depsgraph.scene, camera, target_volume(depsgraph.scene), wait=False)
+        except KernelCompiling as compiling:
+            _draw_note(region, f"Compiling the Voxel Optics render kernel for {compiling} grids (once per install)…")
+            _redraw_later(self)
+            return
         except (EngineError, ValueError, ImportError):
             return
         rgba = np.empty((height, width, 4), dtype=np.float32)
@@ -229,6 +250,28 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         if full:
             self._needs_full = False
             self.tag_redraw()
+
+
+def _draw_note(region, text):
+    """One line of text at the viewport's lower left (what the viewport is waiting for)."""
+    import blf
+
+    blf.size(0, 14)
+    blf.color(0, 1.0, 1.0, 1.0, 0.9)
+    blf.position(0, 16, 16, 0)
+    blf.draw(0, text)
+
+
+def _redraw_later(engine, seconds=0.5):
+    """Ask for another viewport draw in ``seconds`` (while a worker compiles: a note now, the image when ready)."""
+
+    def redraw():
+        try:
+            engine.tag_redraw()
+        except ReferenceError:  # the viewport stopped rendering
+            pass
+
+    bpy.app.timers.register(redraw, first_interval=seconds)
 
 
 def viewport_camera(context, width, height):
@@ -271,7 +314,9 @@ def _panels():
 def register():
     # before anything imports engine.jit (kernel.available does, for set_mode's report): its functions take their
     # cache folder as they are made, and the extension's own folder is replaced by every update
-    kernel.configure_cache_dir(_cache_dir())
+    cache = kernel.configure_cache_dir(_cache_dir())
+    if compile_ahead.wanted():  # compile in worker processes now, so that the first render need not wait
+        compile_ahead.start(cache, ADDON_ID)
     bpy.utils.register_class(VoxelOpticsRenderEngine)
     for panel in _panels():
         panel.COMPAT_ENGINES.add(VoxelOpticsRenderEngine.bl_idname)

@@ -19,8 +19,9 @@ recompiled when only the helper's file changes, so engine/kernel.py keeps the ca
 SOURCE_DIGEST, the digest of every file here.
 """
 
-import hashlib
 import os
+
+from ..compile_ahead import source_digest
 
 try:
     import numba  # noqa: F401  (imported first so that a missing numba says what to install)
@@ -33,16 +34,7 @@ except ImportError as error:  # pragma: no cover - exercised only without numba
 FOLDER = os.path.dirname(os.path.abspath(__file__))
 
 
-def _source_digest():
-    digest = hashlib.blake2b(digest_size=8)
-    for name in sorted(os.listdir(FOLDER)):
-        if name.endswith(".py"):
-            with open(os.path.join(FOLDER, name), "rb") as handle:
-                digest.update(name.encode() + b"\0" + handle.read())
-    return digest.hexdigest()
-
-
-SOURCE_DIGEST = _source_digest()
+SOURCE_DIGEST = source_digest(FOLDER)
 CACHE_DIR = os.path.join(
     numba.core.config.CACHE_DIR or os.path.join(FOLDER, "__pycache__"), f"voxel-optics-kernel-{SOURCE_DIGEST}"
 )

@@ -79,6 +79,29 @@ def test_the_kernel_is_cached_in_the_extensions_user_folder(clean_scene, extensi
     assert not (os.path.isdir(own) and any(name.startswith("voxel-optics-kernel-") for name in os.listdir(own)))
 
 
+def test_the_kernel_is_compiled_by_workers_that_start_at_enable(clean_scene, extension, tmp_path):
+    """Enabling the extension starts one worker per grid storage type (engine.compile_ahead); a render waits for
+    the one it needs and then loads its kernel from the cache, and says how long that took in its report."""
+    ahead = importlib.import_module(extension + ".engine.compile_ahead")
+    kernel = importlib.import_module(extension + ".engine.kernel")
+    cache = kernel.configure_cache_dir()
+    folder = ahead.kernel_folder(cache)
+    names = set(os.listdir(folder))
+    for storage in ahead.STORAGE:  # each started at enable: compiling now, or done already
+        assert {f"ready-{storage}", f"compiling-{storage}"} & names, names
+    _mri_scene(clean_scene, extension)
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
+    render_to_array(clean_scene, tmp_path / "after_workers.exr")
+    storage = json.loads(clean_scene["voxel_optics_last_render"])["jit_seconds_first_render"]
+    assert set(storage) <= set(ahead.STORAGE) and storage, storage
+    for name in storage:
+        assert ahead.ready(cache, name)
+        with open(os.path.join(folder, f"ready-{name}")) as handle:
+            assert json.load(handle)["seconds"] > 0
+        with open(os.path.join(folder, f"worker-{name}.log")) as handle:
+            assert f"compiled {name}" in handle.read()
+
+
 def test_saved_blend_renders_in_a_fresh_background_process(clean_scene, extension, tmp_path):
     """The equivalent of `blender --background scene.blend -f 1` with the bpy module."""
     _mri_scene(clean_scene, extension)

@@ -1,0 +1,66 @@
+"""The first five minutes: install → first engine image, cold (compile workers, and without them) and warm."""
+
+import json
+import os
+import subprocess
+import sys
+
+from ..runner import ROOT
+
+NAME = "first_image"
+ORDER = 2
+SUMMARY = False  # its table is summary.md's own section, not part of the speed-against-error headline
+
+RUNS = (
+    ("cold, no workers", "fresh", ["--no-workers"]),
+    ("cold", "fresh", []),
+    ("warm", "again", []),
+)
+
+
+def _probe(user_dir, out, extra):
+    command = [sys.executable, "-m", "bench.first_image_probe", user_dir, out, *extra]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=900)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run(ctx):
+    rows = []
+    user_dir = None
+    for label, folder, extra in RUNS:
+        if folder == "fresh":
+            user_dir = os.path.join(ctx.work_dir, f"first-image-user-{len(rows)}")
+        timed = _probe(user_dir, os.path.join(ctx.work_dir, f"first-image-{len(rows)}.png"), extra)
+        timed.update(kind="first_image", case=NAME, run=label)
+        ctx.log(
+            f"{label}: install {timed['install_seconds']:.1f} s, import {timed['import_seconds']:.1f} s, "
+            f"render {timed['render_seconds']:.1f} s: install → image {timed['install_to_image_seconds']:.1f} s "
+            f"(kernel {timed['kernel_seconds']})"
+        )
+        rows.append(timed)
+    ctx.note(
+        "one fresh bpy process per run (python -m bench.first_image_probe): install the zip into a new user folder, "
+        "import the MRI head with the defaults, frame, engine EA, render 960×540; 'warm' reuses the cold run's "
+        "user folder; 'no workers' turns compiling ahead off (VOXEL_OPTICS_COMPILE_AHEAD=0)"
+    )
+    return rows
+
+
+def summary(rows):
+    from ..metrics import markdown_table
+
+    table = [
+        [
+            r["run"],
+            f"{r['install_seconds']:.1f} s",
+            f"{r['import_seconds']:.1f} s",
+            f"{r['render_seconds']:.1f} s",
+            f"{r['install_to_image_seconds']:.1f} s",
+            ", ".join(f"{k} {v:.1f} s" for k, v in sorted(r["kernel_seconds"].items())),
+        ]
+        for r in rows
+    ]
+    header = ["run", "install + enable", "import + mode", "F12 → image", "install → image", "kernel wait/load"]
+    return markdown_table(header, table)
