@@ -226,4 +226,6 @@ def apply_mode(
     classify = obj.data.voxel_optics_classify
     chosen = "automatic" if classify.preset == "AUTOMATIC" else "custom" if classify.preset == "CUSTOM" else "preset"
     report["transfer_function"] = f"{describe_transfer_function(transfer_function(obj))} ({chosen})"
+    if classify.preset == "AUTOMATIC" and classify.automatic_rule:
+        report["transfer_function_rule"] = classify.automatic_rule
     return report

@@ -92,13 +92,14 @@ def apply_preset(context, obj, preset, window=None):
     elif preset == "AUTOMATIC":
         tf = automatic_transfer_function(obj)
         choice = describe_transfer_function(tf)
+        rule = tf.metadata.get("rule", "")
         if window is not None and tf.name in core_transfer.PRESETS:
             tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=tf.name, window=window))
     else:
         tf = transfer_spec_tf(obj, core_spec.TransferSpec(preset=preset, window=window))
     store_transfer_function(context, obj, tf)
     if choice is not None:
-        classify.automatic_choice = choice
+        classify.automatic_choice, classify.automatic_rule = choice, rule
     classify.preset, classify.use_window = preset, window is not None
     if window is not None:
         classify.window_min, classify.window_max = window

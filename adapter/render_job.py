@@ -223,6 +223,8 @@ def _build(context, spec, tf, with_histogram):
         store_histogram(obj, data)
     planes = _add_planes(context, spec, obj)
     _add_boxes(context, spec, obj)
+    _set(scene.render, RENDER_BASELINE)  # the frame the camera is fitted to (prepare_render sets it again)
+    scene.render.resolution_x, scene.render.resolution_y = spec.resolution
     camera = staging.place_camera(scene, obj, spec.camera)
     settings = obj.data.voxel_optics
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
@@ -455,6 +457,7 @@ def _render_frame(scene, job, n, count, frame, path):
             "value_range": list(tf.value_range),
             "units": tf.units,
             "opacity_scale": settings.opacity_scale,
+            "rule": tf.metadata.get("rule"),  # how the automatic choice was made (None: a preset or a file's)
         },
         "camera": core_camera(scene).to_dict(),
         "overlays": overlays,
@@ -466,7 +469,7 @@ def _render_frame(scene, job, n, count, frame, path):
     if job["announce"]:
         _say(
             f"frame {n}/{count} (scene frame {frame}) → {path}  {t1 - t0:.2f} s render, "
-            f"{report['peak_memory_mib']:.0f} MiB peak"
+            f"Blender's peak memory {report['peak_memory_mib']:.0f} MiB (the whole process)"
         )
     return report
 

@@ -182,8 +182,19 @@ def keyframe_sweep(scene, plane, obj, frames, start, end, first_frame=1):
     scene.frame_set(first_frame)
 
 
+def _narrow_side(scene, lens):
+    """The render frame's narrower side over the side its sensor (or ortho scale) spans (Blender's sensor fit:
+    AUTO fits the larger side): 1 for a square frame, 9/16 for 1920×1080."""
+    render = scene.render
+    width = render.resolution_x * render.pixel_aspect_x
+    height = render.resolution_y * render.pixel_aspect_y
+    fitted = {"HORIZONTAL": width, "VERTICAL": height}.get(lens.sensor_fit, max(width, height))
+    return min(1.0, min(width, height) / fitted)
+
+
 def frame_camera(scene, obj, azimuth_deg=30.0, elevation_deg=20.0, margin=0.9, orthographic=False):
-    """Point the scene camera (made if missing) at `obj`'s bounds from the given orbit angles."""
+    """Point the scene camera (made if missing) at `obj`'s bounds from the given orbit angles, so that its bounding
+    sphere (times ``margin``) fits the frame's narrower side at the scene's render resolution."""
     centre, radius = bounds_centre_radius(obj)
     camera = scene.camera
     if camera is None:
@@ -193,13 +204,15 @@ def frame_camera(scene, obj, azimuth_deg=30.0, elevation_deg=20.0, margin=0.9, o
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     direction = Vector((math.cos(el) * math.sin(az), -math.cos(el) * math.cos(az), math.sin(el)))
     lens = camera.data
+    narrow = _narrow_side(scene, lens)  # the frame's narrower side, as a fraction of the side the sensor fits
     if orthographic:
         lens.type = "ORTHO"
-        lens.ortho_scale = 2.0 * radius * margin
+        lens.ortho_scale = 2.0 * radius * margin / narrow
         distance = 3.0 * radius
     else:
         lens.type = "PERSP"
-        half_fov = math.atan(0.5 * lens.sensor_width / lens.lens)
+        sensor = lens.sensor_height if lens.sensor_fit == "VERTICAL" else lens.sensor_width
+        half_fov = math.atan(0.5 * sensor * narrow / lens.lens)
         distance = radius * margin / math.sin(half_fov)
     location = centre + direction * distance
     rotation = (centre - location).to_track_quat("-Z", "Y").to_matrix().to_4x4()

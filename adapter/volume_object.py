@@ -118,6 +118,7 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         classify = data.voxel_optics_classify  # the Classify menu names the function in use
         if automatic:
             classify.preset, classify.automatic_choice = "AUTOMATIC", describe_transfer_function(tf)
+            classify.automatic_rule = tf.metadata.get("rule", "")
         else:
             classify.preset = tf.name if tf.name in core_transfer.PRESETS else "CUSTOM"
         obj = bpy.data.objects.new(volume.name, data)

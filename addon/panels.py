@@ -84,6 +84,17 @@ class VOXEL_OPTICS_UL_opacity_stops(bpy.types.UIList):
 # -- the steps -------------------------------------------------------------------------------------
 
 
+def wrapped(text, context, char_pixels=7.0):
+    """``text`` in lines that fit the panel's width (Blender's labels do not wrap)."""
+    import textwrap
+
+    region = getattr(context, "region", None)
+    width = region.width if region is not None and region.width > 1 else 300
+    scale = getattr(getattr(context, "preferences", None), "system", None)
+    scale = getattr(scale, "ui_scale", 1.0) or 1.0
+    return textwrap.wrap(text, max(20, int((width - 30) / (char_pixels * scale))))
+
+
 def draw_import(layout, context):
     col = layout.column(align=True)
     col.operator("voxel_optics.import_volume", icon="FILE_VOLUME")
@@ -103,6 +114,11 @@ def draw_classify(layout, context):
     row = layout.row(align=True)
     row.prop(classify, "preset", text="")
     row.operator("voxel_optics.apply_preset", text="Apply")  # (it applies the panel's settings)
+    if classify.preset == "AUTOMATIC" and classify.automatic_rule:  # how the automatic choice was made
+        col = layout.column(align=True)
+        col.scale_y = 0.8
+        for line in wrapped(classify.automatic_rule, context):
+            col.label(text=line)
     row = layout.row(align=True)
     row.prop(classify, "use_window", text="")
     sub = row.row(align=True)

@@ -173,6 +173,9 @@ class ClassifySettings(bpy.types.PropertyGroup):
     automatic_choice: StringProperty(
         name="Automatic Choice", description="The preset and window the import chose for the data's modality"
     )
+    automatic_rule: StringProperty(
+        name="Automatic Rule", description="How the automatic choice was made, with the numbers it chose"
+    )
     use_window: BoolProperty(
         name="Window",
         description="Map the preset onto Minimum…Maximum (off: automatic, as a spec with no window)",

@@ -221,11 +221,35 @@ def _label_range(data, most=256):
     return float(values[0]), float(values[-1])
 
 
+def _clear_fraction(tf):
+    """The fraction of ``tf``'s window, from its low end, over which its opacity is zero (0 when none)."""
+    points = np.asarray(tf.opacity_points, dtype=np.float64)
+    lo, hi = tf.value_range
+    clear = points[0, 0]
+    for x, alpha in points:
+        if alpha > 0:
+            break
+        clear = x
+    return float((clear - lo) / (hi - lo)) if hi > lo else 0.0
+
+
+def _ruled(tf, rule):
+    """``tf`` with the rule that chose it, in words with its numbers (the UI and the reports show it)."""
+    tf.metadata["rule"] = rule
+    return tf
+
+
+def _g(value):
+    return f"{value:.4g}"
+
+
 def default_for(modality, data_range, data=None):
-    """A sensible first TF for a volume of ``modality`` whose values span ``data_range`` (lo, hi).
+    """A sensible first TF for a volume of ``modality`` whose values span ``data_range`` (lo, hi); its
+    ``metadata["rule"]`` says in words, with the numbers, how it was chosen.
 
     CT          "ct_skin_bone" when the data reach air (lo < −500 HU), else "ct_bone".
-    MR          "mri_t1_head" over the percentile window of ``data`` (or over data_range).
+    MR          "mri_t1_head" over the percentile window of ``data`` (or over data_range), moved up where needed so
+                that its clear range reaches Otsu's threshold (the background).
     MICROSCOPY  "microscopy_green" from the background (Otsu's threshold, or the 1st percentile if higher: what
                 lies below is clear) to the 99.5th percentile; a label map (whole numbers, ≤ 256 of them, the
                 least the commonest) from its background (clear) to its largest label.
@@ -236,30 +260,60 @@ def default_for(modality, data_range, data=None):
     """
     modality = (modality or "").upper()
     lo, hi = float(data_range[0]), float(data_range[1])
+    source = "the 1st–99.5th percentiles" if data is not None else "the value range"
 
     def window(lo_pct=1.0, hi_pct=99.5):
         return percentile_window(data, lo_pct, hi_pct) if data is not None else (lo, hi if hi > lo else lo + 1.0)
 
     if modality == "CT":
-        return preset("ct_skin_bone" if lo < -500 else "ct_bone")
+        name = "ct_skin_bone" if lo < -500 else "ct_bone"
+        reach = "reach air (below −500 HU): skin and bone" if lo < -500 else "do not reach air: bone"
+        return _ruled(preset(name), f"CT in HU; the data {reach}")
     if modality in ("MR", "MRI"):
-        return preset("mri_t1_head", window())
+        lo_w, hi_w = window()
+        rule = f"MR: {source} {_g(lo_w)} … {_g(hi_w)}"
+        background = otsu_threshold(data) if data is not None else None
+        if background is not None:
+            clear = _clear_fraction(preset("mri_t1_head", (lo_w, hi_w)))
+            if lo_w + clear * (hi_w - lo_w) < background < hi_w and clear < 1.0:
+                lo_w = (background - clear * hi_w) / (1.0 - clear)  # the clear range now ends at the background
+                rule += f", moved to {_g(lo_w)} … {_g(hi_w)} so that the background (Otsu's threshold"
+                rule += f" {_g(background)}) is clear"
+            else:
+                rule += f"; the background (Otsu's threshold {_g(background)}) is already clear"
+        return _ruled(preset("mri_t1_head", (lo_w, hi_w)), rule)
     if modality == "MICROSCOPY":
         lo_w, hi_w = window()
         labels = _label_range(data) if data is not None else None
         if labels is not None:  # a label map: the ramp is clear at its background and every label shows
-            return preset("microscopy_green", labels)
+            return _ruled(
+                preset("microscopy_green", labels),
+                f"microscopy label map: clear at its background {_g(labels[0])}, up to its largest label "
+                f"{_g(labels[1])}",
+            )
         background = otsu_threshold(data) if data is not None else None
+        rule = f"microscopy: {source} {_g(lo_w)} … {_g(hi_w)}"
         if background is not None and lo_w < background < hi_w:
             lo_w = background
-        return preset("microscopy_green", (lo_w, hi_w))
+            rule = f"microscopy: from the background (Otsu's threshold {_g(background)}) to the 99.5th percentile"
+            rule += f" {_g(hi_w)}"
+        return _ruled(preset("microscopy_green", (lo_w, hi_w)), rule)
     if modality == "DENSITY" and data is not None:
         sample = np.asarray(_subsample(data), dtype=np.float64).ravel()
         sample = sample[np.isfinite(sample)]
         lo_w, hi_w = window(1.0, 99.5)
         level = float(sample.mean() + DENSITY_SIGMAS * sample.std()) if sample.size else lo_w
-        return preset("grey_ramp", (level, hi_w) if level < hi_w else (lo_w, hi_w))
+        if level < hi_w:
+            rule = f"density map: from mean + {DENSITY_SIGMAS:g}σ = {_g(level)} (solvent and noise clear) to the"
+            return _ruled(preset("grey_ramp", (level, hi_w)), rule + f" 99.5th percentile {_g(hi_w)}")
+        return _ruled(preset("grey_ramp", (lo_w, hi_w)), f"density map: {source} {_g(lo_w)} … {_g(hi_w)}")
     if modality == "POTENTIAL":
         m = max(abs(v) for v in window(0.5, 99.5)) or 1.0
-        return preset("potential_diverging", (-m, m))
-    return preset("grey_ramp", window())
+        return _ruled(
+            preset("potential_diverging", (-m, m)),
+            f"potential: symmetric about 0, ±{_g(m)} (the larger end of the 0.5–99.5th percentiles)",
+        )
+    lo_w, hi_w = window()
+    return _ruled(
+        preset("grey_ramp", (lo_w, hi_w)), f"{modality.lower() or 'no modality'}: {source} {_g(lo_w)} … {_g(hi_w)}"
+    )

@@ -16,6 +16,8 @@ from bpy.props import (
 from bpy_extras.io_utils import ImportHelper
 
 from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file
+from ..adapter.staging import frame_camera
+from ..adapter.volume_object import voxel_optics_volumes
 
 
 class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
@@ -62,6 +64,8 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         path = bpy.path.abspath(self.filepath)
         try:
             obj, report, volume = import_file(context, path, ImportOptions.of_operator(self))
+            if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed
+                frame_camera(context.scene, obj)
             _frame_view(context)
         except IMPORT_ERRORS as error:
             self.report({"ERROR"}, str(error))
@@ -77,7 +81,10 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
                 f"{chosen} ({volume.shape}); others: "
                 + ", ".join(f"{o['series_uid']} ({o['images']} images, {o['description']!r})" for o in others),
             )
-        self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{note}")
+        classify = obj.data.voxel_optics_classify
+        chose = f"; transfer function {classify.automatic_choice} ({classify.automatic_rule})"
+        chose = chose if classify.preset == "AUTOMATIC" and classify.automatic_rule else ""
+        self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{note}{chose}")
         return {"FINISHED"}
 
 

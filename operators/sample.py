@@ -5,6 +5,7 @@ from bpy.props import EnumProperty, FloatProperty, IntProperty
 
 from ..adapter.importing import add_sample
 from ..adapter.staging import frame_camera
+from ..adapter.volume_object import voxel_optics_volumes
 from ._base import refusing
 
 SAMPLE_ITEMS = [
@@ -27,6 +28,8 @@ class VOXEL_OPTICS_OT_add_sample_volume(bpy.types.Operator):
     @refusing(ValueError, OSError, RuntimeError)
     def execute(self, context):
         obj = add_sample(context, self.kind, self.resolution, self.size_mm)
+        if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed
+            frame_camera(context.scene, obj)
         self.report({"INFO"}, f"Added {obj.name}")
         return {"FINISHED"}
 

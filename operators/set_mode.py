@@ -1,6 +1,8 @@
 """Operator: choose the optical model and renderer for the active Voxel Optics volume (adapter/backends.py applies
 them)."""
 
+import json
+
 import bpy
 from bpy.app.handlers import persistent
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
@@ -61,8 +63,21 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
             self.report({"WARNING"}, report["device_note"])
         if "eevee_note" in report:
             self.report({"WARNING"}, report["eevee_note"])
-        self.report({"INFO"}, ", ".join(f"{k}={v}" for k, v in report.items()))
+        context.scene["voxel_optics_mode_report"] = json.dumps(report, default=str)  # every detail, for scripts
+        print("Voxel Optics: set_mode", json.dumps(report, default=str))  # and the console
+        self.report({"INFO"}, self.summary(report))
         return {"FINISHED"}
+
+    def summary(self, report):
+        """The line a person reads: mode, engine, quality and the transfer function (details: the console)."""
+
+        def label(name):
+            return bpy.types.UILayout.enum_item_name(self, name, getattr(self, name))
+
+        return (
+            f"{label('mode')} with {label('engine')}, {label('quality')} quality; transfer function "
+            f"{report.get('transfer_function', '?')} (details in the system console)"
+        )
 
 
 @persistent

@@ -127,3 +127,19 @@ def test_transfer_function_group_is_rebuilt_in_place(clean_scene):
     assert np.allclose(after[:, 0], 1.0) and np.allclose(after[:, 1:3], 0.0)
     material = obj.data.materials[0]
     assert any(n.bl_idname == "ShaderNodeGroup" and n.node_tree == group for n in material.node_tree.nodes)
+
+
+def test_apply_mode_says_one_readable_line_and_keeps_the_details(clean_scene, capfd):
+    """Apply Mode once reported its whole report (level of detail, sparsity: a JSON dump) as the user's message."""
+    _scene_with_mri(clean_scene)
+    capfd.readouterr()
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="STANDARD") == {
+        "FINISHED"
+    }
+    out = capfd.readouterr().out
+    said = [line for line in out.splitlines() if line.startswith("Info: ")]
+    assert len(said) == 1 and len(said[0]) < 200, said
+    assert said[0].startswith("Info: Emission–Absorption with Cycles, Standard quality; transfer function "), said
+    details = json.loads(clean_scene["voxel_optics_mode_report"])
+    assert details["mode"] == "EMISSION_ABSORPTION" and "prepared_grids" in details
+    assert "Voxel Optics: set_mode {" in out  # the details on the console

@@ -192,6 +192,7 @@ def test_the_classify_menu_names_the_transfer_function_in_use(vo_scene, mod, nam
     assert _menu_label(classify).startswith(f"Automatic: {chosen.name} over "), _menu_label(classify)
     report = mod("adapter.backends").apply_mode(bpy.context, obj, "EMISSION_ABSORPTION", "CYCLES")
     assert report["transfer_function"] == _menu_label(classify).removeprefix("Automatic: ") + " (automatic)"
+    assert "Otsu's threshold" in classify.automatic_rule and report["transfer_function_rule"] == classify.automatic_rule
     assert bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=0.0, window_max=1.0) == {
         "FINISHED"
     }
@@ -449,3 +450,35 @@ def test_crop_box_from_a_spec_is_the_box_the_cut_panel_makes(vo_scene, tmp_path,
 
 def test_render_without_a_volume_is_refused(vo_scene):
     assert not bpy.ops.voxel_optics.render.poll()
+
+
+def _frame_extent(scene, obj):
+    """The volume's box corners as the scene camera sees them, in frame coordinates (0…1 across; Blender's own
+    world_to_camera_view): (min x, max x, min y, max y)."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    corners = [world_to_camera_view(scene, scene.camera, obj.matrix_world @ Vector(c)) for c in obj.bound_box]
+    xs, ys = [c.x for c in corners], [c.y for c in corners]
+    return min(xs), max(xs), min(ys), max(ys)
+
+
+@pytest.mark.parametrize(("width", "height"), [(1920, 1080), (1080, 1920), (512, 512)])
+def test_the_first_import_frames_the_scene_camera_for_f12(vo_scene, width, height):
+    """F12 right after the first import showed a dot: the startup camera, ~10 m away, was left where it was. Now the
+    first volume frames the scene camera, whole in the frame's narrower side (Orbit Camera once fitted the sphere
+    to the wider side and cut off the bottom of the head at 1920×1080); a second import leaves the camera alone."""
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    vo_scene.collection.objects.link(camera)
+    camera.location, camera.rotation_euler = (7.36, -6.93, 4.96), (1.109, 0.0, 0.815)  # the startup file's
+    vo_scene.camera = camera
+    vo_scene.render.resolution_x, vo_scene.render.resolution_y = width, height
+    path = os.path.join(SHARED, "volumes", "mri_head_colin27.nii.gz")
+    assert bpy.ops.voxel_optics.import_volume(filepath=path) == {"FINISHED"}
+    head = bpy.context.active_object
+    x0, x1, y0, y1 = _frame_extent(vo_scene, head)
+    narrow = min(x1 - x0, y1 - y0) if width == height else (y1 - y0 if width > height else x1 - x0)
+    assert 0.55 < narrow and -0.1 < min(x0, y0) and max(x1, y1) < 1.1, (x0, x1, y0, y1)
+    placed = camera.matrix_world.copy()
+    assert bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=16) == {"FINISHED"}
+    assert camera.matrix_world == placed  # the second volume does not move it

@@ -48,6 +48,7 @@ def test_every_shared_volume_shows_its_object_with_the_background_clear(name, fi
     seen = float(np.mean(tf.opacity(finite[:: max(1, finite.size // 2_000_000)]) > 0.02))
     densest = float(tf.opacity(np.percentile(finite, 99.9)))
     print(f"{name}: {tf.name} over {tf.value_range}, corners α {corner_alpha:.4f}, seen {seen:.1%}, top α {densest}")
+    assert len(tf.metadata["rule"]) > 20  # the rule, with its numbers, for the UI and the reports
     if not fills_its_box:
         assert corner_alpha < CLEAR
     assert 0.002 < seen < 0.7  # something shows, and not the whole box
@@ -103,3 +104,23 @@ def test_otsu_splits_two_populations():
     threshold = otsu_threshold(data)
     assert 140.0 < threshold < 260.0
     assert otsu_threshold(np.full(10, 3.0)) is None
+
+
+def test_mr_background_below_otsus_threshold_is_clear():
+    """A head of values 100…200 in a background of noise 0…60 (most of the box): the 1st percentile is in the
+    noise, so the preset's clear range (its lowest 12 %) alone would show the noise's top as haze; Otsu's threshold
+    moves the window until the clear range reaches it, and the rule says so."""
+    rng = np.random.default_rng(3)
+    data = rng.uniform(0.0, 60.0, (40, 40, 40))
+    (head,) = _spheres(data.shape, [(20, 20, 20)], 12)
+    data[head] = rng.uniform(100.0, 200.0, int(head.sum()))
+    tf = default_for("MR", (float(data.min()), float(data.max())), data)
+    threshold = otsu_threshold(data)
+    assert 60.0 <= threshold <= 100.0
+    assert float(tf.opacity(np.array([threshold]))[0]) == 0.0
+    assert float(np.max(tf.opacity(data[~head]))) == 0.0  # all the noise is clear
+    assert float(np.mean(tf.opacity(data[head]))) > 0.1
+    assert "Otsu" in tf.metadata["rule"] and "moved" in tf.metadata["rule"]
+    quiet = np.where(head, data, 0.0)  # no noise: the percentile window's clear range already covers it
+    tf = default_for("MR", (0.0, float(quiet.max())), quiet)
+    assert "already clear" in tf.metadata["rule"]

@@ -466,7 +466,11 @@ def test_preset_windows():
     data = np.random.default_rng(0).gamma(2.0, 30.0, size=(20, 20, 20)).astype(np.float32)
     automatic = TransferSpec(preset="mri_t1_head")
     assert automatic.needs_data()
-    assert automatic.transfer_function(data=data) == transfer.default_for("MR", (0, 1), data)
+    # a spec's preset without a window: the preset over the 1–99.5th percentiles (the import's Automatic for MR
+    # adds Otsu's background to that; a spec saved from it names its window)
+    assert automatic.transfer_function(data=data) == transfer.preset(
+        "mri_t1_head", transfer.percentile_window(data, 1.0, 99.5)
+    )
     explicit = TransferSpec(preset="mri_t1_head", window=(10.0, 90.0))
     assert not explicit.needs_data()
     assert explicit.transfer_function() == transfer.preset("mri_t1_head", (10.0, 90.0))
@@ -476,7 +480,9 @@ def test_preset_windows():
     assert percentile.transfer_function(data=data) == transfer.preset("ct_bone", (lo, hi))
     signed = (data - 60.0).astype(np.float32)
     diverging = TransferSpec(preset="potential_diverging").transfer_function(data=signed)
-    assert diverging == transfer.default_for("POTENTIAL", (signed.min(), signed.max()), signed)
+    automatic_potential = transfer.default_for("POTENTIAL", (signed.min(), signed.max()), signed)
+    del automatic_potential.metadata["rule"]  # the same function; the import's also says how it chose it
+    assert diverging == automatic_potential
     with pytest.raises(SpecError, match="percentile window"):
         automatic.transfer_function()
 

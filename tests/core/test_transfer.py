@@ -28,6 +28,7 @@ from voxel_optics.core.transfer import (
     srgb_to_linear,
     window_opacity_points,
 )
+from voxel_optics.core.transfer_presets import otsu_threshold
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PRESET_DIR = os.path.join(os.path.dirname(ROOT), "shared", "data", "presets")
@@ -294,7 +295,9 @@ def test_default_for_picks_by_modality():
     assert default_for("CT", (0, 3071)).name == "ct_bone"
     mri = np.random.default_rng(2).integers(0, 200, size=(20, 20, 20)).astype(np.uint8)
     tf = default_for("MR", (0, 255), mri)
-    assert tf.name == "mri_t1_head" and tf.value_range == percentile_window(mri)
+    lo, hi = percentile_window(mri)  # the window, its low end moved up until Otsu's threshold is clear
+    assert tf.name == "mri_t1_head" and tf.value_range[1] == hi and tf.value_range[0] > lo
+    assert float(tf.opacity(np.array([otsu_threshold(mri)]))[0]) == 0.0
     assert default_for("MR", (0, 255)).value_range == (0.0, 255.0)
     assert default_for("MICROSCOPY", (0, 4000), mri).name == "microscopy_green"
     potential = np.linspace(-3, 8, 1000)
