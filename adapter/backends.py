@@ -206,6 +206,11 @@ def get(name):
         raise ModeError(f"engine must be one of {', '.join(BACKENDS)}, found {name!r}") from None
 
 
+def applied_key(mode, engine, quality, classification):
+    """What the Mode panel compares with its settings to say whether Apply Mode is still to be pressed."""
+    return "|".join((mode, engine, quality, classification))
+
+
 def apply_mode(
     context,
     obj,
@@ -223,9 +228,12 @@ def apply_mode(
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows)
     backend.check(request)
     report = backend.apply(context, obj, request)
+    obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)
     classify = obj.data.voxel_optics_classify
-    chosen = "automatic" if classify.preset == "AUTOMATIC" else "custom" if classify.preset == "CUSTOM" else "preset"
-    report["transfer_function"] = f"{describe_transfer_function(transfer_function(obj))} ({chosen})"
-    if classify.preset == "AUTOMATIC" and classify.automatic_rule:
+    described = describe_transfer_function(transfer_function(obj))
+    automatic = classify.preset == "AUTOMATIC" and described == classify.automatic_choice  # (a script may set it)
+    chosen = "automatic" if automatic else "preset" if classify.preset not in ("AUTOMATIC", "CUSTOM") else "custom"
+    report["transfer_function"] = f"{described} ({chosen})"
+    if automatic and classify.automatic_rule:
         report["transfer_function_rule"] = classify.automatic_rule
     return report

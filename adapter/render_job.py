@@ -13,6 +13,7 @@ import math
 import os
 import resource
 import sys
+import tempfile
 import time
 
 import bpy
@@ -532,11 +533,19 @@ def _abspath(path, base_dir):
     return os.path.normpath(os.path.abspath(bpy.path.abspath(path)))
 
 
+def unsaved_base_dir():
+    """What '//' means for the panel's paths: the .blend's folder, or — the file not saved yet — Blender's session
+    temp folder (once the working directory, so an unsaved file's render landed in the user's home, unsaid)."""
+    if bpy.data.filepath:
+        return os.path.dirname(bpy.data.filepath)
+    return bpy.app.tempdir or tempfile.gettempdir()
+
+
 def spec_from_scene(context, base_dir=None, obj=None):
     """The UI state (active volume, its classification and mode, the scene's camera, planes, crop boxes and render
     job) as a validated RenderSpec with absolute paths; ``base_dir`` resolves '//' paths of an unsaved file."""
     scene = context.scene
-    base_dir = base_dir or (os.path.dirname(bpy.data.filepath) if bpy.data.filepath else os.getcwd())
+    base_dir = base_dir or unsaved_base_dir()
     obj = obj or active_volume(context) or next(iter(voxel_optics_volumes(scene)), None)
     if obj is None:
         raise RenderError("no Voxel Optics volume in the scene: import one (or load a spec) first")

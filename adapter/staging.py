@@ -239,7 +239,12 @@ def add_cutting_plane(context, kind="PLANE", inverted=False):
         empty.empty_display_size = 1.0
     empty.voxel_optics_plane.is_cutting_plane = True
     empty.voxel_optics_plane.inverted = inverted
+    empty["voxel_optics_target"] = target.name  # the volume whose panels stay in the sidebar while it is active
     context.collection.objects.link(empty)
+    for ob in context.view_layer.objects:  # the new plane selected and active: ready to move (G) or rotate (R)
+        ob.select_set(False)
+    empty.select_set(True)
+    context.view_layer.objects.active = empty
     for obj in volumes:
         apply_material(obj, context.scene)
     return empty

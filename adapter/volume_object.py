@@ -119,6 +119,8 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         if automatic:
             classify.preset, classify.automatic_choice = "AUTOMATIC", describe_transfer_function(tf)
             classify.automatic_rule = tf.metadata.get("rule", "")
+        if tf.value_range[1] > tf.value_range[0]:  # Min/Max read in the data's units (they read 0…1 for a CT in HU)
+            classify.window_min, classify.window_max = tf.value_range
         else:
             classify.preset = tf.name if tf.name in core_transfer.PRESETS else "CUSTOM"
         obj = bpy.data.objects.new(volume.name, data)
@@ -256,10 +258,15 @@ HISTOGRAM_BINS = 128
 
 
 def active_volume(context):
-    """The active object when it is a Voxel Optics volume, else None."""
+    """The Voxel Optics volume the user works on: the active object when it is one; when the active object is a
+    cutting plane or crop box, the volume it was added to cut (else the scene's first); else None."""
     obj = context.active_object
     if obj is not None and obj.type == "VOLUME" and obj.data.voxel_optics.is_voxel_optics:
         return obj
+    if obj is not None and obj.type == "EMPTY" and obj.voxel_optics_plane.is_cutting_plane:
+        volumes = voxel_optics_volumes(context.scene)
+        target = context.scene.objects.get(obj.get("voxel_optics_target", ""))
+        return target if target in volumes else (volumes[0] if volumes else None)
     return None
 
 

@@ -10,6 +10,7 @@ import json
 import bpy
 import numpy as np
 
+from ..adapter.backends import applied_key
 from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
 from ..core import transfer as core_transfer
@@ -120,7 +121,7 @@ def draw_classify(layout, context):
         for line in wrapped(classify.automatic_rule, context):
             col.label(text=line)
     row = layout.row(align=True)
-    row.prop(classify, "use_window", text="")
+    row.prop(classify, "use_window", text="Window")
     sub = row.row(align=True)
     sub.active = classify.use_window
     sub.prop(classify, "window_min", text="Min")
@@ -152,6 +153,7 @@ def draw_classify(layout, context):
             ("COLOR", "color_stops", "active_color_stop", "VOXEL_OPTICS_UL_color_stops"),
             ("OPACITY", "opacity_stops", "active_opacity_stop", "VOXEL_OPTICS_UL_opacity_stops"),
         ):
+            box.label(text="Value → colour" if kind == "COLOR" else "Value → α (opacity)")
             row = box.row()
             row.template_list(ul, "", classify, prop, classify, active, rows=3)
             col = row.column(align=True)
@@ -181,6 +183,15 @@ def draw_mode(layout, context):
         if classify.phase in ("HENYEY_GREENSTEIN", "SCHLICK", "DRAINE"):  # (the ones with a g)
             layout.prop(classify, "anisotropy")
     layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")  # (the settings above)
+    current = applied_key(settings.mode, settings.engine, settings.quality, settings.classification)
+    if settings.applied != current:
+        layout.label(text="Apply Mode to use these settings", icon="INFO")
+    scene_engine = context.scene.render.engine
+    label = bpy.types.UILayout.enum_item_name(context.scene.render, "engine", scene_engine) or scene_engine
+    wanted = {"CYCLES": "CYCLES", "OSL": "CYCLES", "VOXEL_OPTICS": "VOXEL_OPTICS"}.get(settings.engine, "EEVEE")
+    row = layout.row()
+    row.alert = not (scene_engine == wanted or (wanted == "EEVEE" and "EEVEE" in scene_engine))
+    row.label(text=f"The scene renders with {label}", icon="SCENE")
 
 
 def draw_cut(layout, context):
@@ -196,11 +207,12 @@ def draw_cut(layout, context):
     s = scene.voxel_optics
     box = layout.box()
     box.label(text="Sweep", icon="ANIM")
-    box.prop(s, "sweep_plane")
-    row = box.row(align=True)
-    row.prop(s, "sweep_frames")
-    row.prop(s, "sweep_start")
-    row.prop(s, "sweep_end")
+    col = box.column(align=True)
+    col.use_property_split, col.use_property_decorate = True, False
+    col.prop(s, "sweep_plane", text="Plane")
+    col.prop(s, "sweep_frames", text="Frames")
+    col.prop(s, "sweep_start", text="From")
+    col.prop(s, "sweep_end", text="To")
     op = box.operator("voxel_optics.add_sweep", icon="KEYFRAME")
     op.frames, op.start, op.end = s.sweep_frames, s.sweep_start, s.sweep_end
 

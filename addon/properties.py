@@ -71,6 +71,9 @@ class VolumeSettings(bpy.types.PropertyGroup):
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
     classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS, default="POST")
+    applied: StringProperty(
+        name="Applied", description="mode|engine|quality|classification as Apply Mode last set them", options={"HIDDEN"}
+    )
     jitter: BoolProperty(
         name="Jitter", description="Random start per pixel against wood-grain (OSL, engine)", default=True
     )

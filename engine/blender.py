@@ -323,6 +323,7 @@ def register():
 
 
 def unregister():
+    compile_ahead.stop()  # a disabled extension leaves no compiler running
     for panel in _panels():
         panel.COMPAT_ENGINES.discard(VoxelOpticsRenderEngine.bl_idname)
     bpy.utils.unregister_class(VoxelOpticsRenderEngine)

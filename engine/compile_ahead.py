@@ -3,10 +3,10 @@
 The kernel (engine/jit) takes about a minute of one core to compile per grid storage type (engine.kernel.STORAGE)
 and is then cached on disk. :func:`start` — called when the extension is enabled and again by a render that finds
 the cache cold — launches one worker process per storage type not yet compiled (in parallel: one core each);
-each compiles into the same cache folder the Blender process reads, then writes a ``ready-<storage>`` marker.
-A render calls :func:`wait`, which returns once the marker exists (the kernel then loads from the cache in well
-under a second), and tells its ``status`` callable how long it has waited; the viewport asks :func:`pending`
-instead and draws a note while it is busy.
+each compiles into the same cache folder the Blender process reads, then writes a marker,
+``ready-<storage>-<python>-<numba>``. A render calls :func:`wait`, which returns once the marker exists (the
+kernel then loads from the cache in well under a second), and tells its ``status`` callable how long it has
+waited; the viewport asks :func:`pending` instead and draws a note while it is busy.
 
 Workers are separate processes so that Blender's UI thread is never blocked (a thread in Blender's process
 would hold the GIL while numba compiles) and can use a second core. They run this file as a script with the
@@ -14,8 +14,9 @@ interpreter Blender runs (``sys.executable``: Blender's bundled Python, the bpy 
 python3; a Blender binary itself is run with ``-b --python``), the parent's ``sys.path`` (numba lives in the
 extension's site-packages; passed as VOXEL_OPTICS_SYS_PATH, which Blender's own Python does not ignore as it
 does PYTHONPATH) and the extension's own package name, so that numba's cache keys are the ones the
-Blender process looks up. A worker refreshes its ``compiling-<storage>`` file every second; one older than
-STALE_SECONDS belongs to a worker that died, and :func:`start` replaces it.
+Blender process looks up. A worker refreshes its ``compiling-<storage>-<python>-<numba>`` file every second;
+one older than STALE_SECONDS belongs to a worker that died, and :func:`start` replaces it. Disabling the extension
+ends this process's workers (:func:`stop`).
 
 Only inside a worker, numba's IR inliner gets a fix for a known compile-time problem (numba issue #8989 and
 PR #9245: ``InlineWorker.inline_ir`` deep-copies the callee's whole scope once per basic block): one copy memo
@@ -60,12 +61,28 @@ def kernel_folder(cache_dir):
     return os.path.join(cache_dir, f"voxel-optics-kernel-{source_digest()}")
 
 
+def _tag(storage):
+    """``storage`` for this Python and numba: numba's cache entries are per interpreter and numba version, so a
+    kernel compiled for one is not ready for another sharing the folder."""
+    import importlib.metadata
+
+    try:
+        numba_version = importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        numba_version = "none"
+    return f"{storage}-py{sys.version_info[0]}{sys.version_info[1]}-numba{numba_version}"
+
+
 def _marker(cache_dir, storage):
-    return os.path.join(kernel_folder(cache_dir), f"ready-{storage}")
+    return os.path.join(kernel_folder(cache_dir), f"ready-{_tag(storage)}")
 
 
 def _lock(cache_dir, storage):
-    return os.path.join(kernel_folder(cache_dir), f"compiling-{storage}")
+    return os.path.join(kernel_folder(cache_dir), f"compiling-{_tag(storage)}")
+
+
+def _log(cache_dir, storage):
+    return os.path.join(kernel_folder(cache_dir), f"worker-{_tag(storage)}.log")
 
 
 def ready(cache_dir, storage):
@@ -118,7 +135,7 @@ def start(cache_dir, package, storages=STORAGE):
         with open(_lock(cache_dir, storage), "w") as handle:  # claimed now, refreshed by the worker
             handle.write(json.dumps({"started": time.time()}))
         args = ["--root", root, "--package", package, "--cache", cache_dir, "--storage", storage]
-        log = open(os.path.join(kernel_folder(cache_dir), f"worker-{storage}.log"), "w")
+        log = open(_log(cache_dir, storage), "w")
         try:
             workers.append(
                 subprocess.Popen(
@@ -136,6 +153,20 @@ def start(cache_dir, package, storages=STORAGE):
             log.close()
     _workers.extend(workers)
     return workers
+
+
+def stop():
+    """End this process's workers (the extension is being disabled): nothing keeps running or half-written; the
+    next enable starts afresh."""
+    for worker in _workers:
+        if worker.poll() is None:
+            worker.terminate()
+    for worker in _workers:
+        try:
+            worker.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            worker.kill()
+    _workers.clear()
 
 
 def wait(cache_dir, storage, status=None, cancelled=None, interval=0.25):

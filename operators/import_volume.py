@@ -18,6 +18,7 @@ from bpy_extras.io_utils import ImportHelper
 from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file
 from ..adapter.staging import frame_camera
 from ..adapter.volume_object import voxel_optics_volumes
+from ..core import io as core_io
 
 
 class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
@@ -60,6 +61,34 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         description="Voxels within this of the outside value become inactive (data units)",
     )
 
+    def draw(self, context):
+        """Only the options that apply: raw layout for raw files, the series for DICOM, the custom scale when Custom
+        (the dialog once listed every raw and DICOM option for a .nii, with their labels cut off)."""
+        layout = self.layout
+        layout.use_property_split, layout.use_property_decorate = True, False
+        kind = _file_kind(bpy.path.abspath(self.filepath))
+        col = layout.column()
+        col.prop(self, "unit_scale")
+        if self.unit_scale == "CUSTOM":
+            col.prop(self, "scene_units_per_mm", text="Units per mm")
+        col = layout.column(heading="Size")
+        col.prop(self, "max_voxels", text="Max Voxels")
+        col.prop(self, "downsample")
+        col.prop(self, "use_crop")
+        if self.use_crop:
+            col.prop(self, "crop_min", text="Start")
+            col.prop(self, "crop_max", text="End")
+        if kind in ("raw", "unknown"):
+            col = layout.column(heading="Raw Layout")
+            col.prop(self, "raw_shape", text="Shape")
+            col.prop(self, "raw_dtype", text="Type")
+            col.prop(self, "raw_byte_order", text="Byte Order")
+            col.prop(self, "raw_offset", text="Header Bytes")
+            col.prop(self, "raw_spacing", text="Spacing (mm)")
+        if kind == "dicom":
+            layout.prop(self, "series_uid", text="Series UID")
+        layout.prop(self, "prune_tolerance")
+
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
         try:
@@ -86,6 +115,24 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         chose = chose if classify.preset == "AUTOMATIC" and classify.automatic_rule else ""
         self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{note}{chose}")
         return {"FINISHED"}
+
+
+_KINDS = {}  # (path, size, mtime) → kind: the dialog redraws often, the file is read once
+
+
+def _file_kind(path):
+    """'raw', 'dicom', another format's name, or 'unknown' (nothing selected yet, or a file no reader detects)."""
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return "unknown"
+    key = (path, stat.st_size, stat.st_mtime)
+    if key not in _KINDS:
+        try:
+            _KINDS[key] = core_io.detect(path)
+        except (core_io.VolumeReadError, ValueError, OSError):
+            _KINDS[key] = "unknown"
+    return _KINDS[key]
 
 
 def _frame_view(context):

@@ -113,8 +113,29 @@ class VOXEL_OPTICS_OT_render(bpy.types.Operator):
     @refusing(*SPEC_ERRORS)
     def execute(self, context):
         reports = render_scene(context, quality=None if self.quality == "AS_SET" else self.quality)
-        self.report({"INFO"}, f"Rendered {len(reports)} frame(s) → {reports[-1]['image']}")
+        path = reports[-1]["image"]
+        if not bpy.data.filepath and context.scene.voxel_optics.output_path.startswith("//"):
+            self.report(
+                {"WARNING"},
+                f"The .blend is not saved, so '//' is Blender's session temp folder: the render is {path}, removed "
+                "when Blender quits (save the .blend, or set an absolute Output, to keep it)",
+            )
+        self.report({"INFO"}, f"Rendered {len(reports)} frame(s) → {path}")
+        if not bpy.app.background:
+            show_image(context, path)
         return {"FINISHED"}
+
+
+def show_image(context, path):
+    """Show the written image (overlays included) in Blender's render view, as F12 shows its result."""
+    image = bpy.data.images.load(path, check_existing=True)
+    image.reload()
+    bpy.ops.render.view_show("INVOKE_DEFAULT")
+    for window in context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "IMAGE_EDITOR" and area.spaces.active.image is not None:
+                if area.spaces.active.image.type == "RENDER_RESULT":
+                    area.spaces.active.image = image
 
 
 _CLASSES = (VOXEL_OPTICS_OT_load_spec, VOXEL_OPTICS_OT_save_spec, VOXEL_OPTICS_OT_render_spec, VOXEL_OPTICS_OT_render)

@@ -41,7 +41,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
 
     @refusing(modes.ModeError, osl_material.OSLBuildError, OSError)
     def execute(self, context):
-        obj = context.active_object
+        obj = active_volume(context)
         unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "jitter"))
         unset_from(self, obj.data.voxel_optics_classify, ("phase", "anisotropy"))
         report = apply_mode(

@@ -211,6 +211,10 @@ def instrument():
         started = time.perf_counter()
         try:
             image, alpha, report = original_render_volume(*args, **kwargs)
+        except engine.KernelCompiling:  # the viewport's note while the workers compile: not a failure
+            entry["compiling"] = True
+            LOG["viewport"]["compiling_notes"] = LOG["viewport"].get("compiling_notes", 0) + 1
+            raise
         except Exception as error:
             entry["error"] = f"{type(error).__name__}: {error}"
             entry["traceback"] = traceback.format_exc()

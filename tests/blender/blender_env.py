@@ -13,6 +13,11 @@ if "bpy" in sys.modules and os.environ.get("BLENDER_USER_RESOURCES"):
     USER_DIR = os.environ["BLENDER_USER_RESOURCES"]  # inside a Blender binary (tests/binary): its own user folder
 else:
     USER_DIR = tempfile.mkdtemp(prefix="voxel-optics-user-")
+# Compiling the engine's kernel ahead (engine/compile_ahead.py) starts two worker processes per fresh install; the
+# tests' many short-lived Blender processes (fresh user folders, ten installs in a row) would each start them.
+# They compile in-process if they render with the engine, as before; the session's own install compiles ahead
+# (conftest.py's `extension` fixture turns it on while it installs).
+os.environ.setdefault("VOXEL_OPTICS_COMPILE_AHEAD", "0")
 bpy = blender_session.start(USER_DIR)
 
 

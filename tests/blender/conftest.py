@@ -1,5 +1,7 @@
 """Fixtures of the real-Blender tests: the extension installed by Blender itself, and a clean scene."""
 
+import os
+
 import pytest
 
 from blender_env import blender_session, bpy, built_zip  # noqa: F401
@@ -8,7 +10,12 @@ from blender_env import blender_session, bpy, built_zip  # noqa: F401
 @pytest.fixture(scope="session")
 def extension():
     """The installed, enabled extension's module name (installed once per test session)."""
-    module = blender_session.install(built_zip())
+    previous = os.environ.get("VOXEL_OPTICS_COMPILE_AHEAD")
+    os.environ["VOXEL_OPTICS_COMPILE_AHEAD"] = "1"  # this session compiles ahead, as a user's Blender does
+    try:
+        module = blender_session.install(built_zip())
+    finally:
+        os.environ["VOXEL_OPTICS_COMPILE_AHEAD"] = previous if previous is not None else "0"
     yield module
 
 

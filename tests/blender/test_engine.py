@@ -86,9 +86,8 @@ def test_the_kernel_is_compiled_by_workers_that_start_at_enable(clean_scene, ext
     kernel = importlib.import_module(extension + ".engine.kernel")
     cache = kernel.configure_cache_dir()
     folder = ahead.kernel_folder(cache)
-    names = set(os.listdir(folder))
     for storage in ahead.STORAGE:  # each started at enable: compiling now, or done already
-        assert {f"ready-{storage}", f"compiling-{storage}"} & names, names
+        assert ahead.ready(cache, storage) or ahead.compiling(cache, storage), os.listdir(folder)
     _mri_scene(clean_scene, extension)
     assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
     render_to_array(clean_scene, tmp_path / "after_workers.exr")
@@ -96,9 +95,9 @@ def test_the_kernel_is_compiled_by_workers_that_start_at_enable(clean_scene, ext
     assert set(storage) <= set(ahead.STORAGE) and storage, storage
     for name in storage:
         assert ahead.ready(cache, name)
-        with open(os.path.join(folder, f"ready-{name}")) as handle:
+        with open(ahead._marker(cache, name)) as handle:
             assert json.load(handle)["seconds"] > 0
-        with open(os.path.join(folder, f"worker-{name}.log")) as handle:
+        with open(ahead._log(cache, name)) as handle:
             assert f"compiled {name}" in handle.read()
 
 

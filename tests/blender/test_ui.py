@@ -482,3 +482,83 @@ def test_the_first_import_frames_the_scene_camera_for_f12(vo_scene, width, heigh
     placed = camera.matrix_world.copy()
     assert bpy.ops.voxel_optics.add_sample_volume(kind="HEAD_PHANTOM", resolution=16) == {"FINISHED"}
     assert camera.matrix_world == placed  # the second volume does not move it
+
+
+def test_a_new_cutting_plane_is_selected_and_the_volumes_panels_stay(volume, mod):
+    """A new cutting plane was left unselected (the user hunted for it in the outliner); selected, it must not hide
+    the volume's steps: with a plane active, the panels and Apply Mode work on the volume it cuts."""
+    assert bpy.ops.voxel_optics.add_cutting_plane(kind="PLANE") == {"FINISHED"}
+    plane = bpy.context.view_layer.objects.active
+    assert plane.voxel_optics_plane.is_cutting_plane and plane.select_get() and not volume.select_get()
+    assert mod("adapter.volume_object").active_volume(bpy.context) == volume
+    for key, _, _, _, needs_volume in mod("addon.panels").STEPS:
+        assert getattr(bpy.types, f"VIEW3D_PT_voxel_optics_{key}").poll(bpy.context), key
+    assert bpy.ops.voxel_optics.set_mode(mode="XRAY", engine="CYCLES") == {"FINISHED"}
+    assert volume.data.voxel_optics.mode == "XRAY"
+    log = []
+    mod("addon.panels").draw_cut(FakeLayout(log), bpy.context)
+    assert {("prop", "sweep_frames"), ("prop", "sweep_start"), ("prop", "sweep_end")} <= set(log), log
+
+
+def test_render_in_an_unsaved_file_goes_to_blenders_temp_folder(volume, tmp_path, monkeypatch):
+    """'//voxel_optics/render.png' in an unsaved file was resolved against the working directory: the render landed
+    beside the user's home without a word. Now it goes to Blender's session temp folder, and the report says so."""
+    assert not bpy.data.filepath
+    monkeypatch.chdir(tmp_path)  # where it once went
+    scene = bpy.context.scene
+    scene.voxel_optics.output_path = "//voxel_optics/render.png"
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    assert bpy.ops.voxel_optics.render(quality="DRAFT") == {"FINISHED"}
+    written = os.path.join(bpy.app.tempdir, "voxel_optics", "render.png")
+    assert os.path.isfile(written) and not (tmp_path / "voxel_optics").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "shows", "hides"),
+    [
+        ("volumes/mri_head_colin27.nii.gz", set(), {"raw_shape", "raw_dtype", "series_uid", "scene_units_per_mm"}),
+        ("raw", {"raw_shape", "raw_dtype", "raw_byte_order", "raw_offset", "raw_spacing"}, {"series_uid"}),
+    ],
+)
+def test_the_import_dialog_shows_only_the_options_that_apply(vo_scene, tmp_path, name, shows, hides):
+    """The import dialog once showed every raw and DICOM option for a .nii, and the custom scale when automatic."""
+    import types
+
+    if name == "raw":
+        path = tmp_path / "scan.raw"
+        path.write_bytes(bytes(64))
+    else:
+        path = os.path.join(SHARED, name)
+    operator = bpy.types.VOXEL_OPTICS_OT_import_volume
+    log = []
+    props = types.SimpleNamespace(
+        bl_rna=bpy.ops.voxel_optics.import_volume.get_rna_type(),
+        filepath=str(path),
+        unit_scale="AUTO",
+        use_crop=False,
+        layout=FakeLayout(log),
+    )
+    operator.draw(props, bpy.context)
+    drawn = {prop for kind, prop in log if kind == "prop"}
+    assert shows <= drawn and not (hides & drawn), drawn
+    props.unit_scale, props.use_crop, props.layout = "CUSTOM", True, FakeLayout(log)
+    operator.draw(props, bpy.context)
+    assert {"scene_units_per_mm", "crop_min", "crop_max"} <= {prop for kind, prop in log if kind == "prop"}
+
+
+def test_the_mode_panel_says_what_the_scene_renders_with_and_what_waits_for_apply(volume, mod):
+    """The Engine dropdown read "Cycles" while the scene rendered with EEVEE, and edits waited for Apply Mode
+    without a word."""
+    panels = mod("addon.panels")
+
+    def labels():
+        log = []
+        panels.draw_mode(FakeLayout(log), bpy.context)
+        return [text for kind, text in log if kind == "label"]
+
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
+    assert "Apply Mode to use these settings" not in labels() and "The scene renders with Cycles" in labels()
+    volume.data.voxel_optics.mode = "MIP"  # edited, not applied
+    assert "Apply Mode to use these settings" in labels()
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
+    assert "Apply Mode to use these settings" not in labels() and "The scene renders with Voxel Optics" in labels()

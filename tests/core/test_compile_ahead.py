@@ -36,7 +36,7 @@ def test_workers_compile_the_kernel_that_another_process_then_loads(tmp_path):
     assert heard and "compiling the render kernel for float32 grids" in heard[0]
     for storage in compile_ahead.STORAGE:
         assert compile_ahead.ready(cache, storage) and not compile_ahead.compiling(cache, storage)
-        with open(os.path.join(compile_ahead.kernel_folder(cache), f"ready-{storage}")) as handle:
+        with open(compile_ahead._marker(cache, storage)) as handle:
             assert json.load(handle)["inliner_fix"] is True  # the pinned numba versions get the inliner's fix
     assert compile_ahead.start(cache, "voxel_optics") == []
     loaded = subprocess.run([sys.executable, "-c", LOAD, cache], capture_output=True, text=True, check=True)
@@ -46,7 +46,7 @@ def test_workers_compile_the_kernel_that_another_process_then_loads(tmp_path):
 def test_a_worker_that_died_is_replaced_and_a_live_one_is_not(tmp_path):
     cache = str(tmp_path / "numba-cache")
     os.makedirs(compile_ahead.kernel_folder(cache))
-    lock = os.path.join(compile_ahead.kernel_folder(cache), "compiling-int16")
+    lock = compile_ahead._lock(cache, "int16")
     open(lock, "w").close()
     assert compile_ahead.pending(cache, "int16")  # fresh: a live worker's
     assert compile_ahead.wait(cache, "int16", cancelled=lambda: True) is False  # a cancel ends the wait
@@ -75,3 +75,22 @@ def test_the_switch_turns_compiling_ahead_off(monkeypatch):
     assert not compile_ahead.wanted()
     monkeypatch.setenv("VOXEL_OPTICS_COMPILE_AHEAD", "1")
     assert compile_ahead.wanted()
+
+
+def test_a_kernel_is_ready_only_for_the_python_and_numba_it_was_compiled_with(tmp_path, monkeypatch):
+    """numba caches per interpreter and numba version: a folder shared by Blender 4.2 (3.11) and 5.3 (3.13) must not
+    take one's kernel for the other's."""
+    cache = str(tmp_path / "numba-cache")
+    os.makedirs(compile_ahead.kernel_folder(cache))
+    open(compile_ahead._marker(cache, "int16"), "w").close()
+    assert compile_ahead.ready(cache, "int16")
+    monkeypatch.setattr(sys, "version_info", (3, 11, 9))
+    assert not compile_ahead.ready(cache, "int16")
+
+
+def test_stop_ends_the_workers_of_this_process(tmp_path):
+    cache = str(tmp_path / "numba-cache")
+    workers = compile_ahead.start(cache, "voxel_optics", ("int16",))
+    assert workers and workers[0].poll() is None
+    compile_ahead.stop()
+    assert workers[0].poll() is not None and not compile_ahead.ready(cache, "int16")
