@@ -262,15 +262,23 @@ def _draw_note(region, text):
     blf.draw(0, text)
 
 
+_redraws = set()  # engines with a redraw asked for: one timer each, however often the viewport draws meanwhile
+
+
 def _redraw_later(engine, seconds=0.5):
     """Ask for another viewport draw in ``seconds`` (while a worker compiles: a note now, the image when ready)."""
+    key = id(engine)
+    if key in _redraws:
+        return
 
     def redraw():
+        _redraws.discard(key)
         try:
             engine.tag_redraw()
         except ReferenceError:  # the viewport stopped rendering
             pass
 
+    _redraws.add(key)
     bpy.app.timers.register(redraw, first_interval=seconds)
 
 

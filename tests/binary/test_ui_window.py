@@ -81,8 +81,11 @@ def test_engine_viewport_preview(walk):
     the cutting plane changed what it drew."""
     viewport = walk["log"]["viewport"]
     assert viewport["view_draw_calls"] >= 2, viewport
-    drawn = [r for r in viewport["renders"] if r["viewport"]]
+    drawn = [r for r in viewport["renders"] if r["viewport"] and not r.get("compiling")]
     assert drawn and all(r.get("ok") for r in drawn), [r.get("error") for r in drawn]
+    # while the workers compiled the kernel (a fresh install) the viewport drew its note, never waited, never failed
+    compiling = [r for r in viewport["renders"] if r.get("compiling")]
+    assert not compiling or max(r["at"] for r in compiling) <= min(r["at"] for r in drawn), viewport["renders"][:5]
     region = walk["log"]["window"]["view3d"]
     mode_image, cut_image = walk["steps"]["mode"]["viewport_render"], walk["steps"]["cut"]["viewport_render"]
     assert mode_image["shape"][:2] == [region["height"], region["width"]], (mode_image, region)

@@ -32,7 +32,11 @@ and set_mode must warn the user wherever one is listed."""
 
 @pytest.fixture(scope="module")
 def extension():
-    module = blender_session.install(built_zip())
+    os.environ["VOXEL_OPTICS_COMPILE_AHEAD"] = "1"  # the engine's kernel compiled ahead, on this Python and numba
+    try:
+        module = blender_session.install(built_zip())
+    finally:
+        os.environ["VOXEL_OPTICS_COMPILE_AHEAD"] = "0"
     yield module
 
 
@@ -186,6 +190,17 @@ def test_eevee_renders_through_a_mesh_stand_in_only_where_it_must(extension, tmp
         assert stand_in is None and not obj.hide_render
     assert bpy.ops.voxel_optics.set_mode(mode="XRAY", engine="CYCLES", quality="DRAFT") == {"FINISHED"}
     assert bpy.data.objects.get(proxy.proxy_name(obj)) is None and not obj.hide_render
+
+
+def test_the_engine_kernel_was_compiled_ahead_on_this_python_and_numba(extension):
+    """Enabling started the workers (engine/compile_ahead.py) on this Blender's Python and numba; the engine's
+    renders above loaded what they compiled (on 3.11 with numba 0.61.2 as on 3.13 with 0.68.1)."""
+    ahead = importlib.import_module(extension + ".engine.compile_ahead")
+    kernel = importlib.import_module(extension + ".engine.kernel")
+    cache = kernel.configure_cache_dir()
+    assert ahead.wait(cache, "int16", interval=1.0), os.listdir(ahead.kernel_folder(cache))
+    with open(ahead._log(cache, "int16")) as handle:
+        assert "compiled int16" in handle.read()
 
 
 def test_uninstall_leaves_nothing_registered(extension):
