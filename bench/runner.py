@@ -80,6 +80,15 @@ def built_zip():
     return path
 
 
+def run_probe(module, *args, timeout=600):
+    """``python -m <module> ARGS`` in a fresh process (a measurement that needs one): its last stdout line as JSON."""
+    command = [sys.executable, "-m", module, *args]
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def start_blender(work_dir):
     """bpy with an isolated user folder and the built zip installed by Blender's extension machinery."""
     sys.path.insert(0, os.path.join(ROOT, "tools"))

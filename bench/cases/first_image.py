@@ -1,11 +1,8 @@
 """The first five minutes: install → first engine image, cold (compile workers, and without them) and warm."""
 
-import json
 import os
-import subprocess
-import sys
 
-from ..runner import ROOT
+from ..runner import run_probe
 
 NAME = "first_image"
 ORDER = 2
@@ -18,21 +15,14 @@ RUNS = (
 )
 
 
-def _probe(user_dir, out, extra):
-    command = [sys.executable, "-m", "bench.first_image_probe", user_dir, out, *extra]
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=900)
-    if done.returncode != 0:
-        raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def run(ctx):
     rows = []
     user_dir = None
     for label, folder, extra in RUNS:
         if folder == "fresh":
             user_dir = os.path.join(ctx.work_dir, f"first-image-user-{len(rows)}")
-        timed = _probe(user_dir, os.path.join(ctx.work_dir, f"first-image-{len(rows)}.png"), extra)
+        out = os.path.join(ctx.work_dir, f"first-image-{len(rows)}.png")
+        timed = run_probe("bench.first_image_probe", user_dir, out, *extra, timeout=900)
         timed.update(kind="first_image", case=NAME, run=label)
         ctx.log(
             f"{label}: install {timed['install_seconds']:.1f} s, import {timed['import_seconds']:.1f} s, "

@@ -1,11 +1,8 @@
 """Import speed and memory: core.io.read + core.vdb.write_vdb of each shared volume at full resolution."""
 
-import json
 import os
-import subprocess
-import sys
 
-from ..runner import ROOT, VOLUMES
+from ..runner import VOLUMES, run_probe
 
 NAME = "import_io"
 ORDER = 1
@@ -14,11 +11,7 @@ SUMMARY = False  # its table is summary.md's "Import" section, not part of the s
 
 def _probe(ctx, path, use_tracemalloc):
     out = os.path.join(ctx.work_dir, "probe.vdb")
-    command = [sys.executable, "-m", "bench.import_probe", path, out] + (["--tracemalloc"] if use_tracemalloc else [])
-    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    if done.returncode != 0:
-        raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return run_probe("bench.import_probe", path, out, *(["--tracemalloc"] if use_tracemalloc else []))
 
 
 def run(ctx):
