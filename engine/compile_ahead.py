@@ -25,6 +25,7 @@ these 2 cores). It is applied only to the numba versions pinned in deps/engine.t
 against; the Blender process's numba is never changed.
 """
 
+import functools
 import hashlib
 import json
 import os
@@ -46,6 +47,7 @@ def _reap():
     _workers[:] = [worker for worker in _workers if worker.poll() is None]
 
 
+@functools.lru_cache(maxsize=None)
 def source_digest(folder=JIT_FOLDER):
     """The digest of the kernel's sources (every .py in engine/jit): one cache folder per version of them."""
     digest = hashlib.blake2b(digest_size=8)
@@ -61,16 +63,20 @@ def kernel_folder(cache_dir):
     return os.path.join(cache_dir, f"voxel-optics-kernel-{source_digest()}")
 
 
-def _tag(storage):
-    """``storage`` for this Python and numba: numba's cache entries are per interpreter and numba version, so a
-    kernel compiled for one is not ready for another sharing the folder."""
+@functools.lru_cache(maxsize=None)
+def _numba_version():
     import importlib.metadata
 
     try:
-        numba_version = importlib.metadata.version("numba")
+        return importlib.metadata.version("numba")
     except importlib.metadata.PackageNotFoundError:
-        numba_version = "none"
-    return f"{storage}-py{sys.version_info[0]}{sys.version_info[1]}-numba{numba_version}"
+        return "none"
+
+
+def _tag(storage):
+    """``storage`` for this Python and numba: numba's cache entries are per interpreter and numba version, so a
+    kernel compiled for one is not ready for another sharing the folder."""
+    return f"{storage}-py{sys.version_info[0]}{sys.version_info[1]}-numba{_numba_version()}"
 
 
 def _marker(cache_dir, storage):
