@@ -122,7 +122,10 @@ class VOXEL_OPTICS_OT_render(bpy.types.Operator):
             )
         self.report({"INFO"}, f"Rendered {len(reports)} frame(s) → {path}")
         if not bpy.app.background:
-            show_image(context, path)
+            try:
+                show_image(context, path)
+            except (RuntimeError, OSError) as error:  # shown or not, the render is written and reported
+                self.report({"WARNING"}, f"Could not show {path} in the render view: {error}")
         return {"FINISHED"}
 
 
