@@ -10,6 +10,7 @@ import json
 import bpy
 import numpy as np
 
+from .. import compat
 from ..adapter.backends import applied_key
 from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
@@ -188,9 +189,8 @@ def draw_mode(layout, context):
         layout.label(text="Apply Mode to use these settings", icon="INFO")
     scene_engine = context.scene.render.engine
     label = bpy.types.UILayout.enum_item_name(context.scene.render, "engine", scene_engine) or scene_engine
-    wanted = {"CYCLES": "CYCLES", "OSL": "CYCLES", "VOXEL_OPTICS": "VOXEL_OPTICS"}.get(settings.engine, "EEVEE")
     row = layout.row()
-    row.alert = not (scene_engine == wanted or (wanted == "EEVEE" and "EEVEE" in scene_engine))
+    row.alert = compat.engine_name(scene_engine) != ("CYCLES" if settings.engine == "OSL" else settings.engine)
     row.label(text=f"The scene renders with {label}", icon="SCENE")
 
 

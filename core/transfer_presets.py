@@ -274,7 +274,7 @@ def default_for(modality, data_range, data=None):
         rule = f"MR: {source} {_g(lo_w)} … {_g(hi_w)}"
         background = otsu_threshold(data) if data is not None else None
         if background is not None:
-            clear = _clear_fraction(preset("mri_t1_head", (lo_w, hi_w)))
+            clear = _clear_fraction(preset("mri_t1_head"))  # of its window, wherever it is mapped
             if lo_w + clear * (hi_w - lo_w) < background < hi_w and clear < 1.0:
                 lo_w = (background - clear * hi_w) / (1.0 - clear)  # the clear range now ends at the background
                 rule += f", moved to {_g(lo_w)} … {_g(hi_w)} so that the background (Otsu's threshold"
