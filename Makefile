@@ -11,10 +11,10 @@ PIP_QUIET := --quiet --disable-pip-version-check
 
 venv: $(STAMP)
 
-$(STAMP): deps/requirements-dev.txt deps/wheels.txt deps/engine.txt
+$(STAMP): deps/requirements-dev.txt deps/wheels.txt deps/engine.txt deps/farm.txt
 	@test -n "$(PYTHON)" || { echo "Python 3.13 is needed (bpy 5.3.1 is built for it only)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install $(PIP_QUIET) -r deps/requirements-dev.txt -r deps/wheels.txt -r deps/engine.txt
+	$(PY) -m pip install $(PIP_QUIET) -r deps/requirements-dev.txt -r deps/wheels.txt -r deps/engine.txt -r deps/farm.txt
 	touch $(STAMP)
 
 build: venv

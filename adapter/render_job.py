@@ -21,7 +21,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import spec as core_spec
-from ..core.spec import SpecError
+from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
 from . import importing, staging
@@ -41,9 +41,6 @@ from .volume_object import (
 )
 
 REPORT_FORMAT = "voxel_optics.RenderReport/1"
-
-
-REPORT_SUFFIX = ".report.json"
 
 
 CYCLES_BASELINE = {
@@ -358,17 +355,37 @@ def peak_memory_mib():
     return peak / (1024.0 * 1024.0) if sys.platform == "darwin" else peak / 1024.0
 
 
-def report_path(image_path):
-    return os.path.splitext(image_path)[0] + REPORT_SUFFIX
-
-
 def _say(text):
     print(f"Voxel Optics: {text}", flush=True)
 
 
-def render_frames(context, spec, obj, settings_report, announce=True, max_frames=None):
-    """Render every frame of the spec (the first ``max_frames`` if given) to its image (+ overlays) and write a
-    JSON report beside each; returns the reports."""
+def frames_to_render(spec, max_frames=None, only=None, skip_done=False):
+    """[(position in the animation from 1, scene frame, image path)] of the frames to render: the first
+    ``max_frames``, of those the scene frames in ``only`` (a list; each must be one of the spec's), and without
+    the frames already done if ``skip_done`` (resuming a job)."""
+    numbers, paths = spec.animation.frame_numbers(), spec.output_paths()
+    chosen = list(zip(range(1, len(numbers) + 1), numbers, paths))[:max_frames]
+    if only is not None:
+        foreign = sorted(set(only) - set(numbers))
+        if foreign:
+            raise RenderError(
+                f"{spec.source}: frames to render: expected frames of the spec "
+                f"({core_spec.format_frame_list(numbers)}), found {core_spec.format_frame_list(foreign)}"
+            )
+        wanted = set(only)
+        chosen = [entry for entry in chosen if entry[1] in wanted]
+    if skip_done:
+        chosen = [entry for entry in chosen if not frame_done(entry[2])]
+    return chosen
+
+
+def render_frames(
+    context, spec, obj, settings_report, announce=True, max_frames=None, only=None, skip_done=False, before_frame=None
+):
+    """Render the spec's frames (the first ``max_frames``; of those the scene frames in ``only``; without those
+    already done if ``skip_done``: :func:`frames_to_render`) to their images (+ overlays), each with a JSON report
+    beside it; returns the reports of the frames rendered. ``before_frame()`` is called before each frame (a
+    farm's worker stops there when it is no longer wanted)."""
     scene = context.scene
     job = {
         "spec": spec,
@@ -384,18 +401,22 @@ def render_frames(context, spec, obj, settings_report, announce=True, max_frames
             else None
         ),
     }
-    frames, paths = spec.animation.frame_numbers()[:max_frames], spec.output_paths()[:max_frames]
-    if spec.engine == "EEVEE" and scene.camera is not None:
-        _eevee_volume_range(scene, obj, frames)
+    count = len(spec.animation.frame_numbers()[:max_frames])
+    chosen = frames_to_render(spec, max_frames, only, skip_done)
+    if spec.engine == "EEVEE" and scene.camera is not None and chosen:
+        # over every frame of the spec, so that a part of an animation (a farm's task) renders the same pixels
+        _eevee_volume_range(scene, obj, spec.animation.frame_numbers())
     persistent = scene.render.use_persistent_data
     # Cycles: later frames reuse the volume it loaded (same pixels). Not EEVEE: there every frame after the first
     # then took ten times longer (seen here, software GL).
-    scene.render.use_persistent_data = len(frames) > 1 and spec.engine != "EEVEE"
+    scene.render.use_persistent_data = len(chosen) > 1 and spec.engine != "EEVEE"
+    reports = []
     try:
-        return [
-            _render_frame(scene, job, n, len(frames), frame, path)
-            for n, (frame, path) in enumerate(zip(frames, paths), 1)
-        ]
+        for n, frame, path in chosen:
+            if before_frame is not None:
+                before_frame()
+            reports.append(_render_frame(scene, job, n, count, frame, path))
+        return reports
     finally:
         scene.render.use_persistent_data = persistent
 
@@ -465,8 +486,10 @@ def _render_frame(scene, job, n, count, frame, path):
         "blender": bpy.app.version_string,
         "spec": spec.to_dict(),
     }
-    with open(report_path(path), "w", encoding="utf-8") as handle:
+    written = report_path(path)
+    with open(written + ".part", "w", encoding="utf-8") as handle:  # whole or absent: a killed render leaves none
         json.dump(report, handle, indent=2)
+    os.replace(written + ".part", written)
     if job["announce"]:
         _say(
             f"frame {n}/{count} (scene frame {frame}) → {path}  {t1 - t0:.2f} s render, "
@@ -475,44 +498,50 @@ def _render_frame(scene, job, n, count, frame, path):
     return report
 
 
-def apply_overrides(spec, output=None, output_dir=None, resolution=None, samples=None):
-    """The spec with a quick-look change: another output path or folder (keeping the file name), resolution
-    or sample count; checked as a loaded spec is."""
-    if output:
-        spec.output = os.path.abspath(output)
-    if output_dir:
-        spec.output = os.path.join(os.path.abspath(output_dir), os.path.basename(spec.output))
-    if resolution:
-        spec.resolution = tuple(int(n) for n in resolution)
-    if samples:
-        spec.samples = int(samples)
-    if output or output_dir or resolution or samples:
-        checked = core_spec.RenderSpec.from_dict(spec.to_dict(), spec.base_dir, spec.source)
-        checked.source = spec.source
-        return checked
-    return spec
-
-
 def render_spec_file(
-    context, path, output=None, clear_scene=False, output_dir=None, resolution=None, samples=None, max_frames=None
+    context,
+    path,
+    output=None,
+    clear_scene=False,
+    output_dir=None,
+    resolution=None,
+    samples=None,
+    max_frames=None,
+    only=None,
+    skip_done=False,
+    threads=None,
 ):
     """Load the spec at ``path``, build its scene, render it; returns the frame reports.
 
-    ``output``/``output_dir``/``resolution``/``samples`` override the spec (:func:`apply_overrides`),
-    ``max_frames`` renders only the first frames. Raises SpecError (a bad spec or a missing file) or
-    RenderError.
+    ``output``/``output_dir``/``resolution``/``samples`` override the spec (:func:`apply_overrides`);
+    ``max_frames``, ``only`` and ``skip_done`` choose the frames (:func:`frames_to_render`); ``threads`` fixes
+    the render threads (:func:`set_threads`). Raises SpecError (a bad spec or a missing file) or RenderError.
     """
+    spec = load_spec(path, output, output_dir, resolution, samples)
+    if clear_scene:
+        empty_scene(context.scene)
+    set_threads(context.scene, threads)
+    obj = build_scene(context, spec)
+    report = prepare_render(context, obj, spec)
+    return render_frames(context, spec, obj, report, max_frames=max_frames, only=only, skip_done=skip_done)
+
+
+def load_spec(path, output=None, output_dir=None, resolution=None, samples=None):
+    """The spec at ``path`` with the command line's overrides, its files checked; announced on the console."""
     spec = apply_overrides(core_spec.RenderSpec.load(path), output, output_dir, resolution, samples)
     spec.check_files()
     _say(
         f"rendering {spec.source}: {spec.mode} on {spec.engine} ({spec.quality}), "
         f"{len(spec.animation.frame_numbers())} frame(s) → {spec.output_path(spec.animation.frame_numbers()[0])}"
     )
-    if clear_scene:
-        empty_scene(context.scene)
-    obj = build_scene(context, spec)
-    report = prepare_render(context, obj, spec)
-    return render_frames(context, spec, obj, report, max_frames=max_frames)
+    return spec
+
+
+def set_threads(scene, threads):
+    """Render with ``threads`` threads (Cycles, EEVEE's CPU work and the Voxel Optics engine read
+    scene.render.threads when its mode is FIXED); None leaves Blender's choice (all cores)."""
+    if threads:
+        scene.render.threads_mode, scene.render.threads = "FIXED", int(threads)
 
 
 def _import_options(obj):

@@ -2,7 +2,9 @@
 
     blender -b -c voxel_optics render SPEC.json [SPEC.json …] [--output PATH | --output-dir DIR]
                                      [--resolution W H] [--samples N] [--frames N] [--keep-scene]
+                                     [--only-frames LIST] [--skip-done] [--threads N]
     blender -b -c voxel_optics validate SPEC.json [SPEC.json …]
+    blender -b -c voxel_optics serve     (render tasks read from stdin: tools/farm.py's workers; addon/serve.py)
 
 Exit status 0 when every spec rendered (or validated), 1 when one failed (the message names the spec,
 the field, what was expected and what was found), 2 for a wrong command line.
@@ -23,7 +25,7 @@ def _parser():
         prog=f"blender --background --command {COMMAND}",
         description="Voxel Optics batch rendering from RenderSpec JSON files.",
     )
-    commands = parser.add_subparsers(dest="command", required=True, metavar="{render,validate}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="{render,validate,serve}")
     render = commands.add_parser("render", help="render each spec (images + a .report.json beside each)")
     render.add_argument("specs", nargs="+", metavar="SPEC.json")
     render.add_argument("--output", help="image path replacing the spec's output (one spec only)")
@@ -38,9 +40,29 @@ def _parser():
         action="store_true",
         help="keep the objects already in the scene (default: start from an empty scene)",
     )
+    render.add_argument(
+        "--only-frames",
+        type=_frame_list,
+        metavar="LIST",
+        help="render only these scene frames of the spec's, e.g. 1-6,9 (a farm's task, a Flamenco chunk)",
+    )
+    render.add_argument(
+        "--skip-done", action="store_true", help="skip frames whose image and report exist (resume a job)"
+    )
+    render.add_argument("--threads", type=int, metavar="N", help="render threads (default: all cores)")
     validate = commands.add_parser("validate", help="check each spec and the files it names, render nothing")
     validate.add_argument("specs", nargs="+", metavar="SPEC.json")
+    commands.add_parser("serve", help="render the tasks read from stdin, one JSON object a line (tools/farm.py)")
     return parser
+
+
+def _frame_list(text):
+    from ..core.spec import parse_frame_list
+
+    try:
+        return parse_frame_list(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _error(text):
@@ -66,6 +88,11 @@ def main(argv):
         args = parser.parse_args(list(argv))
     except SystemExit as exit_:  # argparse: --help (0) or a usage error (2, message printed)
         return int(exit_.code or 0)
+    if args.command == "serve":
+        from . import serve
+
+        with _scene_context():
+            return serve.serve(sys.stdin)
     if args.command == "render":
         if args.output and len(args.specs) > 1:
             _error(f"--output names one image path, so it takes one spec; found {len(args.specs)} specs")
@@ -73,7 +100,7 @@ def main(argv):
         if args.output and args.output_dir:
             _error("give --output or --output-dir, not both")
             return 2
-        for name, value in (("--samples", args.samples), ("--frames", args.frames)):
+        for name, value in (("--samples", args.samples), ("--frames", args.frames), ("--threads", args.threads)):
             if value is not None and value < 1:
                 _error(f"{name} must be at least 1, found {value}")
                 return 2
@@ -94,7 +121,13 @@ def main(argv):
                     resolution=args.resolution,
                     samples=args.samples,
                     max_frames=args.frames,
+                    only=args.only_frames,
+                    skip_done=args.skip_done,
+                    threads=args.threads,
                 )
+            if not reports:
+                print(f"Voxel Optics: {path}: nothing to render (every frame asked for is done)", flush=True)
+                continue
             print(f"Voxel Optics: {path}: {len(reports)} frame(s) written, last {reports[-1]['image']}", flush=True)
         except (SpecError, RenderError, OSError, ValueError) as error:
             _error(str(error))

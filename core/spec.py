@@ -1259,3 +1259,70 @@ def _read_output(f, spec, source):
             spec.output,
             source,
         )
+
+
+def parse_frame_list(text):
+    """Scene frame numbers from a list such as ``"1-4,9,12-13"`` (ranges inclusive, in the order given, no
+    repeats): what `render --only-frames` takes and tools/farm.py writes. Raises ValueError with the reason."""
+    frames, seen = [], set()
+    for part in str(text).split(","):
+        part = part.strip()
+        first, dash, last = part.partition("-")
+        try:
+            lo, hi = (int(first), int(last)) if dash else (int(part), int(part))
+        except ValueError:
+            raise ValueError(
+                f"a frame list such as 1-4,9 (numbers and ranges, comma-separated), found {text!r}"
+            ) from None
+        if lo < 0 or hi < lo:
+            raise ValueError(f"a frame range FIRST-LAST with 0 <= FIRST <= LAST, found {part!r} in {text!r}")
+        for frame in range(lo, hi + 1):
+            if frame not in seen:
+                frames.append(frame)
+                seen.add(frame)
+    return frames
+
+
+def format_frame_list(frames):
+    """The shortest ``parse_frame_list`` text for ``frames`` (consecutive runs as ranges): [1, 2, 3, 7] → "1-3,7"."""
+    runs = []
+    for frame in frames:
+        if runs and frame == runs[-1][1] + 1:
+            runs[-1][1] = frame
+        else:
+            runs.append([frame, frame])
+    return ",".join(f"{a}" if a == b else f"{a}-{b}" for a, b in runs)
+
+
+REPORT_SUFFIX = ".report.json"
+
+SERVE_RESULT_PREFIX = "voxel_optics.serve.result "
+"""How `blender -c voxel_optics serve` (addon/serve.py) marks a task's result line for tools/farm.py."""
+
+
+def report_path(image_path):
+    """The JSON report written beside each rendered image."""
+    return os.path.splitext(image_path)[0] + REPORT_SUFFIX
+
+
+def frame_done(image_path):
+    """A frame is done when its image and its report exist (the report is written last, in one step)."""
+    return os.path.isfile(image_path) and os.path.isfile(report_path(image_path))
+
+
+def apply_overrides(spec, output=None, output_dir=None, resolution=None, samples=None):
+    """The spec with a quick-look change: another output path or folder (keeping the file name), resolution
+    or sample count; checked as a loaded spec is."""
+    if output:
+        spec.output = os.path.abspath(output)
+    if output_dir:
+        spec.output = os.path.join(os.path.abspath(output_dir), os.path.basename(spec.output))
+    if resolution:
+        spec.resolution = tuple(int(n) for n in resolution)
+    if samples:
+        spec.samples = int(samples)
+    if output or output_dir or resolution or samples:
+        checked = RenderSpec.from_dict(spec.to_dict(), spec.base_dir, spec.source)
+        checked.source = spec.source
+        return checked
+    return spec

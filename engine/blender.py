@@ -158,6 +158,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         classification=CLASSIFICATION.get(settings.classification, "POST"),
         iso_value=iso,
         light_direction=light_direction,
+        threads=scene.render.threads if scene.render.threads_mode == "FIXED" else None,
         tile_callback=tile_callback,
         phase=classify.phase,
         anisotropy=float(np.clip(classify.anisotropy, -ANISOTROPY_LIMIT, ANISOTROPY_LIMIT)),

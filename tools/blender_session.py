@@ -33,6 +33,47 @@ def install(zip_path):
     return MODULE
 
 
+def install_once(zip_path):
+    """Install the zip unless this user folder already holds that very zip's install (a stamp of its path, size and
+    time), then enable it: processes sharing a user folder (a farm's workers) install it once, one at a time."""
+    import bpy
+
+    user_dir = os.environ["BLENDER_USER_RESOURCES"]
+    stat = os.stat(zip_path)
+    stamp = f"{os.path.abspath(zip_path)} {stat.st_size} {stat.st_mtime_ns} {bpy.app.version_string}\n"
+    stamp_path = os.path.join(user_dir, f".{EXTENSION_ID}-installed")
+    with _locked(os.path.join(user_dir, f".{EXTENSION_ID}-install.lock")):
+        installed = os.path.isfile(stamp_path) and open(stamp_path, encoding="utf-8").read() == stamp
+        if installed:
+            bpy.ops.preferences.addon_enable(module=MODULE)
+            installed = MODULE in bpy.context.preferences.addons
+        if not installed:
+            install(zip_path)
+            with open(stamp_path, "w", encoding="utf-8") as handle:
+                handle.write(stamp)
+    return MODULE
+
+
+class _locked:
+    """An exclusive lock on a file for the duration of a with block (POSIX flock; no lock where there is none)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        self.handle = open(self.path, "a+")
+        try:
+            import fcntl
+
+            fcntl.flock(self.handle, fcntl.LOCK_EX)
+        except ImportError:  # Windows: processes sharing a user folder should install first, one at a time
+            pass
+        return self
+
+    def __exit__(self, *exc):
+        self.handle.close()  # closing releases the lock
+
+
 def uninstall():
     import bpy
 

@@ -2,6 +2,8 @@
 
     .venv/bin/python tools/render_spec.py SPEC.json [SPEC.json …] [--output PATH | --output-dir DIR]
                                           [--resolution W H] [--samples N] [--frames N]
+                                          [--only-frames LIST] [--skip-done] [--threads N]
+    .venv/bin/python tools/render_spec.py serve     (tools/farm.py's workers: tasks on stdin, addon/serve.py)
 
 Starts bpy with its own Blender user folder (out/blender-user, or --user-dir / $VOXEL_OPTICS_USER_DIR),
 installs this platform's dist/voxel_optics-*.zip there with Blender's extension machinery (building it if
@@ -42,9 +44,12 @@ def _zip():
 def main(argv):
     argv = list(argv)
     blender_session.start(_take_user_dir(argv))
-    blender_session.install(_zip())
+    if argv[:1] == ["serve"]:  # several serving processes share a user folder: install there once
+        blender_session.install_once(_zip())
+    else:
+        blender_session.install(_zip())
     cli = importlib.import_module(blender_session.MODULE + ".addon.cli")
-    return cli.main(["render", *argv] if not argv or argv[0] not in ("render", "validate") else argv)
+    return cli.main(["render", *argv] if not argv or argv[0] not in ("render", "validate", "serve") else argv)
 
 
 if __name__ == "__main__":

@@ -534,3 +534,37 @@ def test_spec_lists_agree_with_core():
     assert set(core_spec.ENGINE_CLASSIFICATIONS) == set(core_spec.ENGINES)
     for name in transfer.PRESETS:
         RenderSpec.from_dict(minimal(transfer_function={"preset": name}))
+
+
+# -- frame lists (render --only-frames, tools/farm.py's tasks) -------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, frames",
+    [
+        ("3", [3]),
+        ("1-4", [1, 2, 3, 4]),
+        ("1-3,7,9-10", [1, 2, 3, 7, 9, 10]),
+        ("5-6, 2", [5, 6, 2]),
+        ("2,2,1-3", [2, 1, 3]),
+    ],
+)
+def test_frame_lists_parse_and_format_back(text, frames):
+    assert core_spec.parse_frame_list(text) == frames
+    assert core_spec.parse_frame_list(core_spec.format_frame_list(frames)) == frames
+    assert core_spec.format_frame_list([1, 2, 3, 7, 9, 10]) == "1-3,7,9-10"
+
+
+@pytest.mark.parametrize("text", ["", "a", "1-", "-3", "4-2", "1,,2", "1.5"])
+def test_bad_frame_lists_say_what_is_expected(text):
+    with pytest.raises(ValueError, match="frame"):
+        core_spec.parse_frame_list(text)
+
+
+def test_a_frame_is_done_when_its_image_and_report_exist(tmp_path):
+    image = tmp_path / "turn_0003.png"
+    assert not core_spec.frame_done(str(image))
+    image.write_bytes(b"png")
+    assert not core_spec.frame_done(str(image))  # a killed render: an image, no report
+    open(core_spec.report_path(str(image)), "w").write("{}")
+    assert core_spec.frame_done(str(image)) and core_spec.report_path("a/b.exr") == "a/b.report.json"
