@@ -119,8 +119,9 @@ def plan(paths, args):
 
 
 # -- on a worker: its Blender process -------------------------------------------------------------------------------
-# Dask pickles these functions by value (this file is not importable on a remote worker), so what must outlive a
-# task (the Blender process, its lock) hangs on the worker object, not in this module's globals.
+# Dask pickles these functions by value (this file is not importable on a remote worker or scheduler), so they use
+# the standard library only (what they need of ours comes in `launch`), and what must outlive a task (the Blender
+# process, its lock) hangs on the worker object, not in this module's globals.
 
 
 def launch_command(launch, threads):
@@ -132,7 +133,8 @@ def launch_command(launch, threads):
 class BlenderServer:
     """One `serve` process: a task in on stdin, its result line out on stdout, the rest into the worker's log."""
 
-    def __init__(self, command, log_path, env):
+    def __init__(self, command, log_path, env, result_prefix):
+        self.result_prefix = result_prefix
         os.makedirs(os.path.dirname(log_path), exist_ok=True)
         self.log = open(log_path, "a", encoding="utf-8", buffering=1)
         self.log.write(f"--- {datetime.datetime.now().isoformat(timespec='seconds')} {' '.join(command)}\n")
@@ -157,8 +159,8 @@ class BlenderServer:
         except OSError:
             pass  # it has died: the read below says how
         for line in self.process.stdout:
-            if line.startswith(core_spec.SERVE_RESULT_PREFIX):
-                return json.loads(line[len(core_spec.SERVE_RESULT_PREFIX) :])
+            if line.startswith(self.result_prefix):
+                return json.loads(line[len(self.result_prefix) :])
             self.log.write(line)
             self.tail.append(line.rstrip())
         status = self.process.wait()
@@ -190,7 +192,8 @@ def render_task(task, launch):
         if server is None or not server.alive():
             env = dict(os.environ, VOXEL_OPTICS_FARM_WORKER=str(worker.name))
             name = f"worker-{worker.name}-{os.getpid()}.log"
-            server = BlenderServer(launch_command(launch, threads), os.path.join(launch["log_dir"], name), env)
+            log = os.path.join(launch["log_dir"], name)
+            server = BlenderServer(launch_command(launch, threads), log, env, launch["result_prefix"])
             worker._voxel_optics_server = server
         result = server.run(dict(task, threads=threads))
         if result.pop("died", False):
@@ -227,42 +230,72 @@ class Job:
             else None
         )
 
-    def submit(self, task, exclude=()):
-        workers = [address for address in self.client.scheduler_info()["workers"] if address not in exclude]
+    def submit(self, task, worker):
         return self.client.submit(
             render_task,
             task,
             self.launch,
             pure=False,
-            key=f"render-{task['id']}-try{len(exclude) + 1}-{time.monotonic_ns()}",
+            key=f"render-{task['id']}-{time.monotonic_ns()}",
             resources=self.resources,
-            workers=workers if exclude and workers else None,
+            workers=[worker],
+            allow_other_workers=True,  # if that worker is lost, Dask runs the task on another
         )
 
     def run(self):
-        from distributed import as_completed
+        """Feed each worker one task at a time, in the plan's order, preferring the spec its Blender has built
+        (Dask assigns independent tasks with restrictions to workers at once and in no order of ours, which
+        would make a worker's Blender switch between specs) and, for a retry, a worker that has not tried it."""
+        from distributed import wait
 
-        tries = {}
-        pending = as_completed()
-        for task in self.tasks:
-            future = self.submit(task)
-            tries[future.key] = (task, [])
-            pending.add(future)
-        for future in pending:
-            task, attempts = tries.pop(future.key)
-            try:
-                result = future.result()
-            except Exception as error:  # a task Dask gave up on (a worker lost too often: KilledWorker), or a bug
-                result = {"status": "failed", "message": f"{type(error).__name__}: {error}", "worker": None}
-            attempts.append(result)
-            if result["status"] != "done" and len(attempts) <= self.args.retries:
-                self.say(task, result, f"failed on {result.get('worker')}, trying another worker")
-                retry = self.submit(task, exclude={a.get("worker") for a in attempts})
-                tries[retry.key] = (task, attempts)
-                pending.add(retry)
+        queue = [(task, []) for task in self.tasks]
+        inflight, last_spec, waited = {}, {}, False
+        while queue or inflight:
+            workers = list(self.client.scheduler_info()["workers"])
+            busy = {worker for _, _, worker in inflight.values()}
+            for worker in workers:
+                if worker not in busy and queue:
+                    chosen = self._next_for(worker, workers, queue, last_spec.get(worker))
+                    if chosen is not None:
+                        queue.remove(chosen)
+                        inflight[self.submit(chosen[0], worker)] = (*chosen, worker)
+            if not inflight:
+                if not waited:
+                    print("farm: waiting for workers to join the scheduler", flush=True)
+                    waited = True
+                time.sleep(1.0)
                 continue
-            self.finish(task, attempts)
+            try:
+                done, _ = wait(list(inflight), timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue  # look again for workers that joined (a lost worker's replacement)
+            for future in done:
+                task, attempts, _ = inflight.pop(future)
+                try:
+                    result = future.result()
+                except Exception as error:  # a task Dask gave up on (a worker lost too often: KilledWorker)
+                    result = {"status": "failed", "message": f"{type(error).__name__}: {error}", "worker": None}
+                attempts.append(result)
+                if result.get("worker"):
+                    last_spec[result["worker"]] = task["spec"]
+                if result["status"] != "done" and len(attempts) <= self.args.retries:
+                    self.say(task, result, f"failed ({result['message']}); trying another worker")
+                    queue.insert(0, (task, attempts))
+                else:
+                    self.finish(task, attempts)
         return self.report()
+
+    @staticmethod
+    def _next_for(worker, workers, queue, spec):
+        """The first queued task this worker may run (not one it failed, unless every worker has), of ``spec`` if
+        there is one."""
+        allowed = [
+            entry
+            for entry in queue
+            if worker not in {a.get("worker") for a in entry[1]} or set(workers) <= {a.get("worker") for a in entry[1]}
+        ]
+        same = [entry for entry in allowed if entry[0]["spec"] == spec]
+        return (same or allowed or [None])[0]
 
     def finish(self, task, attempts):
         last = attempts[-1]
@@ -336,8 +369,10 @@ def _cluster(args):
 
 
 def _launch(args, log_dir):
+    """What a worker needs to start its Blender (plain data: it travels to the workers)."""
+    common = {"threads": args.threads_per_worker, "log_dir": log_dir, "result_prefix": core_spec.SERVE_RESULT_PREFIX}
     if args.blender:
-        return {"blender": args.blender, "threads": args.threads_per_worker, "log_dir": log_dir}
+        return {"blender": args.blender, **common}
     sys.path.insert(0, os.path.join(ROOT, "tools"))
     import build
 
@@ -348,8 +383,7 @@ def _launch(args, log_dir):
         "python": sys.executable,
         "render_spec": os.path.join(ROOT, "tools", "render_spec.py"),
         "user_dir": os.path.abspath(args.user_dir),
-        "threads": args.threads_per_worker,
-        "log_dir": log_dir,
+        **common,
     }
 
 

@@ -3,6 +3,7 @@ tools/farm.py on a real Dask LocalCluster of 2 workers, each with its own long-l
 images as one process, the scene built once per worker and spec, a bad spec failing alone after tries on both
 workers, a killed worker losing no finished frame, and a second run rendering only what is missing."""
 
+import glob
 import json
 import os
 import shutil
@@ -51,25 +52,29 @@ def user_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("farm-user")
 
 
+SAMPLE_SPECS = sorted(glob.glob(os.path.join(ROOT, "sample_data", "specs", "*.json")))
+QUICK_LOOK = ("--resolution", "40", "40", "--samples", "2", "--frames", "3")
+
+
 @pytest.fixture(scope="module")
 def farm_job(tmp_path_factory, user_dir):
-    """Two specs (a 6-frame turntable, a still) through the farm on 2 workers, 2 frames a task."""
+    """Every sample spec (the first 3 frames of the turntable and the sweep), a frame a task, on 2 workers."""
     folder = tmp_path_factory.mktemp("farm-job")
-    specs = [turntable_spec(folder, "turn.json", 6), write_spec(folder, "still.json", output={"path": "still.png"})]
     report = folder / "report.json"
     done = run_farm(
-        *specs,
+        *SAMPLE_SPECS,
+        *QUICK_LOOK,
         "--workers",
         "2",
         "--frames-per-task",
-        "2",
+        "1",
         "--output-dir",
         folder / "farm",
         user_dir=user_dir,
         report=report,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return {"folder": folder, "specs": specs, "report": json.load(open(report)), "stdout": done.stdout}
+    return {"folder": folder, "report": json.load(open(report)), "stdout": done.stdout}
 
 
 # -- the batch command's frame selection ----------------------------------------------------------------------
@@ -103,35 +108,43 @@ def test_only_frames_refuses_frames_the_spec_does_not_have(tmp_path, user_dir):
 # -- the farm -------------------------------------------------------------------------------------------------
 
 
+def images(folder):
+    return sorted(name for name in os.listdir(folder) if name.endswith((".png", ".exr")))
+
+
 def test_farm_renders_the_images_one_process_renders(farm_job, user_dir):
     folder = farm_job["folder"]
-    single = run_batch(*farm_job["specs"], "--output-dir", folder / "single", user_dir=user_dir)
+    single = run_batch(*SAMPLE_SPECS, *QUICK_LOOK, "--output-dir", folder / "single", user_dir=user_dir)
     assert single.returncode == 0, single.stderr[-2000:]
-    names = frame_images(folder / "farm")
-    assert names == frame_images(folder / "single") == ["still.png"] + [f"turn_000{n}.png" for n in range(1, 7)]
+    names = images(folder / "farm")
+    assert names == images(folder / "single") and len(names) == 4 + 2 * 3  # four stills, 3 frames of two animations
     for name in names:
         farm, one = read_pixels(folder / "farm" / name), read_pixels(folder / "single" / name)
-        assert farm.std() > 0.01, f"{name} is blank"
+        assert farm.std() > 0.005, f"{name} is blank"
         assert np.array_equal(farm, one), f"{name}: the farm's image differs from one process's"
 
 
 def test_farm_reports_each_task_and_builds_each_scene_once_per_worker(farm_job):
     report = farm_job["report"]
     assert len(report["workers"]) == 2 and all(w["threads"] == 1 for w in report["workers"].values())
-    tasks = {task["task"]: task for task in report["tasks"]}
-    assert sorted(tasks) == ["still.json:1", "turn.json:1-2", "turn.json:3-4", "turn.json:5-6"]
-    for task in tasks.values():
+    assert len(report["tasks"]) == 4 + 2 * 3
+    for task in report["tasks"]:
         (attempt,) = task["attempts"]
         assert attempt["status"] == "done" and attempt["rendered"] == task["frames"] and attempt["threads"] == 1
         assert attempt["worker"] in report["workers"] and attempt["peak_memory_mib"] > 0
-    turn = [task["attempts"][0] for name, task in tasks.items() if name.startswith("turn")]
-    workers = {attempt["worker"] for attempt in turn}
-    built = [attempt for attempt in turn if attempt["scene"] == "built"]
-    assert len(built) == len(workers)  # a worker's second task of the spec reuses its scene
-    assert all(attempt["scene"] == "reused" for attempt in turn if attempt not in built)
-    (spec,) = [entry for entry in report["specs"] if entry["spec"].endswith("turn.json")]
-    assert (spec["status"], spec["rendered"], spec["scenes_built"]) == ("done", [1, 2, 3, 4, 5, 6], len(workers))
-    assert farm_job["stdout"].count("farm: [") == 4 and "4/4 tasks, 7/7 frames" in farm_job["stdout"]
+    for spec in report["specs"]:
+        attempts = [t["attempts"][0] for t in report["tasks"] if t["spec"] == spec["spec"]]
+        workers = {attempt["worker"] for attempt in attempts}
+        built = [attempt for attempt in attempts if attempt["scene"] == "built"]
+        assert spec["status"] == "done" and spec["rendered"] == spec["frames"]
+        assert len(built) == spec["scenes_built"] <= len(workers)  # once per worker and spec
+        assert all(a["input_bytes_read"] == 0 for a in attempts if a["scene"] == "reused")
+        if "sample:" not in open(spec["spec"]).read():
+            assert all(a["input_bytes_read"] > 0 for a in built)
+        if len(attempts) == 3:  # an animation's 3 tasks on 2 workers: one worker renders two in a row
+            assert any(attempt["scene"] == "reused" for attempt in attempts)
+    stdout = farm_job["stdout"]
+    assert stdout.count("farm: [") == 10 and "10/10 tasks, 10/10 frames" in stdout
     logs = os.listdir(os.path.join(farm_job["folder"], "logs"))
     assert len(logs) == 2 and all(name.startswith("worker-") for name in logs)
 
@@ -139,20 +152,26 @@ def test_farm_reports_each_task_and_builds_each_scene_once_per_worker(farm_job):
 def test_farm_run_again_renders_only_the_missing_frames(farm_job, user_dir, tmp_path):
     out = tmp_path / "out"
     shutil.copytree(farm_job["folder"] / "farm", out)
-    os.remove(out / "turn_0004.png")
-    kept = {name: os.stat(out / name).st_mtime_ns for name in frame_images(out)}
+    os.remove(out / "mri_head_0002.png")
+    kept = {name: os.stat(out / name).st_mtime_ns for name in images(out)}
     done = run_farm(
-        *farm_job["specs"], "--workers", "2", "--output-dir", out, user_dir=user_dir, report=tmp_path / "report.json"
+        *SAMPLE_SPECS,
+        *QUICK_LOOK,
+        "--workers",
+        "2",
+        "--output-dir",
+        out,
+        user_dir=user_dir,
+        report=tmp_path / "report.json",
     )
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.load(open(tmp_path / "report.json"))
     (task,) = report["tasks"]
-    assert task["frames"] == [4] and task["attempts"][0]["rendered"] == [4]
+    assert task["frames"] == [2] and task["attempts"][0]["rendered"] == [2]
     assert {name: os.stat(out / name).st_mtime_ns for name in kept} == kept
-    assert "5 frame(s) already done, skipped" in done.stdout and "1 frame(s) already done" in done.stdout
-    assert np.array_equal(
-        read_pixels(out / "turn_0004.png"), read_pixels(farm_job["folder"] / "farm" / "turn_0004.png")
-    )
+    assert "mri_head_turntable.json: 2 frame(s) already done, skipped" in done.stdout
+    again = read_pixels(out / "mri_head_0002.png")
+    assert np.array_equal(again, read_pixels(farm_job["folder"] / "farm" / "mri_head_0002.png"))
 
 
 def test_a_bad_spec_fails_alone_after_a_try_on_each_worker(tmp_path, user_dir):
@@ -225,3 +244,60 @@ def test_a_killed_worker_loses_no_finished_frame(tmp_path, user_dir):
     assert done_before <= set(last["skipped"]) and sorted(last["skipped"] + last["rendered"]) == list(range(1, 9))
     time.sleep(1.0)
     assert not server.is_running() or server.status() == psutil.STATUS_ZOMBIE  # the orphan stopped
+
+
+def test_farm_on_a_running_scheduler_with_workers_started_by_hand(tmp_path, user_dir):
+    """`--scheduler`: the way a SLURM or Kubernetes cluster is used, here `dask scheduler` + two `dask worker`."""
+    scheduler_file = tmp_path / "scheduler.json"
+    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+    processes = [
+        subprocess.Popen(
+            [*dask, "--scheduler-file", scheduler_file, "--port", "0", "--no-dashboard"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists():
+            assert time.monotonic() < deadline, "the scheduler did not start"
+            time.sleep(0.1)
+        for name in ("a", "b"):
+            processes.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "distributed.cli.dask_worker",
+                        "--scheduler-file",
+                        scheduler_file,
+                        "--nthreads",
+                        "1",
+                        "--resources",
+                        "blender=1",
+                        "--name",
+                        name,
+                        "--no-dashboard",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        address = json.load(open(scheduler_file))["address"]
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+        spec = turntable_spec(tmp_path, "turn.json", 4)
+        done = run_farm(
+            spec, "--scheduler", address, "--frames-per-task", "1", user_dir=user_dir, report=tmp_path / "report.json"
+        )
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    finally:
+        for process in processes[::-1]:
+            process.terminate()
+            process.wait(timeout=30)
+    report = json.load(open(tmp_path / "report.json"))
+    assert sorted(w["name"] for w in report["workers"].values()) == ["a", "b"]
+    assert frame_images(tmp_path) == [f"turn_000{n}.png" for n in (1, 2, 3, 4)]
+    assert {t["attempts"][0]["worker_name"] for t in report["tasks"]} <= {"a", "b"}
