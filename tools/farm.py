@@ -34,6 +34,7 @@ import importlib.util
 import json
 import logging
 import os
+import shlex
 import subprocess
 import sys
 import threading
@@ -64,7 +65,11 @@ def _parser():
     parser.add_argument("--frames-per-task", type=int, default=4, metavar="K", help="frames in one task (default 4)")
     parser.add_argument("--retries", type=int, default=2, help="tries on other workers after a failure (default 2)")
     parser.add_argument("--report", default=os.path.join(ROOT, "out", "farm", "report.json"), help="the job report")
-    parser.add_argument("--blender", metavar="PATH", help="a Blender binary with the extension installed")
+    parser.add_argument(
+        "--blender",
+        metavar="PATH",
+        help="a Blender binary with the extension installed (or a command line that runs one, split as a shell would)",
+    )
     parser.add_argument(
         "--user-dir",
         default=os.environ.get("VOXEL_OPTICS_USER_DIR", os.path.join(ROOT, "out", "blender-user")),
@@ -125,8 +130,9 @@ def plan(paths, args):
 
 
 def launch_command(launch, threads):
-    if launch["blender"]:
-        return [launch["blender"], "--background", "--threads", str(threads), "--command", "voxel_optics", "serve"]
+    if launch["blender"]:  # a path, or a command line that runs Blender (a container's or a chroot's wrapper)
+        blender = shlex.split(launch["blender"])
+        return [*blender, "--background", "--threads", str(threads), "--command", "voxel_optics", "serve"]
     return [launch["python"], launch["render_spec"], "serve", "--user-dir", launch["user_dir"]]
 
 
@@ -202,10 +208,12 @@ def render_task(task, launch):
     return result
 
 
-def close_servers(dask_worker=None):
-    """Stop this worker's Blender process (client.run at the end of a job)."""
+def close_servers(dask_worker=None, kill=False):
+    """Stop this worker's Blender process (client.run at the end of a job; ``kill``: now, mid-frame, on Ctrl-C)."""
     server = getattr(dask_worker, "_voxel_optics_server", None)
     if server is not None:
+        if kill:
+            server.process.kill()
         server.close()
         dask_worker._voxel_optics_server = None
     return True
@@ -248,8 +256,9 @@ class Job:
         would make a worker's Blender switch between specs) and, for a retry, a worker that has not tried it."""
         from distributed import wait
 
-        queue = [(task, []) for task in self.tasks]
-        inflight, last_spec, waited = {}, {}, False
+        self.queue = queue = [(task, []) for task in self.tasks]
+        self.inflight = inflight = {}
+        last_spec, waited = {}, False
         while queue or inflight:
             workers = list(self.client.scheduler_info()["workers"])
             busy = {worker for _, _, worker in inflight.values()}
@@ -296,6 +305,24 @@ class Job:
         ]
         same = [entry for entry in allowed if entry[0]["spec"] == spec]
         return (same or allowed or [None])[0]
+
+    def cancel(self):
+        """Ctrl-C: the tasks not finished are cancelled (their finished frames stay: run the job again to resume)."""
+        self.client.cancel(list(self.inflight))
+        for task, attempts in [*self.queue, *[(task, attempts) for task, attempts, _ in self.inflight.values()]]:
+            self.records.append(
+                {
+                    "task": task["id"],
+                    "spec": task["spec"],
+                    "frames": task["frames"],
+                    "attempts": attempts,
+                    "cancelled": True,
+                }
+            )
+            entry = self.specs[task["spec"]]
+            if entry["status"] != "failed":
+                entry["status"], entry["message"] = "cancelled", "the job was interrupted (Ctrl-C)"
+        self.queue, self.inflight = [], {}
 
     def finish(self, task, attempts):
         last = attempts[-1]
@@ -428,21 +455,30 @@ def main(argv):
             print(f"farm: Dask dashboard {client.dashboard_link}", flush=True)
         count = len(client.scheduler_info()["workers"])
         print(f"farm: {len(tasks)} task(s), {sum(len(t['frames']) for t in tasks)} frame(s) on {count} worker(s)")
-        report = Job(client, tasks, specs, args, launch).run()
-        client.run(close_servers)
+        job = Job(client, tasks, specs, args, launch)
+        try:
+            report = job.run()
+            client.run(close_servers)
+        except KeyboardInterrupt:
+            print("farm: interrupted: cancelling the tasks not finished (run the job again to resume)", flush=True)
+            job.cancel()
+            client.run(close_servers, kill=True)
+            report = job.report()
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     _write(report_path, report)
-    failed = [entry for entry in report["specs"] if entry["status"] == "failed"]
+    failed = [entry for entry in report["specs"] if entry["status"] in ("failed", "cancelled")]
     print(
         f"farm: {len(report['specs']) - len(failed)}/{len(report['specs'])} spec(s) done in "
         f"{report['seconds']:.1f} s; report {report_path}",
         flush=True,
     )
     for entry in failed:
-        print(f"farm: FAILED {entry['spec']}: {entry['message']}", file=sys.stderr, flush=True)
+        print(f"farm: {entry['status'].upper()} {entry['spec']}: {entry['message']}", file=sys.stderr, flush=True)
+    if any(entry["status"] == "cancelled" for entry in failed):
+        return 130
     return 1 if failed else 0
 
 

@@ -301,3 +301,46 @@ def test_farm_on_a_running_scheduler_with_workers_started_by_hand(tmp_path, user
     assert sorted(w["name"] for w in report["workers"].values()) == ["a", "b"]
     assert frame_images(tmp_path) == [f"turn_000{n}.png" for n in (1, 2, 3, 4)]
     assert {t["attempts"][0]["worker_name"] for t in report["tasks"]} <= {"a", "b"}
+
+
+def test_ctrl_c_cancels_the_job_keeps_its_frames_and_a_second_run_finishes_it(tmp_path, user_dir):
+    import psutil
+
+    spec = turntable_spec(tmp_path, "turn.json", 8, resolution=96, samples=64)
+    command = [sys.executable, FARM, spec, "--workers", "2", "--frames-per-task", "2", "--user-dir", str(user_dir)]
+    farm = subprocess.Popen(
+        [*command, "--report", str(tmp_path / "report.json")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not os.path.exists(tmp_path / "turn_0001.report.json"):
+            assert farm.poll() is None and time.monotonic() < deadline, "the farm ended before its first frame"
+            time.sleep(0.05)
+        farm.send_signal(signal.SIGINT)
+        output, _ = farm.communicate(timeout=120)
+    finally:
+        if farm.poll() is None:
+            farm.kill()
+    assert farm.returncode == 130, output[-3000:]
+    assert "interrupted" in output and "CANCELLED" in output
+    report = json.load(open(tmp_path / "report.json"))
+    (entry,) = report["specs"]
+    assert entry["status"] == "cancelled" and len(entry["rendered"]) < 8
+    assert any(task.get("cancelled") for task in report["tasks"])
+    time.sleep(1.0)
+    serving = [
+        p
+        for p in psutil.process_iter(["cmdline"])
+        if str(user_dir) in (p.info["cmdline"] or [])
+        and "serve" in p.info["cmdline"]
+        and p.status() != psutil.STATUS_ZOMBIE
+    ]
+    assert serving == [], "a worker's Blender outlived the cancelled job"
+    kept = {n: os.stat(tmp_path / n).st_mtime_ns for n in os.listdir(tmp_path) if n.endswith(".report.json")}
+    done = run_farm(spec, "--workers", "2", user_dir=user_dir, report=tmp_path / "again.json")
+    assert done.returncode == 0, done.stdout[-2000:]
+    assert frame_images(tmp_path) == [f"turn_000{n}.png" for n in range(1, 9)]
+    assert {name: os.stat(tmp_path / name).st_mtime_ns for name in kept} == kept
