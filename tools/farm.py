@@ -90,6 +90,8 @@ def plan(paths, args):
     the reason it cannot be rendered (a bad spec or a missing file fails here, on no worker)."""
     tasks, specs = [], {}
     for path in paths:
+        if os.path.abspath(path) in specs:  # named twice: its frames once
+            continue
         entry = specs.setdefault(os.path.abspath(path), {"spec": os.path.abspath(path), "status": "planned"})
         try:
             spec = core_spec.apply_overrides(
