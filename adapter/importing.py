@@ -148,6 +148,7 @@ def import_file(context, path, options):
             prune_tolerance=options.prune_tolerance,
         )
         obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
+        obj.data.voxel_optics.import_warnings_json = json.dumps(volume.metadata.get("warnings", []))
         progress.step("converted to OpenVDB")
     return obj, report, volume
 

@@ -127,7 +127,9 @@ def _import(context, spec):
     try:
         if sample is not None:
             return importing.add_sample(context, *sample)
-        obj, _, _ = importing.import_file(context, spec.input_path(), importing.ImportOptions.of_spec(spec.input))
+        obj, _, volume = importing.import_file(context, spec.input_path(), importing.ImportOptions.of_spec(spec.input))
+        for warning in volume.metadata.get("warnings", []):
+            _say(f"warning: {spec.input.path}: {warning}")
         return obj
     except importing.IMPORT_ERRORS as error:
         raise SpecError(
@@ -473,6 +475,7 @@ def _render_frame(scene, job, n, count, frame, path):
             "units": settings.units,
             "value_range": [settings.value_min, settings.value_max],
             "scene_units_per_mm": facts["scene_units_per_mm"],
+            "import_warnings": json.loads(settings.import_warnings_json or "[]"),
         },
         "transfer_function": {
             "name": tf.name,

@@ -108,6 +108,11 @@ def draw_import(layout, context):
         return
     settings = obj.data.voxel_optics
     layout.label(text=f"{obj.name}: {settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
+    for note in json.loads(settings.import_warnings_json or "[]"):  # what the reader found: NaN voxels, no spacing
+        box = layout.column(align=True)
+        box.alert = True
+        for n, line in enumerate(wrapped(note, context)):
+            box.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
 
 
 def draw_classify(layout, context):

@@ -37,6 +37,10 @@ class VolumeSettings(bpy.types.PropertyGroup):
         description="The options the volume was imported with (core.spec.InputSpec's "
         "fields but path, JSON; empty for a sample volume): what Save Spec writes into the spec's input",
     )
+    import_warnings_json: StringProperty(
+        name="Import Warnings",
+        description="What the reader found and worked around (NaN or infinite voxels, a missing spacing), JSON list",
+    )
     units: StringProperty(name="Units")
     modality: StringProperty(name="Modality")
     value_min: FloatProperty(name="Minimum Value")

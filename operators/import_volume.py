@@ -99,8 +99,8 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         except IMPORT_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        nan = report.get("nan_count", 0)
-        note = f"; {nan} NaN/Inf voxels set to the background" if nan else ""
+        for warning in volume.metadata.get("warnings", []):  # NaN or infinite voxels, a spacing the file lacks
+            self.report({"WARNING"}, f"{os.path.basename(path)}: {warning}")
         others = volume.metadata.get("other_series") or []
         if others:
             chosen = "the one asked for" if self.series_uid else "the largest"
@@ -113,7 +113,7 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         classify = obj.data.voxel_optics_classify
         chose = f"; transfer function {classify.automatic_choice} ({classify.automatic_rule})"
         chose = chose if classify.preset == "AUTOMATIC" and classify.automatic_rule else ""
-        self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{note}{chose}")
+        self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{chose}")
         return {"FINISHED"}
 
 

@@ -23,7 +23,17 @@ import importlib
 import os
 from dataclasses import dataclass
 
-from ._common import VDB_MAGIC, VolumeReadError, check_file, crop_and_downsample, read_head, value_range
+from ._common import (
+    VDB_MAGIC,
+    VolumeReadError,
+    check_file,
+    check_values_and_spacing,
+    crop_and_downsample,
+    format_bytes,
+    max_volume_bytes,
+    read_head,
+    value_range,
+)
 from .dicom import file_is_dicom, is_dicom
 from .mrc import is_mrc
 from .nifti import is_nifti
@@ -146,7 +156,13 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
             f"the {fmt.label} reader takes no option {', '.join(unexpected)} "
             f"(it takes: {', '.join(fmt.options) or 'none'})"
         )
-    volume = fmt.reader()(path, **options)
+    try:
+        volume = fmt.reader()(path, **options)
+    except MemoryError as exc:  # a reader's allocation this machine cannot give: a message, never the exception
+        raise VolumeReadError(
+            path, f"a volume that fits in memory (readers may use {format_bytes(max_volume_bytes())})", f"{exc}"
+        ) from None
+    volume = check_values_and_spacing(volume, path)
     volume.metadata.update({"path": os.path.abspath(path), "format": fmt.name})
     if crop is not None or downsample != 1:
         volume = crop_and_downsample(volume, crop, downsample)

@@ -5,6 +5,7 @@ No third-party library is imported here; each reader module imports its own.
 
 import dataclasses
 import gzip
+import math
 import os
 import re
 import zlib
@@ -54,6 +55,101 @@ class VolumeReadError(ValueError):
         self.expected = expected
         self.found = found
         super().__init__(f"{self.path!r}: expected {expected}, found {found}")
+
+
+MAX_BYTES_VARIABLE = "VOXEL_OPTICS_MAX_VOLUME_BYTES"
+"""The environment variable that sets the most bytes of voxels a reader may allocate."""
+
+
+def max_volume_bytes():
+    """The most bytes of voxels a reader may allocate: $VOXEL_OPTICS_MAX_VOLUME_BYTES, else 80 % of this machine's
+    memory (16 GiB where that is not known)."""
+    text = os.environ.get(MAX_BYTES_VARIABLE, "").strip()
+    if text:
+        try:
+            return int(float(text))
+        except ValueError:
+            raise ValueError(f"{MAX_BYTES_VARIABLE}: expected a number of bytes, found {text!r}") from None
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # not POSIX
+        total = 0
+    return int(0.8 * total) if total > 0 else 16 * 2**30
+
+
+def format_bytes(count):
+    """1536 → '1.5 KiB'."""
+    value = float(count)
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB"):
+        if value < 1024 or unit == "TiB":
+            return f"{value:.0f} {unit}" if unit == "bytes" else f"{value:.1f} {unit}"
+        value /= 1024
+    return f"{value:.1f} PiB"
+
+
+def check_claimed_size(path, shape, itemsize, available=None, claimed_by="the header"):
+    """Refuse a volume before any array is made for it: more voxel bytes than the file holds after its header
+    (``available``; None for compressed data, whose inflated size is not known before inflating it), or more than
+    :func:`max_volume_bytes`. Returns the claimed bytes."""
+    shape = tuple(int(n) for n in shape)
+    if any(n < 0 for n in shape):
+        raise VolumeReadError(path, "a shape of non-negative sizes", f"{claimed_by} claims shape {shape}")
+    claimed = math.prod(shape) * int(itemsize)
+    if available is not None and claimed > available:
+        raise VolumeReadError(
+            path,
+            f"{format_bytes(claimed)} of voxels after the header, as {claimed_by} claims (shape {shape})",
+            f"{format_bytes(max(available, 0))} (a truncated file, or a header that lies)",
+        )
+    limit = max_volume_bytes()
+    if claimed > limit:
+        raise VolumeReadError(
+            path,
+            f"a volume of at most {format_bytes(limit)} (${MAX_BYTES_VARIABLE}; by default 80 % of this machine's "
+            "memory)",
+            f"shape {shape}: {format_bytes(claimed)}, as {claimed_by} claims",
+        )
+    return claimed
+
+
+def check_values_and_spacing(volume, path):
+    """Count NaN and ±inf voxels (a volume with no finite value is refused) and replace a zero or non-finite
+    spacing with 1 mm; what was found goes into ``volume.metadata`` (``non_finite``, and a sentence per finding in
+    ``warnings``, which the import reports)."""
+    notes = volume.metadata.setdefault("warnings", [])
+    data = volume.data
+    if data.dtype.kind == "f":
+        counts = {"NaN": 0, "+inf": 0, "-inf": 0}
+        for block in _blocks(data):  # bounded memory: a bool mask per block, not per volume
+            counts["NaN"] += int(np.count_nonzero(np.isnan(block)))
+            counts["+inf"] += int(np.count_nonzero(block == np.inf))
+            counts["-inf"] += int(np.count_nonzero(block == -np.inf))
+        if sum(counts.values()) == data.size:
+            found = ", ".join(f"{n} {kind}" for kind, n in counts.items() if n)
+            raise VolumeReadError(path, "at least one finite voxel value", f"all {data.size} voxels are not: {found}")
+        volume.metadata["non_finite"] = counts
+        for kind, n in counts.items():
+            if n:
+                notes.append(
+                    f"{n} voxel{'s are' if n > 1 else ' is'} {kind}: treated as empty (the grid's background, "
+                    "outside the value range and every transfer function)"
+                )
+    columns = np.asarray(volume.affine, dtype=np.float64)[:3, :3]
+    lengths = np.linalg.norm(columns, axis=0)
+    for axis in range(3):
+        if not (np.isfinite(lengths[axis]) and lengths[axis] > 0):
+            volume.affine = np.array(volume.affine, dtype=np.float64)
+            volume.affine[:3, axis] = np.eye(3)[axis]
+            notes.append(f"the file gives spacing {lengths[axis]} mm along {'ijk'[axis]}: 1 mm used")
+            volume.metadata["spacing_source"] = "1 mm where the file gives none"
+    return volume
+
+
+def _blocks(data, voxels=1 << 24):
+    """Slabs of ``data`` along its first axis of about ``voxels`` voxels each."""
+    step = max(1, voxels // max(1, data[0].size))
+    for start in range(0, data.shape[0], step):
+        yield data[start : start + step]
 
 
 def mm_per_unit(unit, path, default=None):

@@ -7,10 +7,24 @@ NIfTI has no modality field: a signed array whose minimum looks like CT air is t
 anything else as MR (the format's usual content), and metadata says it was guessed.
 """
 
+import io
+import os
+
 import numpy as np
 
 from ..volume import Volume
-from ._common import VolumeReadError, check_array, check_file, looks_like_ct, mm_per_unit, read_head, stem, value_range
+from ._common import (
+    GZIP_MAGIC,
+    VolumeReadError,
+    check_array,
+    check_claimed_size,
+    check_file,
+    looks_like_ct,
+    mm_per_unit,
+    read_head,
+    stem,
+    value_range,
+)
 
 NIFTI1_MAGICS = (b"n+1\0", b"ni1\0")
 NIFTI2_MAGICS = (b"n+2\0", b"ni2\0")
@@ -36,6 +50,11 @@ def read(path):
     try:
         image = nibabel.load(path, mmap=False)
         header = image.header
+    except Exception as exc:  # nibabel raises ImageFileError, OSError, ValueError or EOFError
+        raise VolumeReadError(path, "a NIfTI header nibabel reads", f"{type(exc).__name__}: {exc}") from exc
+    _check_size(path, header, read_head(path, 2, decompress=False) == GZIP_MAGIC)
+    zero_pixdims = _zero_pixdims(path, head)
+    try:
         data = np.asanyarray(image.dataobj)
     except Exception as exc:  # nibabel raises ImageFileError, OSError, ValueError or EOFError
         raise VolumeReadError(
@@ -62,6 +81,8 @@ def read(path):
         "modality_source": "guessed from the value range" if is_ct else "guessed from the format",
         "value_range": list(low_high),
     }
+    if zero_pixdims and metadata["affine_source"] != "sform":  # nibabel set them to 1 mm, with a word on stderr
+        metadata["warnings"] = [f"the header's pixdim along {axis} is 0: 1 mm used" for axis in zero_pixdims]
     slope, intercept = header.get_slope_inter()
     if slope is not None:
         metadata["scl_slope"], metadata["scl_inter"] = float(slope), float(intercept or 0.0)
@@ -70,6 +91,29 @@ def read(path):
         metadata["frame_interval"] = [float(header["pixdim"][4]), time_unit]
     units, modality = ("HU", "CT") if is_ct else ("a.u.", "MR")
     return Volume(data, affine, stem(path), units, modality, metadata)
+
+
+def _check_size(path, header, compressed):
+    """The voxels the header claims, checked against the file (uncompressed) or the memory limit before reading."""
+    shape, stored = header.get_data_shape(), header.get_data_dtype().itemsize
+    available = None if compressed else max(0, os.path.getsize(path) - int(header["vox_offset"]))
+    check_claimed_size(path, shape, stored, available, "the NIfTI header")
+    slope, intercept = header.get_slope_inter()
+    if slope not in (None, 1.0) or intercept not in (None, 0.0):  # scaled values come out as float64
+        check_claimed_size(path, shape, 8, None, "the NIfTI header (values scaled to float)")
+
+
+def _zero_pixdims(path, head):
+    """The axes whose pixdim the raw header gives as 0 (nibabel replaces them with 1 on loading)."""
+    import nibabel
+
+    klass = nibabel.Nifti2Header if head[4:8] in NIFTI2_MAGICS else nibabel.Nifti1Header
+    try:
+        raw = klass.from_fileobj(io.BytesIO(head), check=False)
+        pixdim = [float(v) for v in raw["pixdim"][1:4]]
+    except Exception:  # an unreadable raw header: nibabel's load above already read it
+        return []
+    return ["ijk"[axis] for axis, value in enumerate(pixdim) if value == 0]
 
 
 def _header_shape(path):

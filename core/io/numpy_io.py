@@ -4,6 +4,7 @@ Pickled (object) arrays are refused (allow_pickle=False). An .npz may carry an `
 or a `spacing` (3, mm) array beside the volume; otherwise the `spacing` option or 1 mm is used.
 """
 
+import os
 import zipfile
 
 import numpy as np
@@ -12,6 +13,7 @@ from ..volume import Volume
 from ._common import (
     VolumeReadError,
     check_array,
+    check_claimed_size,
     check_file,
     check_spacing,
     diagonal_affine,
@@ -32,6 +34,10 @@ def read(path, array_name=None, spacing=None):
     head = read_head(path, 6, decompress=False)
     affine, source, extra = None, "default 1 mm", {}
     if head.startswith(NPY_MAGIC):
+        with open(path, "rb") as handle:
+            shape, dtype = _header(handle, path)
+            available = os.path.getsize(path) - handle.tell()
+        check_claimed_size(path, shape, dtype.itemsize, available, "the .npy header")
         data = _load(path, lambda: np.load(path, allow_pickle=False))
     elif head.startswith(ZIP_MAGIC):
         data, affine, source, extra = _read_npz(path, array_name)
@@ -74,6 +80,11 @@ def _read_npz(path, array_name):
             array_name = volumes[0]
         elif array_name not in names:
             raise VolumeReadError(path, f"an array named {array_name!r}", f"arrays {names}")
+        info = archive.zip.getinfo(array_name + ".npy")
+        with archive.zip.open(info) as member:
+            shape, dtype = _header(member, path)
+            available = info.file_size - member.tell()  # the zip's inflated size: what reading can yield
+        check_claimed_size(path, shape, dtype.itemsize, available, f"the header of {array_name!r}")
         data = _load(path, lambda: archive[array_name])
         affine, source = None, "default 1 mm"
         if "affine" in names and array_name != "affine":
@@ -90,7 +101,15 @@ def _read_npz(path, array_name):
 def _member_shape(archive, name):
     """The shape of an .npz member from its .npy header, without reading its data."""
     with archive.zip.open(name + ".npy") as member:
-        version = np.lib.format.read_magic(member)
+        return _header(member, archive.zip.filename)[0]
+
+
+def _header(stream, path):
+    """(shape, dtype) from the .npy header at the stream's position, which ends after the header."""
+    try:
+        version = np.lib.format.read_magic(stream)
         read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-        shape, _, _ = read_header(member)
-    return shape
+        shape, _, dtype = read_header(stream)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise VolumeReadError(path, "a NumPy array header", f"{type(exc).__name__}: {exc}") from exc
+    return shape, dtype

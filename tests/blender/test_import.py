@@ -172,6 +172,13 @@ def _bad_inputs(tmp_path):
     empty = tmp_path / "empty folder"
     empty.mkdir()
     cases["folder without series"] = (str(empty), {}, "empty folder")
+    nan = tmp_path / "only nan.npy"
+    np.save(nan, np.full((4, 4, 4), np.nan, np.float32))
+    cases["no finite value"] = (str(nan), {}, "at least one finite voxel")
+    bomb = tmp_path / "header bomb.npy"
+    header = "{'descr': '<f4', 'fortran_order': False, 'shape': (99999, 99999, 9), }".ljust(117) + "\n"
+    bomb.write_bytes(b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode() + bytes(200))
+    cases["header claims more than the file"] = (str(bomb), {}, "335.3 GiB")
     return cases
 
 
@@ -184,6 +191,8 @@ BAD = [
     "complex dtype",
     "zero-length axis",
     "folder without series",
+    "no finite value",
+    "header claims more than the file",
 ]
 
 
@@ -250,3 +259,13 @@ def test_folder_with_several_dicom_series_imports_the_largest_and_says_so(clean_
     assert np.any(grid[:, :, 4] != 0) and np.all(grid[:, :, 5] == 0)  # five slices: the larger series
     printed = capfd.readouterr()
     assert "holds 2 DICOM series" in printed.out + printed.err and "1.2.3.4.1" in printed.out + printed.err
+
+
+def test_nan_and_infinite_voxels_are_said_and_kept_with_the_volume(clean_scene, extension, tmp_path):
+    data = np.linspace(0, 1, 4**3, dtype=np.float32).reshape(4, 4, 4)
+    data[0, 0, 0], data[1, 2, 3], data[3, 3, 3] = np.inf, np.nan, np.nan
+    path = tmp_path / "holes.npy"
+    np.save(path, data)
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(path)) == {"FINISHED"}
+    warnings = json.loads(bpy.context.active_object.data.voxel_optics.import_warnings_json)
+    assert warnings[0].startswith("2 voxels are NaN: treated as empty") and warnings[1].startswith("1 voxel is +inf")
