@@ -105,7 +105,7 @@ def load_slicer_presets(path, srgb=True):
     """
     try:
         root = ElementTree.parse(path).getroot()
-    except ElementTree.ParseError as exc:
+    except (ElementTree.ParseError, LookupError) as exc:  # LookupError: an encoding Python lacks (fuzzing found it)
         raise ValueError(f"{path}: not valid XML ({exc})") from None
     presets = {}
     for element in root.iter("VolumeProperty"):
@@ -226,7 +226,7 @@ def load_paraview_colormaps(path, opacity=((0.0, 0.0), (1.0, 1.0)), srgb=True):
     try:
         with open(path, encoding="utf-8") as handle:
             document = json.load(handle)
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:  # RecursionError: nesting deeper than Python's stack
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     entries = [document] if isinstance(document, dict) else document
     if not isinstance(entries, list):

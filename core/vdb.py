@@ -31,8 +31,8 @@ import time
 
 import numpy as np
 
-from . import _deps
-from .io._common import VDB_MAGIC, VolumeReadError, check_file, stem, value_range
+from . import _deps, vdbfile
+from .io._common import VDB_MAGIC, VolumeReadError, check_claimed_size, check_file, stem, value_range
 from .volume import Volume
 
 FORMAT_TAG = "voxel_optics"
@@ -404,9 +404,8 @@ def read_vdb_grids(path, scene_units_per_mm=None):
         head = handle.read(4)
     if not is_vdb(head):
         raise VolumeReadError(path, "an OpenVDB file (magic 0x56444220)", f"first bytes {head!r}")
-    openvdb = _deps.openvdb()
     try:
-        grids, file_metadata = openvdb.readAll(path)
+        grids, file_metadata = _read_all(path)
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         raise VolumeReadError(path, "a complete, readable OpenVDB file", f"{type(exc).__name__}: {exc}") from exc
     volumes = {}
@@ -419,6 +418,20 @@ def read_vdb_grids(path, scene_units_per_mm=None):
     if not volumes:
         raise VolumeReadError(path, "at least one grid with voxels", f"grids {[g.name for g in grids]}")
     return volumes
+
+
+def _read_all(path):
+    """(grids, file metadata) of a .vdb file someone gave us: by the built-in reader, which checks every size
+    against the file before it allocates, and by OpenVDB's own only for Blosc-compressed grids, which the built-in
+    one does not decode (OpenVDB's C++ reader allocates what a corrupt size says: 20 GB for a 2 kB file, found by
+    fuzzing)."""
+    try:
+        return vdbfile.readAll(path)
+    except vdbfile.BloscCompressed:
+        openvdb = _deps.openvdb()
+        if openvdb is vdbfile:
+            raise
+        return openvdb.readAll(path)
 
 
 def read_vdb(path, grid_name=None, scene_units_per_mm=None):
@@ -587,6 +600,8 @@ def _grid_volume(grid, name, path, scene_units_per_mm):
         start = tuple(int(v) for v in low)
         shape = tuple(int(hi) - int(lo) + 1 for lo, hi in zip(low, high))
     shape_full = shape + ((3,) if value_type.startswith("vec3") else ())
+    # a dense copy of the active box: a few tiles may span kilometres of voxels (fuzzing found one)
+    check_claimed_size(path, shape_full, np.dtype(dtypes[value_type]).itemsize, None, f"grid {name!r}'s active box")
     data = np.empty(shape_full, dtype=dtypes[value_type])
     data[...] = grid.background
     grid.copyToArray(data, ijk=start)

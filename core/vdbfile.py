@@ -83,6 +83,15 @@ _NODE_DIM_LOG2 = {1: 4, 2: 5}  # …as 16³ or 32³ entries
 _NODE_SIZE = {1: 4096, 2: 32768}
 
 
+class BloscCompressed(ValueError):
+    """A grid compressed with Blosc, which this reader does not decode (:data:`BLOSC_MESSAGE`)."""
+
+
+class CorruptFile(ValueError):
+    """A .vdb file whose sizes point past its end or whose structure is not OpenVDB's (the reader checks every
+    count against the bytes there are before it allocates)."""
+
+
 class _ValueType:
     """One grid value type: its name in tree type names, numpy dtype and number of components."""
 
@@ -1548,7 +1557,7 @@ class _Reader:
         self.version = 0
 
     def fail(self, what):
-        raise ValueError(f"{what} ({self.path or 'a .vdb stream'}, byte {self.pos})")
+        raise CorruptFile(f"{what} ({self.path or 'a .vdb stream'}, byte {self.pos})")
 
     def take(self, count):
         start = self.pos
@@ -1681,7 +1690,7 @@ class _Reader:
             grid._tree = by_unique[parent]._tree
             return grid
         if compression & COMPRESS_BLOSC and self.blosc is None:
-            raise ValueError(f"{BLOSC_MESSAGE} (grid {grid.name or unique!r} of {self.path or 'a .vdb stream'})")
+            raise BloscCompressed(f"{BLOSC_MESSAGE} (grid {grid.name or unique!r} of {self.path or 'a .vdb stream'})")
         self.compression = compression
         self.half = half
         grid._tree = self.tree(grid._tree.vt)

@@ -3,6 +3,8 @@
 import os
 import sys
 
+os.environ.setdefault("VOXEL_OPTICS_STRICT_READERS", "1")  # core.io.read: a TypeError in a reader is a bug, not a file
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
 

@@ -86,6 +86,8 @@ FORMATS = {
 }
 
 HEAD_BYTES = 4096
+_STRICT = os.environ.get("VOXEL_OPTICS_STRICT_READERS") == "1"
+"""Set by the tests: a TypeError, AttributeError or NameError inside a reader is a bug of ours, not a bad file."""
 
 
 def detect(path):
@@ -123,6 +125,17 @@ def detect(path):
     )
 
 
+def _raised_here(exc):
+    """True when the exception was raised in this package's own code (not in a library it calls)."""
+    tb = exc.__traceback__
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    return os.path.abspath(tb.tb_frame.f_code.co_filename).startswith(_PACKAGE_ROOT)
+
+
+_PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+
+
 def _detect_folder(path):
     """'dicom' for a folder (tree) with DICOM files, 'tiff' for one of TIFF slices."""
     names = sorted(os.listdir(path))
@@ -158,10 +171,17 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
         )
     try:
         volume = fmt.reader()(path, **options)
+    except VolumeReadError:
+        raise
     except MemoryError as exc:  # a reader's allocation this machine cannot give: a message, never the exception
         raise VolumeReadError(
             path, f"a volume that fits in memory (readers may use {format_bytes(max_volume_bytes())})", f"{exc}"
         ) from None
+    except Exception as exc:  # whatever a parser of an untrusted file raises (numpy's tokenizer, struct, zlib, a
+        # library's own errors: tools/fuzz.py finds them) means the file cannot be read: said as such, chained
+        if _STRICT and isinstance(exc, (TypeError, AttributeError, NameError)) and _raised_here(exc):
+            raise  # the tests' setting: in our own code these are mistakes of ours, not a bad file's
+        raise VolumeReadError(path, f"a {fmt.label} file its reader can parse", f"{type(exc).__name__}: {exc}") from exc
     volume = check_values_and_spacing(volume, path)
     volume.metadata.update({"path": os.path.abspath(path), "format": fmt.name})
     if crop is not None or downsample != 1:

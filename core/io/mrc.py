@@ -8,13 +8,26 @@ header's ORIGIN (MRC2000 and later) when that is non-zero, else at NCSTART/NRSTA
 Lengths are Å and become mm at 1 Å = 1e-7 mm: a 0.55 Å voxel is 5.5e-8 mm wide.
 """
 
+import os
 import struct
 import warnings
 
 import numpy as np
 
 from ..volume import Volume
-from ._common import MM_PER_ANGSTROM, VolumeReadError, check_array, check_file, read_head, stem, to_native, value_range
+from ._common import (
+    GZIP_MAGIC,
+    MM_PER_ANGSTROM,
+    VolumeReadError,
+    check_array,
+    check_claimed_size,
+    check_file,
+    max_volume_bytes,
+    read_head,
+    stem,
+    to_native,
+    value_range,
+)
 
 MAP_MAGIC = b"MAP "
 MAP_MAGIC_OFFSET = 208
@@ -39,6 +52,7 @@ def read(path):
             "an MRC/CCP4 header ('MAP ' at byte 208, or positive NC/NR/NS and a known MODE)",
             f"bytes {head[:16]!r} and {head[208:212]!r} at 208",
         )
+    _check_size(path, head)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -98,6 +112,39 @@ def read(path):
     if problems:
         metadata["warnings"] = problems
     return Volume(data=data, affine=affine, name=stem(path), units="a.u.", modality="DENSITY", metadata=metadata)
+
+
+BYTES_PER_VOXEL = {0: 1, 1: 2, 2: 4, 3: 4, 4: 8, 6: 2, 12: 2}
+
+
+def _check_size(path, head):
+    """The voxels (and extended header) the header claims, checked against the file before mrcfile reads them."""
+    if len(head) < HEADER_BYTES:
+        return  # mrcfile says what is missing
+    stamp = head[212:214]
+    orders = [">"] if stamp == b"\x11\x11" else ["<"] if stamp in (b"\x44\x41", b"\x44\x44") else ["<", ">"]
+    for order in orders:
+        nc, nr, ns, mode = struct.unpack_from(order + "4i", head, 0)
+        (extended,) = struct.unpack_from(order + "i", head, 92)
+        if min(nc, nr, ns) > 0 and mode in MODES:
+            break
+    # else: no byte order gives a map mrcfile can read; the last one tried still bounds NSYMBT, which mrcfile
+    # reads (and allocates: 1 GB for a 1 kB file, found by fuzzing) before it finds the mode unknown
+    compressed = read_head(path, 2, decompress=False) == GZIP_MAGIC
+    size = None if compressed else os.path.getsize(path)
+    if extended < 0 or (size is not None and HEADER_BYTES + extended > size):
+        raise VolumeReadError(
+            path, "an extended header (NSYMBT) within the file", f"NSYMBT = {extended} in a file of {size} bytes"
+        )
+    available = None if size is None else size - HEADER_BYTES - extended
+    if compressed and extended > max_volume_bytes():
+        raise VolumeReadError(path, "an extended header (NSYMBT) of a sensible size", f"NSYMBT = {extended}")
+    if min(nc, nr, ns) <= 0 or mode not in MODES:
+        return  # mrcfile says what is wrong
+    if mode == 101:  # 4-bit voxels, two to a byte along each row
+        check_claimed_size(path, ((nc + 1) // 2, nr, ns), 1, available, "the MRC header (mode 101)")
+    else:
+        check_claimed_size(path, (nc, nr, ns), BYTES_PER_VOXEL[mode], available, "the MRC header")
 
 
 def _plausible_header(head):

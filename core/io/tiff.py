@@ -10,6 +10,7 @@ imagecodecs, which is not bundled.
 """
 
 import os
+import struct
 import xml.etree.ElementTree as ElementTree
 
 import numpy as np
@@ -18,6 +19,7 @@ from ..volume import Volume
 from ._common import (
     VolumeReadError,
     check_array,
+    check_claimed_size,
     check_file,
     check_spacing,
     diagonal_affine,
@@ -49,6 +51,7 @@ def read(path, spacing=None, channel=None):
             head = handle.read(4)
         if not is_tiff(head):
             raise VolumeReadError(path, "a TIFF header (II*\\0 or MM\\0*)", f"first bytes {head!r}")
+        check_structure(path)
         data, file_spacing, source, extra = _read_file(path, tifffile, channel)
     data = check_array(data, path)
     if spacing is not None:
@@ -72,15 +75,56 @@ def read(path, spacing=None, channel=None):
     )
 
 
+def check_structure(path):
+    """Walk the chain of pages (IFDs) before tifffile does: each page and its tags within the file, no page twice.
+    tifffile loops over whatever tag count a page claims (a 1 kB file kept it busy for minutes: fuzzing found it).
+    Returns the number of pages."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as handle:
+        head = handle.read(16)
+        order = {b"II": "<", b"MM": ">"}.get(head[:2])
+        if order is None or len(head) < 8:
+            return 0  # tifffile says what is wrong
+        (version,) = struct.unpack(order + "H", head[2:4])
+        if version == 42:
+            (offset,), count, entry, link = struct.unpack(order + "I", head[4:8]), "H", 12, "I"
+        elif version == 43 and len(head) == 16:  # BigTIFF
+            (offset,), count, entry, link = struct.unpack(order + "Q", head[8:16]), "Q", 20, "Q"
+        else:
+            return 0
+        count_bytes, link_bytes = struct.calcsize(count), struct.calcsize(link)
+        seen = set()
+        while offset:
+            page = len(seen) + 1
+            if offset in seen:
+                raise VolumeReadError(
+                    path, "a chain of TIFF pages that ends", f"page {page} is the page at byte {offset} again"
+                )
+            if offset + count_bytes > size:
+                raise VolumeReadError(path, "TIFF pages within the file", f"page {page} at byte {offset} of {size}")
+            seen.add(offset)
+            handle.seek(offset)
+            (tags,) = struct.unpack(order + count, handle.read(count_bytes))
+            end = offset + count_bytes + tags * entry + link_bytes
+            if end > size:
+                raise VolumeReadError(
+                    path, f"page {page}'s {tags} tags within the file", f"they would end at byte {end} of {size}"
+                )
+            handle.seek(end - link_bytes)
+            (offset,) = struct.unpack(order + link, handle.read(link_bytes))
+    return len(seen)
+
+
 def _read_file(path, tifffile, channel):
     """(array (x, y, z[, t]), spacing mm, spacing source, metadata) of one TIFF file."""
     try:
         with tifffile.TiffFile(path) as tif:
             series = tif.series[0]
             axes = series.axes
+            check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
             stack = series.asarray()
             spacing, source = _file_spacing(tif)
-            extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": str(tif.pages[0].compression.name)}
+            extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}
     except (tifffile.TiffFileError, OSError, ValueError, IndexError, KeyError) as exc:
         raise VolumeReadError(path, "a complete, readable TIFF", f"{type(exc).__name__}: {exc}") from exc
     return _to_xyz(stack, axes, path, channel), spacing, source, extra
@@ -218,3 +262,9 @@ def _read_folder(path, tifffile):
         data[:, :, k] = page.T
     extra = {"slice_files": [names[0], names[-1]], "slice_count": len(names)}
     return data, spacing, source, extra
+
+
+def _compression(page):
+    """The page's compression by name (tifffile gives a plain number for a code it does not know: fuzzing found it)."""
+    code = page.compression
+    return str(getattr(code, "name", f"unknown ({code})"))
