@@ -7,14 +7,14 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PIP_QUIET := --quiet --disable-pip-version-check
 
-.PHONY: venv build validate repo lint test test-core test-blender test-matrix test-binary demo bench clean
+.PHONY: venv build validate repo lint test test-core test-blender test-matrix test-binary fuzz fuzz-short demo bench clean
 
 venv: $(STAMP)
 
-$(STAMP): deps/requirements-dev.txt deps/wheels.txt deps/engine.txt deps/farm.txt
+$(STAMP): deps/requirements-dev.txt deps/wheels.txt deps/engine.txt deps/farm.txt deps/fuzz.txt
 	@test -n "$(PYTHON)" || { echo "Python 3.13 is needed (bpy 5.3.1 is built for it only)"; exit 1; }
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install $(PIP_QUIET) -r deps/requirements-dev.txt -r deps/wheels.txt -r deps/engine.txt -r deps/farm.txt
+	$(PY) -m pip install $(PIP_QUIET) -r deps/requirements-dev.txt -r deps/wheels.txt -r deps/engine.txt -r deps/farm.txt -r deps/fuzz.txt
 	touch $(STAMP)
 
 build: venv
@@ -52,6 +52,14 @@ test-matrix: build
 # under Xvfb: install, every sample spec through `blender -b --command voxel_optics render`, the UI walk.
 test-binary: build
 	$(PY) -m pytest tests/binary -q
+
+# Coverage-guided fuzzing (tools/fuzz.py): every reader, the spec loader and the TF importers, 100 000 inputs
+# each (at most 10 minutes each); out/fuzz/report.json. fuzz-short is CI's pass: a few seconds per target.
+fuzz: venv
+	$(PY) tools/fuzz.py --strict --runs 100000 --seconds 600
+
+fuzz-short: venv
+	$(PY) tools/fuzz.py --strict --seconds 6
 
 demo: build
 	$(PY) tools/demo.py

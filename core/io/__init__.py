@@ -169,13 +169,14 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
             f"the {fmt.label} reader takes no option {', '.join(unexpected)} "
             f"(it takes: {', '.join(fmt.options) or 'none'})"
         )
+    limit = max_volume_bytes()  # a bad $VOXEL_OPTICS_MAX_VOLUME_BYTES is said as such, not as a bad file
     try:
         volume = fmt.reader()(path, **options)
     except VolumeReadError:
         raise
     except MemoryError as exc:  # a reader's allocation this machine cannot give: a message, never the exception
         raise VolumeReadError(
-            path, f"a volume that fits in memory (readers may use {format_bytes(max_volume_bytes())})", f"{exc}"
+            path, f"a volume that fits in memory (readers may use {format_bytes(limit)})", f"{exc}"
         ) from None
     except Exception as exc:  # whatever a parser of an untrusted file raises (numpy's tokenizer, struct, zlib, a
         # library's own errors: tools/fuzz.py finds them) means the file cannot be read: said as such, chained

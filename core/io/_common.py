@@ -98,7 +98,7 @@ def check_claimed_size(path, shape, itemsize, available=None, claimed_by="the he
     if available is not None and claimed > available:
         raise VolumeReadError(
             path,
-            f"{format_bytes(claimed)} of voxels after the header, as {claimed_by} claims (shape {shape})",
+            f"{format_bytes(claimed)} of voxels after the header, as claimed by {claimed_by} (shape {shape})",
             f"{format_bytes(max(available, 0))} (a truncated file, or a header that lies)",
         )
     limit = max_volume_bytes()
@@ -107,7 +107,7 @@ def check_claimed_size(path, shape, itemsize, available=None, claimed_by="the he
             path,
             f"a volume of at most {format_bytes(limit)} (${MAX_BYTES_VARIABLE}; by default 80 % of this machine's "
             "memory)",
-            f"shape {shape}: {format_bytes(claimed)}, as {claimed_by} claims",
+            f"shape {shape}: {format_bytes(claimed)}, as claimed by {claimed_by}",
         )
     return claimed
 

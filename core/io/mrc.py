@@ -139,7 +139,9 @@ def _check_size(path, head):
     available = None if size is None else size - HEADER_BYTES - extended
     if compressed and extended > max_volume_bytes():
         raise VolumeReadError(path, "an extended header (NSYMBT) of a sensible size", f"NSYMBT = {extended}")
-    if min(nc, nr, ns) <= 0 or mode not in MODES:
+    if min(nc, nr, ns) <= 0:
+        raise VolumeReadError(path, "positive NC, NR, NS (the map's columns, rows, sections)", f"{nc}, {nr}, {ns}")
+    if mode not in MODES:
         return  # mrcfile says what is wrong
     if mode == 101:  # 4-bit voxels, two to a byte along each row
         check_claimed_size(path, ((nc + 1) // 2, nr, ns), 1, available, "the MRC header (mode 101)")

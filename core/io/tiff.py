@@ -125,6 +125,8 @@ def _read_file(path, tifffile, channel):
             stack = series.asarray()
             spacing, source = _file_spacing(tif)
             extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}
+    except VolumeReadError:
+        raise
     except (tifffile.TiffFileError, OSError, ValueError, IndexError, KeyError) as exc:
         raise VolumeReadError(path, "a complete, readable TIFF", f"{type(exc).__name__}: {exc}") from exc
     return _to_xyz(stack, axes, path, channel), spacing, source, extra

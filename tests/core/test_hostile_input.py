@@ -4,9 +4,11 @@ infinite voxels are counted and said, a volume with no finite value is refused, 
 warning."""
 
 import gzip
+import os
 import struct
 import time
 
+import hostile_cases
 import nibabel
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ import pytest
 from voxel_optics.core import io as core_io
 from voxel_optics.core.io import _common
 from voxel_optics.core.io._common import MAX_BYTES_VARIABLE, VolumeReadError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def npy_claiming(path, shape, dtype="<f4", payload=200):
@@ -33,7 +37,9 @@ def nifti_claiming(path, shape, compress=False):
 def test_an_npy_header_claiming_more_than_the_file_is_refused_before_allocating(tmp_path):
     path = npy_claiming(tmp_path / "bomb.npy", (99999, 99999, 9))
     started = time.perf_counter()
-    with pytest.raises(VolumeReadError, match=r"335\.3 GiB of voxels after the header.*found 200 bytes"):
+    with pytest.raises(
+        VolumeReadError, match=r"335\.3 GiB of voxels after the header, as claimed by the \.npy header.*found 200 bytes"
+    ):
         core_io.read(path)
     assert time.perf_counter() - started < 1.0
 
@@ -44,14 +50,16 @@ def test_an_npz_member_claiming_more_than_it_inflates_to_is_refused(tmp_path):
     member = npy_claiming(tmp_path / "v.npy", (4000, 4000, 4000))
     with zipfile.ZipFile(tmp_path / "bomb.npz", "w", zipfile.ZIP_DEFLATED) as archive:
         archive.write(member, "v.npy")
-    with pytest.raises(VolumeReadError, match=r"the header of 'v'.*\(shape \(4000, 4000, 4000\)\)"):
+    with pytest.raises(VolumeReadError, match=r"claimed by the header of 'v' \(shape \(4000, 4000, 4000\)\)"):
         core_io.read(tmp_path / "bomb.npz")
 
 
 def test_a_nifti_header_claiming_30000_cubed_is_refused_before_allocating(tmp_path):
-    with pytest.raises(VolumeReadError, match=r"49\.1 TiB of voxels after the header, as the NIfTI header claims"):
+    with pytest.raises(VolumeReadError, match=r"49\.1 TiB of voxels after the header, as claimed by the NIfTI header"):
         core_io.read(nifti_claiming(tmp_path / "big.nii", (30000, 30000, 30000)))
-    with pytest.raises(VolumeReadError, match=rf"at most .*\${MAX_BYTES_VARIABLE}.*49\.1 TiB, as the NIfTI header"):
+    with pytest.raises(
+        VolumeReadError, match=rf"at most .*\${MAX_BYTES_VARIABLE}.*49\.1 TiB, as claimed by the NIfTI header"
+    ):
         core_io.read(nifti_claiming(tmp_path / "big.nii.gz", (30000, 30000, 30000), compress=True))
 
 
@@ -63,9 +71,6 @@ def test_the_memory_limit_is_set_by_its_variable_and_named_in_the_refusal(tmp_pa
     assert core_io.read(small).shape == (4, 4, 4)
     with pytest.raises(VolumeReadError, match=rf"at most 1000 bytes \(\${MAX_BYTES_VARIABLE}.*2\.0 KiB"):
         core_io.read(large)
-    monkeypatch.setenv(MAX_BYTES_VARIABLE, "lots")
-    with pytest.raises(ValueError, match=rf"{MAX_BYTES_VARIABLE}: expected a number of bytes, found 'lots'"):
-        core_io.read(small)
     monkeypatch.delenv(MAX_BYTES_VARIABLE)
     assert 2**30 < _common.max_volume_bytes()  # 80 % of this machine's memory
 
@@ -125,3 +130,33 @@ def test_an_affine_with_a_zero_column_gets_1_mm_along_that_axis(tmp_path):
     volume = core_io.read(tmp_path / "v.npz")
     assert list(volume.spacing) == [0.5, 1.0, 2.0]
     assert volume.metadata["warnings"] == ["the file gives spacing 0.0 mm along j: 1 mm used"]
+
+
+# -- the README's table of bad input: every row against the code ----------------------------------------------
+
+
+@pytest.mark.parametrize("case", hostile_cases.CASES, ids=[case[0] for case in hostile_cases.CASES])
+def test_every_kind_of_bad_input_in_the_readme_is_refused_or_said(case, tmp_path, readme_rows):
+    label, _, fragment = case
+    text = hostile_cases.message(case, str(tmp_path))
+    assert fragment in text, text
+    assert label in readme_rows, f"the README's table has no row for {label!r}"
+    assert fragment.replace("|", "\\|") in readme_rows[label], f"the README's row for {label!r} is out of date"
+
+
+def test_the_readme_table_has_no_row_without_a_case(readme_rows):
+    assert sorted(readme_rows) == sorted(case[0] for case in hostile_cases.CASES)
+    assert len(readme_rows) >= 30
+
+
+@pytest.fixture(scope="module")
+def readme_rows():
+    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    table = text.split("<!-- bad input table -->")[1].strip()
+    rows = {}
+    for line in table.splitlines()[2:]:  # after the header and its |---| line
+        if not line.startswith("| "):
+            break
+        label, message = line[2:-2].split(" | ", 1)
+        rows[label] = message
+    return rows

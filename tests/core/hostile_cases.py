@@ -1,0 +1,288 @@
+"""The kinds of bad input the README's table lists, each as (label, a function of a temporary folder that makes the
+input and returns the call that must refuse it or warn, a fragment of the message). tests/core/test_hostile_input.py
+checks every row against the code and the README; `python tests/core/hostile_cases.py` prints the table's rows
+with the messages the code gives now."""
+
+import gzip
+import json
+import os
+import struct
+
+import numpy as np
+
+NRRD_HEADER = b"NRRD0004\ntype: short\ndimension: 3\nsizes: 9 9 9\nendian: little\nencoding: raw\n\n"
+SPEC = {"format": "voxel_optics.RenderSpec/1", "input": {"path": "sample:HEAD_PHANTOM"}, "output": {"path": "a.png"}}
+
+
+def _io():
+    from voxel_optics.core import io
+
+    return io
+
+
+def _read(path, **options):
+    return lambda: _io().read(path, **options)
+
+
+def _warns(path, **options):
+    """The call gives a Volume whose warnings are the message (a warning, not a refusal)."""
+    return lambda: "; ".join(_io().read(path, **options).metadata["warnings"])
+
+
+def _file(folder, name, content):
+    path = os.path.join(folder, name)
+    with open(path, "wb") as handle:
+        handle.write(content)
+    return path
+
+
+def _npy_claiming(folder, shape):
+    header = f"{{'descr': '<f4', 'fortran_order': False, 'shape': {tuple(shape)}, }}".ljust(117) + "\n"
+    return _file(folder, "bomb.npy", b"\x93NUMPY\x01\x00" + bytes([len(header), 0]) + header.encode() + bytes(200))
+
+
+def _npy(folder, name, array, **save):
+    path = os.path.join(folder, name)
+    np.save(path, array, **save)
+    return path
+
+
+def _nifti(folder, name, shape=None, compress=False, pixdim_zero=False):
+    import nibabel
+
+    image = nibabel.Nifti1Image(np.arange(64, dtype=np.int16).reshape(4, 4, 4), None if pixdim_zero else np.eye(4))
+    plain = os.path.join(folder, "plain.nii")
+    nibabel.save(image, plain)
+    raw = bytearray(open(plain, "rb").read())
+    if shape:
+        raw[42:48] = struct.pack("<hhh", *shape)
+    if pixdim_zero:
+        raw[80:84] = struct.pack("<f", 0.0)
+    return _file(folder, name, gzip.compress(bytes(raw)) if compress else bytes(raw))
+
+
+def _mrc(folder, name, change):
+    import mrcfile
+
+    path = os.path.join(folder, name)
+    with mrcfile.new(path, overwrite=True) as mrc:
+        mrc.set_data(np.zeros((4, 4, 4), np.float32))
+    raw = bytearray(open(path, "rb").read())
+    change(raw)
+    return _file(folder, name, bytes(raw))
+
+
+def _tiff_cycle(folder):
+    import tifffile
+
+    path = os.path.join(folder, "cycle.tif")
+    tifffile.imwrite(path, np.zeros((2, 4, 4), np.uint8))
+    raw = bytearray(open(path, "rb").read())
+    (first,) = struct.unpack_from("<I", raw, 4)
+    (tags,) = struct.unpack_from("<H", raw, first)
+    struct.pack_into("<I", raw, first + 2 + 12 * tags, first)  # the first page's next page is itself
+    return _file(folder, "cycle.tif", bytes(raw))
+
+
+def _tiff_tags(folder):
+    import tifffile
+
+    path = os.path.join(folder, "huge.tif")
+    tifffile.imwrite(path, np.zeros((4, 4), np.uint8))
+    raw = bytearray(open(path, "rb").read())
+    (first,) = struct.unpack_from("<I", raw, 4)
+    (tags,) = struct.unpack_from("<H", raw, first)
+    for n in range(tags):
+        at = first + 2 + 12 * n
+        tag, kind = struct.unpack_from("<HH", raw, at)
+        if tag in (256, 257):  # ImageWidth, ImageLength
+            struct.pack_into("<HHII", raw, at, tag, 4, 1, 1_000_000)
+    return _file(folder, "huge.tif", bytes(raw))
+
+
+def _vdb_tiles(folder):
+    from voxel_optics.core import vdbfile
+
+    grid = vdbfile.FloatGrid(0.0)
+    grid.name = "density"
+    accessor = grid.getAccessor()
+    accessor.setValueOn((0, 0, 0), 1.0)
+    accessor.setValueOn((200_000, 200_000, 200_000), 1.0)
+    path = os.path.join(folder, "far.vdb")
+    vdbfile.write(path, [grid])
+    return path
+
+
+def _dicom_junk(folder):
+    junk = os.path.join(folder, "junk series")
+    os.makedirs(junk)
+    for n in range(3):
+        _file(junk, f"slice{n}.dcm", b"DICM" * 50)
+    return junk
+
+
+def _spec(folder, change, raw=None):
+    path = os.path.join(folder, "spec.json")
+    with open(path, "w") as handle:
+        handle.write(raw if raw is not None else json.dumps({**SPEC, **change}))
+    from voxel_optics.core import spec
+
+    return lambda: spec.RenderSpec.load(path).check_files()
+
+
+def _transfer(folder, name, content, loader):
+    path = _file(folder, name, content)
+    from voxel_optics.core import transfer_import
+
+    return lambda: getattr(transfer_import, loader)(path)
+
+
+def _raw(folder):
+    return _read(_file(folder, "short.raw", bytes(100)), raw_shape=(10, 10, 10), raw_dtype="uint8")
+
+
+def _limit(folder):
+    os.environ["VOXEL_OPTICS_MAX_VOLUME_BYTES"] = "lots"
+    path = _npy(folder, "v.npy", np.zeros((4, 4, 4), np.float32))
+
+    def call():
+        try:
+            return _io().read(path)
+        finally:
+            del os.environ["VOXEL_OPTICS_MAX_VOLUME_BYTES"]
+
+    return call
+
+
+def _inf(folder):
+    data = np.ones((4, 4, 4), np.float32)
+    data[0, 0, 0] = np.inf
+    return _warns(_npy(folder, "one inf.npy", data))
+
+
+CASES = [
+    ("a file that does not exist", lambda d: _read(os.path.join(d, "absent.nii")), "no such file"),
+    ("an empty file", lambda d: _read(_file(d, "empty.nii", b"")), "an empty file (0 bytes)"),
+    ("a broken link", lambda d: _read(_link(d)), "a broken link"),
+    ("a format nobody reads", lambda d: _read(_file(d, "notes.xyz", b"hello" * 20)), "expected a volume format"),
+    ("a file with another format's name", lambda d: _read(_file(d, "x.nii", b"not NIfTI" * 60)), "NIfTI header"),
+    ("a truncated NIfTI", lambda d: _read(_file(d, "cut.nii", open(_nifti(d, "a.nii"), "rb").read()[:400])), "NIfTI"),
+    ("a NIfTI header claiming 30000³ voxels", lambda d: _read(_nifti(d, "big.nii", (30000,) * 3)), "49.1 TiB"),
+    (
+        "a .nii.gz claiming more than the memory limit",
+        lambda d: _read(_nifti(d, "big.nii.gz", (30000,) * 3, compress=True)),
+        "$VOXEL_OPTICS_MAX_VOLUME_BYTES",
+    ),
+    ("a .npy header claiming 335 GiB", lambda d: _read(_npy_claiming(d, (99999, 99999, 9))), "335.3 GiB"),
+    (
+        "a pickled .npy",
+        lambda d: _read(_npy(d, "p.npy", np.array([[[{"a": 1}]]], dtype=object), allow_pickle=True)),
+        "without pickled objects",
+    ),
+    ("a 2D image", lambda d: _read(_npy(d, "flat.npy", np.zeros((8, 8)))), "a 3D volume"),
+    ("complex voxels", lambda d: _read(_npy(d, "c.npy", np.zeros((4, 4, 4), np.complex64))), "real-valued voxels"),
+    ("an axis of length 0", lambda d: _read(_npy(d, "z.npy", np.zeros((0, 4, 4)))), "at least one voxel on each"),
+    (
+        "a .npz with two volumes",
+        lambda d: _read(_npz(d)),
+        "one 3D array, or array_name to pick one",
+    ),
+    ("only NaN voxels", lambda d: _read(_npy(d, "nan.npy", np.full((4, 4, 4), np.nan))), "at least one finite"),
+    ("an infinite voxel (a warning)", _inf, "1 voxel is +inf: treated as empty"),
+    ("a spacing of 0 (a warning)", lambda d: _warns(_nifti(d, "z.nii", pixdim_zero=True)), "is 0: 1 mm used"),
+    ("raw data shorter than its shape", _raw, "short.raw"),
+    (
+        "an NRRD with less data than its sizes",
+        lambda d: _read(_file(d, "s.nrrd", NRRD_HEADER)),
+        "Size of the data does not equal",
+    ),
+    (
+        "an MRC with negative dimensions",
+        lambda d: _read(_mrc(d, "neg.mrc", lambda raw: struct.pack_into("<i", raw, 0, -4))),
+        "expected positive NC, NR, NS",
+    ),
+    (
+        "an MRC extended header past the file's end",
+        lambda d: _read(_mrc(d, "ext.mrc", lambda raw: struct.pack_into("<i", raw, 92, 1 << 30))),
+        "extended header (NSYMBT) within the file",
+    ),
+    ("a TIFF whose pages loop", lambda d: _read(_tiff_cycle(d)), "a chain of TIFF pages that ends"),
+    ("TIFF tags claiming a 10¹² pixel page", lambda d: _read(_tiff_tags(d)), "the TIFF's tags"),
+    (
+        "an OpenDX file with fewer values than its counts",
+        lambda d: _read(
+            _file(
+                d,
+                "c.dx",
+                b"object 1 class gridpositions counts 3 3 3\norigin 0 0 0\n"
+                b"delta 1 0 0\ndelta 0 1 0\ndelta 0 0 1\n"
+                b"object 3 class array type double rank 0 items 27 data follows\n1 2 3\n",
+            )
+        ),
+        "27",
+    ),
+    ("a folder of files that are not DICOM", lambda d: _read(_dicom_junk(d)), "DICOM"),
+    ("a corrupt .vdb", lambda d: _read(_file(d, "bad.vdb", b" BDV" + bytes(60))), "OpenVDB"),
+    ("a .vdb whose voxels span 200 000³", lambda d: _read(_vdb_tiles(d)), "active box"),
+    ("a reader option it does not take", lambda d: _read(_nifti(d, "a.nii"), array_name="v"), "takes no option"),
+    ("a memory limit that is not a number", _limit, "expected a number of bytes, found 'lots'"),
+    ("a spec that is not JSON", lambda d: _spec(d, {}, raw='{"format": '), "JSON"),
+    ("a spec field nobody knows", lambda d: _spec(d, {"modee": "XRAY"}), "modee"),
+    ("a preset that does not exist", lambda d: _spec(d, {"transfer_function": {"preset": "ct_bones"}}), "ct_bones"),
+    ("a spec whose volume is missing", lambda d: _spec(d, {"input": {"path": "gone.nii"}}), "does not exist"),
+    (
+        "a 3D Slicer preset file that is not XML",
+        lambda d: _transfer(d, "p.xml", b"<VolumeProperty", "load_slicer_presets"),
+        "not valid XML",
+    ),
+    (
+        "a Slicer preset in an encoding Python lacks",
+        lambda d: _transfer(d, "e.xml", b'<?xml version="1.0" encoding="utf-9"?><a/>', "load_slicer_presets"),
+        "not valid XML",
+    ),
+    (
+        "a ParaView colour map that is not JSON",
+        lambda d: _transfer(d, "c.json", b"[{", "load_paraview_colormaps"),
+        "not valid JSON",
+    ),
+    ("a LUT of the wrong size", lambda d: _transfer(d, "x.lut", bytes(100), "load_lut"), "x.lut"),
+]
+
+
+def _link(folder):
+    path = os.path.join(folder, "link.nii")
+    os.symlink(os.path.join(folder, "nowhere.nii"), path)
+    return path
+
+
+def _npz(folder):
+    path = os.path.join(folder, "two.npz")
+    np.savez(path, a=np.zeros((4, 4, 4)), b=np.ones((4, 4, 4)))
+    return path
+
+
+def message(case, folder):
+    """What the code says for one case: the refusal's message, or the warnings of a Volume read with them."""
+    label, build, _ = case
+    call = build(folder)
+    try:
+        result = call()
+    except (ValueError, TypeError) as error:
+        return str(error)
+    if isinstance(result, str):
+        return result
+    raise AssertionError(f"{label}: nothing was refused or said")
+
+
+if __name__ == "__main__":  # the README table's rows, with today's messages
+    import sys
+    import tempfile
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "tools"))
+    import source_package
+
+    source_package.install()
+    for case in CASES:
+        with tempfile.TemporaryDirectory() as folder:
+            text = message(case, folder).replace(folder + "/", "").replace("|", "\\|").replace("\n", " ")
+        print(f"| {case[0]} | {text} |")
