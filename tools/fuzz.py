@@ -112,6 +112,10 @@ def fuzz_one(target, corpus, runs, seconds, rss_limit_mb, crash_dir, strict=Fals
         import voxel_optics.core.io  # noqa: F401  the readers, instrumented for coverage
         import voxel_optics.core.spec  # noqa: F401
         import voxel_optics.core.transfer_import  # noqa: F401
+    if target == "vdb":  # our own reader only: OpenVDB's C++ one (Blosc files) leaks and is not ours to fix
+        from voxel_optics.core import _deps, vdbfile
+
+        _deps.openvdb = lambda: vdbfile
     name, kind = TARGETS[target]
     work = os.path.join("/dev/shm" if os.path.isdir("/dev/shm") else crash_dir, f"voxel-optics-fuzz-{os.getpid()}")
     os.makedirs(work, exist_ok=True)

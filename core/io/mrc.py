@@ -118,35 +118,38 @@ BYTES_PER_VOXEL = {0: 1, 1: 2, 2: 4, 3: 4, 4: 8, 6: 2, 12: 2}
 
 
 def _check_size(path, head):
-    """The voxels (and extended header) the header claims, checked against the file before mrcfile reads them."""
+    """The voxels (and extended header) the header claims, checked against the file before mrcfile reads them: in
+    each byte order that reads as a map (mrcfile may take the one the machine stamp does not say: fuzzing found a
+    1 kB file it then read as 1.3 GB)."""
     if len(head) < HEADER_BYTES:
         return  # mrcfile says what is missing
-    stamp = head[212:214]
-    orders = [">"] if stamp == b"\x11\x11" else ["<"] if stamp in (b"\x44\x41", b"\x44\x44") else ["<", ">"]
-    for order in orders:
-        nc, nr, ns, mode = struct.unpack_from(order + "4i", head, 0)
-        (extended,) = struct.unpack_from(order + "i", head, 92)
-        if min(nc, nr, ns) > 0 and mode in MODES:
-            break
-    # else: no byte order gives a map mrcfile can read; the last one tried still bounds NSYMBT, which mrcfile
-    # reads (and allocates: 1 GB for a 1 kB file, found by fuzzing) before it finds the mode unknown
     compressed = read_head(path, 2, decompress=False) == GZIP_MAGIC
     size = None if compressed else os.path.getsize(path)
-    if extended < 0 or (size is not None and HEADER_BYTES + extended > size):
-        raise VolumeReadError(
-            path, "an extended header (NSYMBT) within the file", f"NSYMBT = {extended} in a file of {size} bytes"
-        )
-    available = None if size is None else size - HEADER_BYTES - extended
-    if compressed and extended > max_volume_bytes():
-        raise VolumeReadError(path, "an extended header (NSYMBT) of a sensible size", f"NSYMBT = {extended}")
-    if min(nc, nr, ns) <= 0:
-        raise VolumeReadError(path, "positive NC, NR, NS (the map's columns, rows, sections)", f"{nc}, {nr}, {ns}")
-    if mode not in MODES:
-        return  # mrcfile says what is wrong
-    if mode == 101:  # 4-bit voxels, two to a byte along each row
-        check_claimed_size(path, ((nc + 1) // 2, nr, ns), 1, available, "the MRC header (mode 101)")
-    else:
-        check_claimed_size(path, (nc, nr, ns), BYTES_PER_VOXEL[mode], available, "the MRC header")
+    stamp = head[212:214]
+    stated = ">" if stamp == b"\x11\x11" else "<" if stamp in (b"\x44\x41", b"\x44\x44") else None
+    readings = {
+        order: struct.unpack_from(order + "4i", head, 0) + struct.unpack_from(order + "i", head, 92) for order in "<>"
+    }
+    plausible = [order for order, (nc, nr, ns, mode, _) in readings.items() if min(nc, nr, ns) > 0 and mode in MODES]
+    for order in plausible or [stated or "<"]:
+        nc, nr, ns, mode, extended = readings[order]
+        if extended < 0 or (size is not None and HEADER_BYTES + extended > size):
+            raise VolumeReadError(
+                path, "an extended header (NSYMBT) within the file", f"NSYMBT = {extended} in a file of {size} bytes"
+            )
+        if compressed and extended > max_volume_bytes():
+            raise VolumeReadError(path, "an extended header (NSYMBT) of a sensible size", f"NSYMBT = {extended}")
+        if not plausible:
+            if stated is not None and min(nc, nr, ns) <= 0:
+                raise VolumeReadError(
+                    path, "positive NC, NR, NS (the map's columns, rows, sections)", f"{nc}, {nr}, {ns}"
+                )
+            return  # no byte order reads as a map: mrcfile says what is wrong
+        available = None if size is None else size - HEADER_BYTES - extended
+        if mode == 101:  # 4-bit voxels, two to a byte along each row
+            check_claimed_size(path, ((nc + 1) // 2, nr, ns), 1, available, "the MRC header (mode 101)")
+        else:
+            check_claimed_size(path, (nc, nr, ns), BYTES_PER_VOXEL[mode], available, "the MRC header")
 
 
 def _plausible_header(head):
