@@ -294,8 +294,8 @@ def _dicom(path, image):
 # -- the parent: one child per target, their results in one report -------------------------------------------------
 
 
-def run_target(target, runs, seconds, rss_limit_mb, strict=False):
-    folder = os.path.join(OUT, target)
+def run_target(target, runs, seconds, rss_limit_mb, strict=False, out=OUT):
+    folder = os.path.join(out, target)
     shutil.rmtree(folder, ignore_errors=True)
     corpus, crashes = os.path.join(folder, "corpus"), os.path.join(folder, "crashes")
     os.makedirs(crashes)
@@ -343,7 +343,8 @@ def main(argv):
     parser.add_argument("--runs", type=int, default=100_000, help="inputs per target (default 100 000)")
     parser.add_argument("--seconds", type=int, default=600, help="at most this long per target (default 600)")
     parser.add_argument("--rss-limit-mb", type=int, default=2048, help="peak memory per target (default 2048)")
-    parser.add_argument("--report", default=os.path.join(OUT, "report.json"))
+    parser.add_argument("--out", default=OUT, help="the work folder: corpora, kept inputs, logs (default out/fuzz)")
+    parser.add_argument("--report", help="the report (default OUT/report.json)")
     parser.add_argument(
         "--strict",
         action="store_true",
@@ -360,7 +361,7 @@ def main(argv):
         parser.error(f"unknown targets {unknown}; known: {', '.join(TARGETS)}")
     results = []
     for target in args.targets or list(TARGETS):
-        result = run_target(target, args.runs, args.seconds, args.rss_limit_mb, args.strict)
+        result = run_target(target, args.runs, args.seconds, args.rss_limit_mb, args.strict, args.out)
         results.append(result)
         verdict = "ok" if result["exit_status"] == 0 else f"FAILED ({len(result['crashes'])} input(s) kept)"
         print(
@@ -370,6 +371,7 @@ def main(argv):
         )
         if result["failure"]:
             print(result["failure"], flush=True)
+    args.report = args.report or os.path.join(args.out, "report.json")
     os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
     with open(args.report, "w") as handle:
         json.dump({"format": "voxel_optics.FuzzReport/1", "targets": results}, handle, indent=2)

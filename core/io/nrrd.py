@@ -16,6 +16,7 @@ from ..volume import Volume
 from ._common import (
     VolumeReadError,
     check_array,
+    check_claimed_size,
     check_file,
     looks_like_ct,
     mm_per_unit,
@@ -45,6 +46,24 @@ SPACE_NAMES = {
 SPATIAL_KINDS = {"domain", "space"}
 
 
+def _check_size(path, header, sizes):
+    """The voxels the header claims, held to the memory limit before pynrrd inflates or allocates them (its own
+    check compares a raw file's size with them, but only after a gzip or bzip2 stream is inflated)."""
+    itemsize = next((n for names, n in TYPE_BYTES if str(header.get("type", "")).strip() in names), None)
+    if itemsize is not None:  # an unknown type: pynrrd says so when it reads
+        check_claimed_size(path, sizes, itemsize, None, "the NRRD header's sizes")
+
+
+TYPE_BYTES = (  # the NRRD format's type names (teem's nrrdTypeNames and their aliases) and their sizes
+    (("signed char", "int8", "int8_t", "uchar", "unsigned char", "uint8", "uint8_t"), 1),
+    (("short", "short int", "signed short", "signed short int", "int16", "int16_t"), 2),
+    (("ushort", "unsigned short", "unsigned short int", "uint16", "uint16_t"), 2),
+    (("int", "signed int", "int32", "int32_t", "uint", "unsigned int", "uint32", "uint32_t", "float"), 4),
+    (("longlong", "long long", "long long int", "signed long long", "signed long long int", "int64", "int64_t"), 8),
+    (("ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64_t", "double"), 8),
+)
+
+
 def read(path):
     """The NRRD file (attached or detached data) as a Volume."""
     import nrrd
@@ -58,6 +77,7 @@ def read(path):
     except (nrrd.NRRDError, OSError, ValueError, UnicodeDecodeError) as exc:
         raise VolumeReadError(path, "a valid NRRD header", f"{type(exc).__name__}: {exc}") from exc
     sizes = [int(n) for n in header.get("sizes", [])]
+    _check_size(path, header, sizes)
     try:
         if "data file" in header or "datafile" in header:  # read with the UTF-8 header: the name may be non-ASCII
             data = nrrd.read_data(header, None, path, index_order="F")

@@ -11,6 +11,7 @@ import struct
 import numpy as np
 
 NRRD_HEADER = b"NRRD0004\ntype: short\ndimension: 3\nsizes: 9 9 9\nendian: little\nencoding: raw\n\n"
+NRRD_GZIP_HEADER = b"NRRD0004\ntype: float\ndimension: 3\nsizes: 30000 30000 30000\nendian: little\nencoding: gzip\n\n"
 SPEC = {"format": "voxel_optics.RenderSpec/1", "input": {"path": "sample:HEAD_PHANTOM"}, "output": {"path": "a.png"}}
 
 
@@ -195,6 +196,11 @@ CASES = [
         "an NRRD with less data than its sizes",
         lambda d: _read(_file(d, "s.nrrd", NRRD_HEADER)),
         "Size of the data does not equal",
+    ),
+    (
+        "a gzip NRRD claiming more than the memory limit",
+        lambda d: _read(_file(d, "g.nrrd", NRRD_GZIP_HEADER + gzip.compress(bytes(100)))),
+        "as claimed by the NRRD header's sizes",
     ),
     (
         "an MRC with negative dimensions",
