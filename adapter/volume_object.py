@@ -293,6 +293,28 @@ def index_to_world(obj):
     return np.array(obj.matrix_world, dtype=np.float64) @ index_to_scene
 
 
+def world_box(obj):
+    """(low, high) corners of the axis-aligned world box around the volume's voxel cells."""
+    shape = np.array(obj.data.voxel_optics.grid_shape, dtype=np.float64)
+    corners = np.array(
+        [[i, j, k, 1.0] for i in (-0.5, shape[0] - 0.5) for j in (-0.5, shape[1] - 0.5) for k in (-0.5, shape[2] - 0.5)]
+    )
+    world = (corners @ index_to_world(obj).T)[:, :3]
+    return world.min(axis=0), world.max(axis=0)
+
+
+def overlapping_volumes(scene, obj):
+    """The other Voxel Optics volumes of the scene whose world boxes overlap ``obj``'s (co-registered scans do)."""
+    low, high = world_box(obj)
+    found = []
+    for other in voxel_optics_volumes(scene):
+        if other is not obj:
+            a, b = world_box(other)
+            if np.all(a < high) and np.all(low < b):
+                found.append(other)
+    return found
+
+
 def store_histogram(obj, data=None):
     """Count the volume's values (128 bins over its range) into its classify settings; returns the histogram."""
     data = values_volume(obj).data if data is None else data

@@ -6,6 +6,7 @@ Panels only draw properties and operator buttons; every action is an operator.
 """
 
 import json
+import os
 
 import bpy
 import numpy as np
@@ -16,7 +17,7 @@ from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
 from ..core import transfer as core_transfer
 
-HISTOGRAM_SIZE = (128, 64)
+HISTOGRAM_SIZE = (128, 128)  # square: Blender draws an icon square, so a wide picture sat in an empty box
 _previews = {}
 
 
@@ -115,6 +116,38 @@ def draw_import(layout, context):
             box.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
 
 
+def draw_source(layout, context):
+    """The volume's facts: its file, grid and values, what the import found; where the scene's steps are."""
+    settings = context.volume.voxel_optics
+    if not settings.is_voxel_optics:
+        layout.label(text="Not imported by Voxel Optics", icon="INFO")
+        return
+    layout.use_property_split = True
+    source = settings.source_path
+    col = layout.column(align=True)
+    col.label(text=os.path.basename(source) if source and not source.startswith("sample:") else source or "—")
+    shape = " × ".join(str(n) for n in settings.grid_shape)
+    col.label(text=f"{shape} voxels of {settings.voxel_size:.3g} scene units")
+    col.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units} ({settings.modality})")
+    for note in json.loads(settings.import_warnings_json or "[]"):
+        box = layout.column(align=True)
+        box.alert = True
+        for n, line in enumerate(wrapped(note, context)):
+            box.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
+    for n, line in enumerate(
+        wrapped("Import, cutting planes and rendering: the 3D View's sidebar (N) › Voxel Optics", context)
+    ):
+        layout.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+
+
+def _icon_scale(context, low=6.0, high=12.0):
+    """The histogram picture's size in UI units (20 px at scale 1): the panel's width, within low…high."""
+    region = getattr(context, "region", None)
+    width = region.width if region is not None and region.width > 1 else 300
+    ui_scale = getattr(getattr(getattr(context, "preferences", None), "system", None), "ui_scale", 1.0) or 1.0
+    return float(min(high, max(low, (width - 50) / (20.0 * ui_scale))))
+
+
 def draw_classify(layout, context):
     obj = active_volume(context)
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
@@ -143,12 +176,13 @@ def draw_classify(layout, context):
         box.operator("voxel_optics.compute_histogram", icon="SEQ_HISTOGRAM")
     else:
         if icon:  # 0 where Blender makes no icons (background mode)
-            box.template_icon(icon_value=icon, scale=6.0)
-        counts, opacity = sparklines(obj)
-        col = box.column(align=True)
-        col.label(text=f"Voxels   {counts}")
-        col.label(text=f"Opacity {opacity}")
-        col.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
+            box.template_icon(icon_value=icon, scale=_icon_scale(context))
+        else:  # no picture: the same as text (it may be cut off in a narrow panel)
+            counts, opacity = sparklines(obj)
+            col = box.column(align=True)
+            col.label(text=f"Voxels   {counts}")
+            col.label(text=f"Opacity {opacity}")
+        box.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
         box.operator("voxel_optics.compute_histogram", text="Recount", icon="FILE_REFRESH")
     box = layout.box()
     box.label(text="Stops")
@@ -301,6 +335,8 @@ STEPS = (
     ("cut", "4  Cut", "MOD_BOOLEAN", draw_cut, True),
     ("render", "5  Render", "RENDER_STILL", draw_render, True),
 )
+VOLUME_STEPS = ("classify", "mode")
+"""The steps that belong to one volume: the Properties editor's Volume tab shows these (the others are the scene's)."""
 
 
 # -- panel classes ---------------------------------------------------------------------------------
@@ -313,10 +349,15 @@ class VIEW3D_PT_voxel_optics(bpy.types.Panel):
     bl_category = "Voxel Optics"
 
     def draw(self, context):
-        self.layout.label(text="Import → Classify → Mode → Cut → Render")
+        col = self.layout.column(align=True)
+        for line in wrapped("Import → Classify → Mode → Cut → Render", context):  # the sidebar may be narrow
+            col.label(text=line)
 
 
 class DATA_PT_voxel_optics(bpy.types.Panel):
+    """The Properties editor's Volume tab: what belongs to this volume (its source, classification and mode); the
+    scene's steps (import, cutting planes, camera, render job) stay in the 3D View's sidebar."""
+
     bl_label = "Voxel Optics"
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
@@ -327,7 +368,7 @@ class DATA_PT_voxel_optics(bpy.types.Panel):
         return context.volume is not None
 
     def draw(self, context):
-        self.layout.label(text="Import → Classify → Mode → Cut → Render")
+        draw_source(self.layout, context)
 
 
 def _step_panel(parent, key, label, icon, draw, needs_volume):
@@ -377,8 +418,8 @@ class OBJECT_PT_voxel_optics_plane(bpy.types.Panel):
         self.layout.prop(plane, "inverted")
 
 
-STEP_PANELS = tuple(
-    _step_panel(parent, *step) for parent in (VIEW3D_PT_voxel_optics, DATA_PT_voxel_optics) for step in STEPS
+STEP_PANELS = tuple(_step_panel(VIEW3D_PT_voxel_optics, *step) for step in STEPS) + tuple(
+    _step_panel(DATA_PT_voxel_optics, *step) for step in STEPS if step[0] in VOLUME_STEPS
 )
 _CLASSES = (
     VOXEL_OPTICS_UL_color_stops,

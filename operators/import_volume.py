@@ -17,7 +17,7 @@ from bpy_extras.io_utils import ImportHelper
 
 from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file
 from ..adapter.staging import frame_camera
-from ..adapter.volume_object import voxel_optics_volumes
+from ..adapter.volume_object import overlapping_volumes, voxel_optics_volumes
 from ..core import io as core_io
 
 
@@ -101,6 +101,14 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         for warning in volume.metadata.get("warnings", []):  # NaN or infinite voxels, a spacing the file lacks
             self.report({"WARNING"}, f"{os.path.basename(path)}: {warning}")
+        overlapping = overlapping_volumes(context.scene, obj)
+        if overlapping:  # placed where its file says: co-registered scans share their space
+            self.report(
+                {"INFO"},
+                f"{obj.name} is placed where its file says and overlaps {', '.join(o.name for o in overlapping)} "
+                "(co-registered scans share their space); to see it beside them, move it (G, or the Object "
+                "properties' Location)",
+            )
         others = volume.metadata.get("other_series") or []
         if others:
             chosen = "the one asked for" if self.series_uid else "the largest"

@@ -8,7 +8,7 @@ the shared preset files and the first bytes of the shared volumes), libFuzzer's 
 file and read the way the extension reads it. A run fails on an exception other than the target's documented error
 type (core.io.VolumeReadError for readers, core.spec.SpecError for specs, ValueError for transfer-function files),
 on a read longer than 5 s (a hang), or on memory over the stated bound (--rss-limit-mb, default 2048; readers may
-allocate at most $VOXEL_OPTICS_MAX_VOLUME_BYTES, set here to 256 MiB). A failing input is kept in
+allocate at most $VOXEL_OPTICS_MAX_VOLUME_BYTES, set here to 64 MiB). A failing input is kept in
 out/fuzz/<target>/crash-*; out/fuzz/report.json has the runs, seconds, peak memory and result per target.
 `make fuzz` runs 100 000 inputs per target; CI runs a short pass (--seconds 15 each).
 """
@@ -25,7 +25,7 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 OUT = os.path.join(ROOT, "out", "fuzz")
-MAX_VOLUME_BYTES = 256 * 2**20
+MAX_VOLUME_BYTES = 64 * 2**20  # a reader makes a few copies of a volume: the peak stays well inside the bound
 GROWTH_KEPT_MB = 200  # an input that raises the process's peak memory by more is kept as crashes/peak-*
 
 # target → (the file name each input is written to, the kind of reader: its documented error follows from it)

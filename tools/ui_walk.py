@@ -493,13 +493,7 @@ def do_render():
     image_path = scene.voxel_optics.output_path
     report_path = os.path.splitext(image_path)[0] + ".report.json"
     report = json.load(open(report_path)) if os.path.exists(report_path) else None
-    if os.path.exists(image_path):  # show it where the Properties editor was
-        area = area_of("PROPERTIES")
-        area.type = "IMAGE_EDITOR"
-        area.spaces.active.image = bpy.data.images.load(image_path, check_existing=True)
-        with bpy.context.temp_override(window=window(), area=area, region=region_of(area, "WINDOW")):
-            bpy.ops.image.view_all(fit_view=True)
-    yield 1.0
+    yield 1.0  # the Render button opens Blender's render view on the image itself
     return {
         "operator": "voxel_optics.render",
         "result": result,

@@ -183,7 +183,7 @@ def _file_spacing(tif):
             resolution = _resolution_pixels_per_unit(page)
             if resolution:
                 x, y = (per_unit / r for r in resolution)
-                z = float(meta["spacing"]) * per_unit if "spacing" in meta else x
+                z = (_number(meta.get("spacing"), float) or x / per_unit) * per_unit
                 return (x, y, z), "ImageJ"
     if xy:
         return (xy[0], xy[1], xy[0]), "resolution tags (z spacing copies x)"
@@ -194,18 +194,28 @@ def _resolution_pixels_per_unit(page):
     """(x, y) pixels per unit from XResolution/YResolution, or None when absent or degenerate."""
     try:
         values = [page.tags[name].value for name in ("XResolution", "YResolution")]
-    except KeyError:
+        per_unit = [float(numerator) / float(denominator) for numerator, denominator in values if denominator]
+    except (KeyError, TypeError, ValueError):  # absent, or not a rational (a damaged tag: the default spacing)
         return None
-    per_unit = [numerator / denominator for numerator, denominator in values if denominator]
     if len(per_unit) != 2 or min(per_unit) <= 0 or per_unit == [1.0, 1.0]:
         return None
     return per_unit
 
 
+def _number(value, kind=int):
+    """A tag's or metadata entry's value as one number (a damaged file may give a tuple or text): None if not."""
+    if isinstance(value, (tuple, list)) and len(value) == 1:
+        value = value[0]
+    try:
+        return kind(value)
+    except (TypeError, ValueError):
+        return None
+
+
 def _resolution_mm(page):
     """(x, y) pixel size in mm from resolution tags with ResolutionUnit inch (2) or cm (3), else None."""
     tag = page.tags.get("ResolutionUnit")
-    mm_per = {2: 25.4, 3: 10.0}.get(int(tag.value) if tag is not None else 2)
+    mm_per = {2: 25.4, 3: 10.0}.get(_number(tag.value) if tag is not None else 2)
     resolution = _resolution_pixels_per_unit(page)
     if mm_per is None or resolution is None or (mm_per == 25.4 and resolution[0] in SCREEN_DPI):
         return None

@@ -269,3 +269,21 @@ def test_nan_and_infinite_voxels_are_said_and_kept_with_the_volume(clean_scene, 
     assert bpy.ops.voxel_optics.import_volume(filepath=str(path)) == {"FINISHED"}
     warnings = json.loads(bpy.context.active_object.data.voxel_optics.import_warnings_json)
     assert warnings[0].startswith("2 voxels are NaN: treated as empty") and warnings[1].startswith("1 voxel is +inf")
+
+
+def test_a_second_volume_is_placed_where_its_file_says_and_the_overlap_is_said(clean_scene, extension, tmp_path):
+    data = np.linspace(0, 1, 8**3, dtype=np.float32).reshape(8, 8, 8)
+    first, second = tmp_path / "first.npy", tmp_path / "second.npy"
+    np.save(first, data)
+    np.save(second, data[::-1].copy())
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(first)) == {"FINISHED"}
+    a = bpy.context.active_object
+    volume_object = importlib.import_module(extension + ".adapter.volume_object")
+    assert volume_object.overlapping_volumes(bpy.context.scene, a) == []
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(second)) == {"FINISHED"}
+    b = bpy.context.active_object
+    assert tuple(a.matrix_world.translation) == tuple(b.matrix_world.translation)  # where the files say: together
+    assert volume_object.overlapping_volumes(bpy.context.scene, b) == [a]
+    b.location.x += 2 * (volume_object.world_box(a)[1][0] - volume_object.world_box(a)[0][0])
+    bpy.context.view_layer.update()
+    assert volume_object.overlapping_volumes(bpy.context.scene, b) == []

@@ -97,12 +97,25 @@ def tf_of(obj):
 def test_panels_are_in_the_order_of_the_work(extension, mod):
     panels = mod("addon.panels")
     assert [label for _, label, *_ in panels.STEPS] == ["1  Import", "2  Classify", "3  Mode", "4  Cut", "5  Render"]
-    for space, parent in (("VIEW_3D", "VIEW3D_PT_voxel_optics"), ("PROPERTIES", "DATA_PT_voxel_optics")):
+    for space, parent, count in (("VIEW_3D", "VIEW3D_PT_voxel_optics", 5), ("PROPERTIES", "DATA_PT_voxel_optics", 2)):
         children = [cls for cls in panels.STEP_PANELS if cls.bl_parent_id == parent]
-        assert len(children) == 5 and all(hasattr(bpy.types, cls.__name__) for cls in children)
+        assert len(children) == count and all(hasattr(bpy.types, cls.__name__) for cls in children)
         assert all(cls.bl_space_type == space for cls in children)
     assert bpy.types.VIEW3D_PT_voxel_optics.bl_category == "Voxel Optics"
     assert bpy.types.DATA_PT_voxel_optics.bl_context == "data"
+
+
+def test_the_volume_tab_shows_the_volume_not_the_scene(volume, mod):
+    """The Properties editor's Volume tab: the source's facts, Classify and Mode; no import, cut or render job."""
+    panels = mod("addon.panels")
+    children = [cls.bl_label for cls in panels.STEP_PANELS if cls.bl_parent_id == "DATA_PT_voxel_optics"]
+    assert children == ["2  Classify", "3  Mode"]
+    log = []
+    with bpy.context.temp_override(volume=volume.data):
+        panels.draw_source(FakeLayout(log), bpy.context)
+    labels = [value for kind, value in log if kind == "label"]
+    assert any("voxels of" in text for text in labels) and any("sidebar (N)" in text for text in labels)
+    assert not [value for kind, value in log if kind == "operator"]
 
 
 def test_every_button_is_an_operator_and_undoable_where_it_changes_the_scene(volume, mod):
