@@ -261,21 +261,24 @@ def draw_render(layout, context):
     s = scene.voxel_optics
     box = layout.box()
     box.label(text="Camera", icon="CAMERA_DATA")
-    row = box.row(align=True)
-    row.prop(s, "camera_azimuth")
-    row.prop(s, "camera_elevation")
-    row = box.row(align=True)
-    row.prop(s, "camera_distance_factor")
-    row.prop(s, "camera_type", text="")
+    col = box.column(align=True)  # one setting a row, label beside it: nothing cut to "Azim…" in a narrow panel
+    col.use_property_split, col.use_property_decorate = True, False
+    col.prop(s, "camera_azimuth", text="Azimuth")
+    col.prop(s, "camera_elevation", text="Elevation")
+    col.prop(s, "camera_distance_factor", text="Distance")
+    col = box.column()
+    col.use_property_split, col.use_property_decorate = True, False
+    col.prop(s, "camera_type", text="Type")
     if s.camera_type == "PERSP":
-        box.prop(s, "camera_lens")
+        col.prop(s, "camera_lens")
     op = box.operator("voxel_optics.orbit_camera", icon="ORIENTATION_GIMBAL")
     op.azimuth, op.elevation, op.distance_factor = s.camera_azimuth, s.camera_elevation, s.camera_distance_factor
     op.camera_type, op.lens = s.camera_type, s.camera_lens
-    row = box.row(align=True)
-    row.prop(scene.render, "resolution_x", text="X")
-    row.prop(scene.render, "resolution_y", text="Y")
-    box.prop(s, "samples")
+    col = box.column(align=True)
+    col.use_property_split, col.use_property_decorate = True, False
+    col.prop(scene.render, "resolution_x", text="Resolution X")
+    col.prop(scene.render, "resolution_y", text="Y")
+    col.prop(s, "samples")
     box = layout.box()
     box.label(text="Lights and Background", icon="LIGHT_AREA")
     row = box.row(align=True)
@@ -289,20 +292,19 @@ def draw_render(layout, context):
     sub.prop(s, "background_color", text="")
     box = layout.box()
     box.label(text="Overlays", icon="IMAGE_DATA")
-    row = box.row(align=True)
-    row.prop(s, "legend")
-    sub = row.row(align=True)
-    sub.active = s.legend
-    sub.prop(s, "legend_labels")
-    sub.prop(s, "legend_position", text="")
-    if s.legend:
-        box.prop(s, "legend_units")
-    row = box.row(align=True)
-    row.prop(s, "scale_bar")
-    sub = row.row(align=True)
-    sub.active = s.scale_bar
-    sub.prop(s, "scale_bar_length_mm", text="mm")
-    sub.prop(s, "scale_bar_position", text="")
+    box.prop(s, "legend")
+    if s.legend:  # only what applies
+        col = box.column(align=True)
+        col.use_property_split, col.use_property_decorate = True, False
+        col.prop(s, "legend_labels", text="Labels")
+        col.prop(s, "legend_position", text="Position")
+        col.prop(s, "legend_units")
+    box.prop(s, "scale_bar")
+    if s.scale_bar:
+        col = box.column(align=True)
+        col.use_property_split, col.use_property_decorate = True, False
+        col.prop(s, "scale_bar_length_mm", text="Length (mm)")
+        col.prop(s, "scale_bar_position", text="Position")
     box.prop(s, "font_path")
     box = layout.box()
     box.label(text="Animation", icon="RENDER_ANIMATION")

@@ -9,6 +9,7 @@ Deflate, LZW, PackBits and zstd pages decode without extra packages; JPEG-family
 imagecodecs, which is not bundled.
 """
 
+import math
 import os
 import struct
 import xml.etree.ElementTree as ElementTree
@@ -115,6 +116,19 @@ def check_structure(path):
     return len(seen)
 
 
+def _check_segments(path, tif):
+    """No more strips or tiles than the file has bytes for: tifffile decodes every one its tags imply (1.6 million
+    for a 441-byte file took seconds: fuzzing found it), where each needs at least its offset and byte count."""
+    size = os.path.getsize(path)
+    segments = 0
+    for page in tif.pages:
+        segments += math.prod(getattr(page, "chunked", (1,)) or (1,))
+        if segments > size:
+            raise VolumeReadError(
+                path, f"at most {size} strips or tiles (one per byte of the file)", f"{segments} or more in its tags"
+            )
+
+
 def _read_file(path, tifffile, channel):
     """(array (x, y, z[, t]), spacing mm, spacing source, metadata) of one TIFF file."""
     try:
@@ -122,6 +136,7 @@ def _read_file(path, tifffile, channel):
             series = tif.series[0]
             axes = series.axes
             check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
+            _check_segments(path, tif)
             stack = series.asarray()
             spacing, source = _file_spacing(tif)
             extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}
