@@ -286,7 +286,7 @@ def draw_render(layout, context):
     row.operator("voxel_optics.add_light_rig", text="Set").rig = s.light_rig
     box.prop(s, "transparent")
     row = box.row(align=True)
-    row.prop(s, "use_background_color")
+    row.prop(s, "use_background_color", text="Background")
     sub = row.row()
     sub.active = s.use_background_color
     sub.prop(s, "background_color", text="")
