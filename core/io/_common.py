@@ -122,8 +122,8 @@ def check_values_and_spacing(volume, path):
         counts = {"NaN": 0, "+inf": 0, "-inf": 0}
         for block in _blocks(data):  # bounded memory: a bool mask per block, not per volume
             counts["NaN"] += int(np.count_nonzero(np.isnan(block)))
-            counts["+inf"] += int(np.count_nonzero(block == np.inf))
-            counts["-inf"] += int(np.count_nonzero(block == -np.inf))
+            counts["+inf"] += int(np.count_nonzero(np.isposinf(block)))  # (not `block == inf`: atheris, tracing each
+            counts["-inf"] += int(np.count_nonzero(np.isneginf(block)))  # comparison, keeps both operands alive)
         if sum(counts.values()) == data.size:
             found = ", ".join(f"{n} {kind}" for kind, n in counts.items() if n)
             raise VolumeReadError(path, "at least one finite voxel value", f"all {data.size} voxels are not: {found}")
