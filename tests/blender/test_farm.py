@@ -43,6 +43,34 @@ def run_farm(*args, user_dir, report, timeout=600):
     )
 
 
+def farm_until(report, spec, *args, user_dir):
+    """The farm on 2 workers in a process of its own, returned once ``report`` (a frame's) exists."""
+    farm = subprocess.Popen(
+        [
+            sys.executable,
+            FARM,
+            spec,
+            "--workers",
+            "2",
+            *args,
+            "--user-dir",
+            str(user_dir),
+            "--report",
+            str(report.parent / "report.json"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + 300
+    while not os.path.exists(report):
+        if farm.poll() is not None or time.monotonic() > deadline:
+            farm.kill()
+            raise AssertionError(f"the farm ended or stalled before {report.name}: {farm.communicate()[0][-3000:]}")
+        time.sleep(0.05)
+    return farm
+
+
 def frame_images(folder):
     return sorted(name for name in os.listdir(folder) if name.endswith(".png"))
 
@@ -199,29 +227,8 @@ def test_a_killed_worker_loses_no_finished_frame(tmp_path, user_dir):
     import psutil
 
     spec = turntable_spec(tmp_path, "turn.json", 8, resolution=96, samples=64)
-    farm = subprocess.Popen(
-        [
-            sys.executable,
-            FARM,
-            spec,
-            "--workers",
-            "2",
-            "--frames-per-task",
-            "8",
-            "--user-dir",
-            str(user_dir),
-            "--report",
-            str(tmp_path / "report.json"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    farm = farm_until(tmp_path / "turn_0002.report.json", spec, "--frames-per-task", "8", user_dir=user_dir)
     try:
-        deadline = time.monotonic() + 300
-        while not os.path.exists(tmp_path / "turn_0002.report.json"):
-            assert farm.poll() is None and time.monotonic() < deadline, "the farm ended before its second frame"
-            time.sleep(0.05)
         before = {n: os.stat(tmp_path / n).st_mtime_ns for n in os.listdir(tmp_path) if n.endswith(".report.json")}
         (server,) = [
             p
@@ -307,18 +314,8 @@ def test_ctrl_c_cancels_the_job_keeps_its_frames_and_a_second_run_finishes_it(tm
     import psutil
 
     spec = turntable_spec(tmp_path, "turn.json", 8, resolution=96, samples=64)
-    command = [sys.executable, FARM, spec, "--workers", "2", "--frames-per-task", "2", "--user-dir", str(user_dir)]
-    farm = subprocess.Popen(
-        [*command, "--report", str(tmp_path / "report.json")],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    farm = farm_until(tmp_path / "turn_0001.report.json", spec, "--frames-per-task", "2", user_dir=user_dir)
     try:
-        deadline = time.monotonic() + 300
-        while not os.path.exists(tmp_path / "turn_0001.report.json"):
-            assert farm.poll() is None and time.monotonic() < deadline, "the farm ended before its first frame"
-            time.sleep(0.05)
         farm.send_signal(signal.SIGINT)
         output, _ = farm.communicate(timeout=120)
     finally:
