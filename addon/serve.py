@@ -57,11 +57,9 @@ def run_task(task, state, before_frame=None):
     spec = render_job.load_spec(task["spec"], None, task.get("output_dir"), task.get("resolution"), task.get("samples"))
     frames = [int(frame) for frame in task["frames"]]
     scene = bpy.context.scene
-    chosen = render_job.frames_to_render(spec, only=frames, skip_done=True)
-    todo = {entry[1] for entry in chosen}
     result = {"status": "done", "message": "", "rendered": [], "images": [], "scene": "none", "input_bytes_read": 0}
-    result["skipped"] = [frame for frame in frames if frame not in todo]
-    if not chosen:
+    result["skipped"] = frames  # until some are rendered: those render_frames finds done as it starts are not
+    if not render_job.frames_to_render(spec, only=frames, skip_done=True):
         return result
     key = json.dumps([os.path.abspath(task["spec"]), spec.to_dict()], sort_keys=True)
     obj = state.get("obj")
@@ -71,7 +69,6 @@ def run_task(task, state, before_frame=None):
         state.clear()
         render_job.empty_scene(scene)
         bpy.data.orphans_purge(do_recursive=True)  # the last spec's volume, materials, images
-        render_job.set_threads(scene, task.get("threads"))
         obj = render_job.build_scene(bpy.context, spec)
         state.update(key=key, obj=obj, settings=render_job.prepare_render(bpy.context, obj, spec))
         result["scene"], result["input_bytes_read"] = "built", input_bytes(spec)
@@ -81,6 +78,7 @@ def run_task(task, state, before_frame=None):
     )
     result["rendered"] = [report["frame"] for report in reports]
     result["images"] = [report["image"] for report in reports]
+    result["skipped"] = [frame for frame in frames if frame not in result["rendered"]]
     return result
 
 

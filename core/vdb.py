@@ -393,11 +393,12 @@ def vdb_is_current(path, volume, **write_options):
     return stored is not None and stored == content_hash(volume, **write_options)
 
 
-def read_vdb_grids(path, scene_units_per_mm=None):
+def read_vdb_grids(path, scene_units_per_mm=None, untrusted=False):
     """{grid name: Volume} for every grid in a .vdb file (vector grids give (nx, ny, nz, 3) arrays).
 
     The affine is returned in mm using the file's scene_units_per_mm stamp, else the given value,
-    else 0.001 (a Blender metre scene); metadata says which.
+    else 0.001 (a Blender metre scene); metadata says which. ``untrusted``: a file someone gave us, not one of
+    our cache's (:func:`_read_untrusted`).
     """
     path = check_file(path, "an OpenVDB file")
     with open(path, "rb") as handle:
@@ -405,7 +406,7 @@ def read_vdb_grids(path, scene_units_per_mm=None):
     if not is_vdb(head):
         raise VolumeReadError(path, "an OpenVDB file (magic 0x56444220)", f"first bytes {head!r}")
     try:
-        grids, file_metadata = _read_all(path)
+        grids, file_metadata = _read_untrusted(path) if untrusted else _deps.openvdb().readAll(path)
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         raise VolumeReadError(path, "a complete, readable OpenVDB file", f"{type(exc).__name__}: {exc}") from exc
     volumes = {}
@@ -420,7 +421,7 @@ def read_vdb_grids(path, scene_units_per_mm=None):
     return volumes
 
 
-def _read_all(path):
+def _read_untrusted(path):
     """(grids, file metadata) of a .vdb file someone gave us: by the built-in reader, which checks every size
     against the file before it allocates, and by OpenVDB's own only for Blosc-compressed grids, which the built-in
     one does not decode (OpenVDB's C++ reader allocates what a corrupt size says: 20 GB for a 2 kB file, found by
@@ -434,13 +435,13 @@ def _read_all(path):
         return openvdb.readAll(path)
 
 
-def read_vdb(path, grid_name=None, scene_units_per_mm=None):
+def read_vdb(path, grid_name=None, scene_units_per_mm=None, untrusted=False):
     """The first float grid (or grid_name) of a .vdb file as a Volume; metadata['grid_names'] lists all grids.
 
     Inverse of write_vdb: values come back as the data's own (the stamped ``value_offset`` added back), in
-    their original dtype where it holds them exactly, and the affine in mm.
+    their original dtype where it holds them exactly, and the affine in mm. ``untrusted`` as read_vdb_grids'.
     """
-    volumes = read_vdb_grids(path, scene_units_per_mm)
+    volumes = read_vdb_grids(path, scene_units_per_mm, untrusted)
     if grid_name is None:
         grid_name = next((n for n, v in volumes.items() if v.metadata["vdb_value_type"] in ("float", "double")), None)
     if grid_name not in volumes:
@@ -450,6 +451,12 @@ def read_vdb(path, grid_name=None, scene_units_per_mm=None):
     volume = volumes[grid_name]
     volume.metadata["grid_names"] = list(volumes)
     return volume
+
+
+def read_vdb_file(path, grid_name=None, scene_units_per_mm=None):
+    """A .vdb file a user imports (core.io's OpenVDB reader): :func:`read_vdb` with every size checked before it
+    is allocated. The extension's own cache files, which it wrote, are read by OpenVDB directly."""
+    return read_vdb(path, grid_name, scene_units_per_mm, untrusted=True)
 
 
 def mirrored_axis(affine):

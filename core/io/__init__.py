@@ -81,7 +81,9 @@ FORMATS = {
             "mrc", "MRC/CCP4 map", (".mrc", ".map", ".ccp4", ".mrcs", ".rec", ".mrc.gz", ".map.gz", ".ccp4.gz"), ".mrc"
         ),
         Format("opendx", "OpenDX", (".dx", ".dx.gz"), ".opendx"),
-        Format("vdb", "OpenVDB", (".vdb",), "..vdb", function="read_vdb", options=("grid_name", "scene_units_per_mm")),
+        Format(
+            "vdb", "OpenVDB", (".vdb",), "..vdb", function="read_vdb_file", options=("grid_name", "scene_units_per_mm")
+        ),
     )
 }
 
