@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core import io as core_io
 from ..core.io._common import crop_and_downsample
-from ..core.spec import UNIT_SCALE, automatic_scale, float32_decimal
+from ..core.spec import SAMPLE_PREFIX, UNIT_SCALE, automatic_scale, float32_decimal
 from ..sample_data import synthetic
 from .paths import cache_dir
 from .progress import Progress
@@ -138,7 +138,7 @@ def import_file(context, path, options):
     Volume read), with progress (wm.progress_* in the UI, a console line per step in batch mode). Raises one of
     IMPORT_ERRORS and makes nothing when the file or the options are bad."""
     with Progress(context, f"importing {os.path.basename(path)}", 2) as progress:
-        volume = options.level_of_detail(core_io.read(path, **options.reader_options(path)))
+        volume = read_source(path, options)
         progress.step(f"read {volume.shape} {volume.data.dtype}")
         obj, report = create_volume_object(
             context,
@@ -153,11 +153,33 @@ def import_file(context, path, options):
     return obj, report, volume
 
 
-def add_sample(context, kind, resolution=64, size_mm=200.0):
-    """A synthetic sample volume (sample_data.synthetic) as a Volume object (size_mm in single precision, as the
-    Add Sample operator's property holds it)."""
+def recorded_options(obj):
+    """The options a volume was imported with (core.spec.InputSpec's fields but path), as import_file recorded them
+    on it; none for a sample volume, or for one imported before they were recorded (the defaults)."""
+    settings = obj.data.voxel_optics
+    if settings.source_path.startswith(SAMPLE_PREFIX) or not settings.import_options_json:
+        return {}
+    options = json.loads(settings.import_options_json)
+    if options.get("crop") is not None:
+        options["crop"] = tuple((int(lo), int(hi)) for lo, hi in options["crop"])
+    return options
+
+
+def read_source(path, options):
+    """The volume a file gives with ``options`` (ImportOptions): read, then cropped and downsampled."""
+    return options.level_of_detail(core_io.read(path, **options.reader_options(path)))
+
+
+def sample_volume(kind, resolution=64, size_mm=200.0):
+    """A synthetic sample volume (sample_data.synthetic), its path "sample:KIND:RESOLUTION:SIZE" (size_mm in single
+    precision, as the Add Sample operator's property holds it)."""
     size_mm = _single(size_mm)
     volume = synthetic.GENERATORS[kind](resolution, size_mm)
     volume.metadata["path"] = f"sample:{kind}:{resolution}:{size_mm}"
-    obj, _ = create_volume_object(context, volume, cache_dir(context))
+    return volume
+
+
+def add_sample(context, kind, resolution=64, size_mm=200.0):
+    """A synthetic sample volume as a Volume object."""
+    obj, _ = create_volume_object(context, sample_volume(kind, resolution, size_mm), cache_dir(context))
     return obj

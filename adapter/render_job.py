@@ -24,7 +24,7 @@ from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
-from . import importing, staging
+from . import grid_rebuild, importing, staging
 from . import overlays as overlay_drawing
 from .backends import apply_mode
 from .classification import store_transfer_function
@@ -389,6 +389,10 @@ def render_frames(
     beside it; returns the reports of the frames rendered. ``before_frame()`` is called before each frame (a
     farm's worker stops there when it is no longer wanted)."""
     scene = context.scene
+    try:  # a cache file gone or damaged since the scene was built (a farm's worker renders many tasks): mend it
+        grid_rebuild.rebuild(context, obj)
+    except (grid_rebuild.GridFileError, *importing.IMPORT_ERRORS) as error:
+        raise RenderError(str(error)) from error
     job = {
         "spec": spec,
         "obj": obj,
@@ -547,18 +551,6 @@ def set_threads(scene, threads):
         scene.render.threads_mode, scene.render.threads = "FIXED", int(threads)
 
 
-def _import_options(obj):
-    """The options the volume was imported with (core.spec.InputSpec's fields but path), as voxel_optics.import_volume
-    recorded them on it; none for a sample volume, or for one imported before they were recorded (the defaults)."""
-    settings = obj.data.voxel_optics
-    if settings.source_path.startswith(core_spec.SAMPLE_PREFIX) or not settings.import_options_json:
-        return {}
-    options = json.loads(settings.import_options_json)
-    if options.get("crop") is not None:
-        options["crop"] = tuple((int(lo), int(hi)) for lo, hi in options["crop"])
-    return options
-
-
 def _abspath(path, base_dir):
     if path.startswith("//") and not bpy.data.filepath:
         return os.path.normpath(os.path.join(base_dir, path[2:]))
@@ -586,7 +578,9 @@ def spec_from_scene(context, base_dir=None, obj=None):
     if not source:
         raise RenderError(f"{obj.name}: its source file is not recorded, so a spec cannot re-import it")
     is_sample = source.startswith(core_spec.SAMPLE_PREFIX)
-    input_spec = core_spec.InputSpec(path=source if is_sample else os.path.abspath(source), **_import_options(obj))
+    input_spec = core_spec.InputSpec(
+        path=source if is_sample else os.path.abspath(source), **importing.recorded_options(obj)
+    )
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.opacity_scale)
     animation = _animation_spec(scene, s)
     camera_spec, planes, plane_objects, boxes = _staged_specs(context, s)

@@ -1,6 +1,7 @@
 """A Voxel Optics Volume object: made from a core Volume (via a cached .vdb), its values, facts, transfer function,
 histogram, material and prepared grids."""
 
+import errno
 import json
 import os
 
@@ -45,38 +46,73 @@ def _frames(volume):
     ]
 
 
-def _write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
-    """Write the .vdb file(s); returns (first path, paths newly written, report). A series is `<name>_0001.vdb`, …
+def frame_paths(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
+    """The cache files of the volume's values: `<name>-<digest>.vdb`, or for a series `<name>-<digest>_0001.vdb`, …"""
+    frames = _frames(volume)
+    base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm, prune_tolerance)[:-4]
+    return [base + ".vdb"] if len(frames) == 1 else [f"{base}_{t + 1:04d}.vdb" for t in range(len(frames))]
+
+
+def write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
+    """Write the .vdb file(s) not already in the cache whole; returns (first path, paths newly written, report).
 
     Grids store value − offset, the offset being the scan's outside value (core.volume.Volume.outside_value):
     empty space is then exactly 0, which is what every renderer reads where a grid has no active voxels
-    (EEVEE ignores a grid's background value: seen here), and pruning removes it.
+    (EEVEE ignores a grid's background value: seen here), and pruning removes it. A cached file that is damaged
+    or holds other content than its name says (core.vdb.cache_file_problem) is written again; a file that cannot
+    be written raises core.vdb.CacheWriteError with what to do (and leaves nothing behind).
     """
     frames = _frames(volume)
     offset = frames[0].outside_value()
-    base = vdb_path_for(frames[0], cache_dir, scene_units_per_mm, prune_tolerance)[:-4]
-    paths = [base + ".vdb"] if len(frames) == 1 else [f"{base}_{t + 1:04d}.vdb" for t in range(len(frames))]
+    paths = frame_paths(volume, cache_dir, scene_units_per_mm, prune_tolerance)
+    key = name_digest(paths[0])  # every frame carries the name's digest: core.vdb.cache_file_problem checks it
     written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames), "value_offset": offset}
     try:
         for frame, path in zip(frames, paths):
-            if not os.path.exists(path):
+            if core_vdb.cache_file_problem(path, key) is not None:
                 frame_report = core_vdb.write_vdb(
                     frame,
                     path,
                     scene_units_per_mm=scene_units_per_mm,
                     value_offset=offset,
                     prune_tolerance=prune_tolerance,
-                    metadata={"value_offset": offset, "value_units": frame.units},
+                    metadata={"value_offset": offset, "value_units": frame.units, "cache_key": key},
                 )
                 written.append(path)
                 report["cached"] = False
                 report["nan_count"] += frame_report.get("nan_count", 0)
                 report["active_voxel_count"] = frame_report.get("active_voxel_count")
+    except core_vdb.CacheWriteError as error:
+        _remove(written)
+        raise _advised(error) from error
     except BaseException:
-        for path in written:
-            os.remove(path)
+        _remove(written)
         raise
     return paths[0], written, report
+
+
+def name_digest(path):
+    """The content-hash prefix in a cache file's name (`<name>-<digest>[_0001].vdb`)."""
+    stem = os.path.splitext(os.path.basename(path))[0]
+    if stem[-5:-4] == "_" and stem[-4:].isdigit():
+        stem = stem[:-5]
+    digest = stem.rsplit("-", 1)[-1]
+    return digest if len(digest) == 16 and all(c in "0123456789abcdef" for c in digest) else None
+
+
+def _remove(paths):
+    for path in paths:
+        if os.path.exists(path):
+            os.remove(path)
+
+
+def _advised(error, what=None):
+    """A cache write's failure (an OSError) as the user reads it: what failed (``what``, else the error's own
+    message), and what to do — free space, or move the cache with the preference."""
+    full = error.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+    remedy = "Free space there, or choose" if full else "Choose"
+    message = f"{what or error}. {remedy} another Cache Folder (Preferences › Add-ons › Voxel Optics)"
+    return core_vdb.CacheWriteError(error.errno, message, error.filename)
 
 
 def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, tf=None, prune_tolerance=0.0):
@@ -85,9 +121,12 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
     A 4D series becomes a VDB sequence whose frame range is the series. On any failure, everything
     made here (datablocks and newly written .vdb files) is removed again.
     """
-    os.makedirs(cache_dir, exist_ok=True)
+    try:
+        os.makedirs(cache_dir, exist_ok=True)
+    except OSError as error:
+        raise _advised(error, f"cannot make the cache folder {cache_dir}: {error.strerror}") from error
     data = obj = None
-    path, written, report = _write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance)
+    path, written, report = write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance)
     try:
         data = bpy.data.volumes.new(volume.name)
         data.filepath = path
@@ -107,6 +146,7 @@ def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, t
         settings.value_min, settings.value_max = volume.value_range
         settings.value_offset = settings.grid_offset = report["value_offset"]
         settings.values_path = path
+        settings.prune_tolerance = prune_tolerance
         settings.voxel_size = volume.mean_spacing * scene_units_per_mm
         index_to_scene = np.diag([scene_units_per_mm] * 3 + [1.0]) @ volume.affine
         settings.affine_json = json.dumps(index_to_scene.tolist())
@@ -232,8 +272,11 @@ def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", clas
     )
     stem = os.path.splitext(os.path.basename(source))[0]
     path = os.path.join(cache_dir, f"{stem}-prepared-{core_vdb.prepared_content_hash(prepared)[:16]}.vdb")
-    if not os.path.exists(path):
-        core_vdb.write_prepared(prepared, path)
+    if core_vdb.cache_file_problem(path, name_digest(path)) is not None:  # absent, or damaged: (re)written
+        try:
+            core_vdb.write_prepared(prepared, path)
+        except core_vdb.CacheWriteError as error:
+            raise _advised(error) from error
     if bpy.path.abspath(obj.data.filepath) != path:
         obj.data.filepath = path
         obj.data.grids.load()

@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 
 from .. import compat
+from ..adapter import grid_files
 from ..adapter.backends import applied_key
 from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
@@ -109,11 +110,27 @@ def draw_import(layout, context):
         return
     settings = obj.data.voxel_optics
     layout.label(text=f"{obj.name}: {settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
-    for note in json.loads(settings.import_warnings_json or "[]"):  # what the reader found: NaN voxels, no spacing
+    draw_notes(layout, context, obj)
+
+
+def draw_notes(layout, context, obj):
+    """What the user must know of the volume's files: the reader's warnings (NaN voxels, no spacing), a grid file
+    gone or damaged (with Rebuild Grids where the source is at hand), a source file that is gone."""
+    settings = obj.data.voxel_optics
+    notes = json.loads(settings.import_warnings_json or "[]")
+    problems = grid_files.problems(obj)
+    if problems:
+        notes.append(grid_files.describe(obj, problems))
+    for note in notes:
         box = layout.column(align=True)
         box.alert = True
         for n, line in enumerate(wrapped(note, context)):
             box.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
+    if problems and grid_files.source_available(settings.source_path):
+        layout.operator("voxel_optics.rebuild_grids", icon="FILE_REFRESH")
+    elif not problems and not grid_files.source_available(settings.source_path):
+        for n, line in enumerate(wrapped(grid_files.source_gone(obj), context)):
+            layout.label(text=line, icon="INFO" if n == 0 else "BLANK1")
 
 
 def draw_source(layout, context):
@@ -129,11 +146,8 @@ def draw_source(layout, context):
     shape = " × ".join(str(n) for n in settings.grid_shape)
     col.label(text=f"{shape} voxels of {settings.voxel_size:.3g} scene units")
     col.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units} ({settings.modality})")
-    for note in json.loads(settings.import_warnings_json or "[]"):
-        box = layout.column(align=True)
-        box.alert = True
-        for n, line in enumerate(wrapped(note, context)):
-            box.label(text=line, icon="ERROR" if n == 0 else "BLANK1")
+    if context.object is not None and context.object.data == context.volume:
+        draw_notes(layout, context, context.object)
     for n, line in enumerate(
         wrapped("Import, cutting planes and rendering: the 3D View's sidebar (N) › Voxel Optics", context)
     ):

@@ -64,6 +64,12 @@ class VolumeSettings(bpy.types.PropertyGroup):
         subtype="FILE_PATH",
         description="The .vdb of the values alone, while a pre-classified one is in use",
     )
+    prune_tolerance: FloatProperty(
+        name="Prune Tolerance",
+        description="The import's prune tolerance (data units), with which its values file is written again",
+        min=0.0,
+        options={"HIDDEN"},
+    )
     affine_json: StringProperty(name="Index to Scene Matrix", description="4×4 matrix, JSON")
     grid_shape: IntVectorProperty(
         name="Grid Shape", size=3, default=(0, 0, 0), description="Voxels along i, j, k of the imported values grid"

@@ -22,17 +22,27 @@ OpenVDB refuses linear transforms whose determinant is below about 1e-15, i.e. v
 about 1.5e-5 scene units: microscopy (µm) or molecular (Å) data needs a larger scene_units_per_mm.
 """
 
+import errno
 import hashlib
 import inspect
 import json
 import os
+import shutil
 import tempfile
 import time
 
 import numpy as np
 
 from . import _deps, vdbfile
-from .io._common import VDB_MAGIC, VolumeReadError, check_claimed_size, check_file, stem, value_range
+from .io._common import (
+    VDB_MAGIC,
+    VolumeReadError,
+    check_claimed_size,
+    check_file,
+    format_bytes,
+    stem,
+    value_range,
+)
 from .volume import Volume
 
 FORMAT_TAG = "voxel_optics"
@@ -379,18 +389,8 @@ def prepared_content_hash(prepared, pyramid_levels=(), **write_options):
 
 
 def vdb_is_current(path, volume, **write_options):
-    """True when path is a .vdb that write_vdb made from this very volume with the same options."""
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        return False
-    openvdb = _deps.openvdb()
-    try:
-        grids = openvdb.readAllGridMetadata(path)
-    except (OSError, RuntimeError, ValueError):
-        return False
-    grid_name = write_options.get("grid_name", "density")
-    stored = next((g.metadata.get("content_hash") for g in grids if g.name == grid_name), None)
-    return stored is not None and stored == content_hash(volume, **write_options)
+    """True when path is a whole .vdb that write_vdb made from this very volume with the same options."""
+    return cache_file_problem(path, content_hash(volume, **write_options)) is None
 
 
 def read_vdb_grids(path, scene_units_per_mm=None, untrusted=False):
@@ -539,17 +539,65 @@ def _extra_grid(openvdb, name, array, shape, transform, background, stamp, activ
     return grid
 
 
+class CacheWriteError(OSError):
+    """A .vdb file could not be written whole (a read-only or full folder, a file-size limit): nothing was left
+    behind. Its message (``strerror``, what str() gives) names the file and the folder."""
+
+    def __str__(self):
+        return str(self.strerror)
+
+
 def _write_atomically(openvdb, path, grids):
-    folder = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    """Write to a temporary file beside ``path``, check that every grid's bytes reached it, then move it into place:
+    a failed write leaves the old file (or none) and no temporary file."""
+    folder, name = os.path.split(os.path.abspath(path))
+    try:
+        handle, temporary = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise CacheWriteError(exc.errno, f"cannot write {name} in {folder}: {exc.strerror}", path) from exc
     os.close(handle)
     try:
         openvdb.write(temporary, grids=grids)
+        try:
+            vdbfile.check_complete(temporary)
+        except vdbfile.CorruptFile as exc:  # OpenVDB's writer says nothing when the disk takes no more
+            free = shutil.disk_usage(folder).free
+            raise CacheWriteError(
+                errno.ENOSPC,
+                f"{name} was cut short while writing in {folder}: its disk has {format_bytes(free)} free (a full "
+                "disk, or a file-size limit)",
+                path,
+            ) from exc
         os.replace(temporary, path)
-    except BaseException:
+    except CacheWriteError:
+        raise
+    except OSError as exc:
+        raise CacheWriteError(exc.errno, f"cannot write {name} in {folder}: {exc.strerror or exc}", path) from exc
+    finally:
         if os.path.exists(temporary):
             os.remove(temporary)
-        raise
+
+
+def cache_file_problem(path, digest=None):
+    """What is wrong with a .vdb file this extension wrote, as a phrase ("is missing", "cannot be read …", …), or
+    None when it is whole and (with ``digest``, the prefix of a content hash its name carries) holds what its name
+    says: its value grid's ``cache_key`` stamp (the frames of a series share their name's) or else its
+    ``content_hash`` starts with it. Reads the file's structure and metadata, not its voxels."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        return "is missing"
+    try:
+        vdbfile.check_complete(path)
+        grids = _deps.openvdb().readAllGridMetadata(path)
+    except (OSError, RuntimeError, ValueError, KeyError) as exc:
+        return f"cannot be read ({type(exc).__name__}: {exc})"
+    stamps = [dict(g.metadata) for g in grids]
+    ours = [m for m in stamps if m.get("voxel_optics") == FORMAT_TAG and "content_hash" in m]
+    if not ours:
+        return "was not written by Voxel Optics (no voxel_optics stamp on its grids)"
+    if digest and not any(str(m.get("cache_key") or m["content_hash"]).startswith(digest) for m in ours):
+        return f"holds other content than its name says (content hash {str(ours[0]['content_hash'])[:16]})"
+    return None
 
 
 def _data_values(stored, value_type, metadata):

@@ -41,6 +41,7 @@ as metadata-only grids whose valueTypeName names their type), grid instancing on
 the tools (level sets, meshing, combine, …).
 """
 
+import mmap
 import os
 import struct
 import uuid
@@ -1900,6 +1901,42 @@ def readGridMetadata(filename, gridname):
         if grid.name == gridname:
             return grid
     raise KeyError(f"{filename}: no grid named {gridname!r}")
+
+
+def check_complete(filename):
+    """Raise CorruptFile unless the file holds every byte its grid descriptors point to: the check that a write
+    finished. OpenVDB's own writer does not report a failed write (a full disk, a file-size limit: its C++ stream
+    fails silently and ``write`` returns), and leaves a file cut short at the failure. Reads the descriptors only
+    (through a memory map), not the voxels; a stream without grid offsets is checked as far as its header."""
+    path = os.fspath(filename)
+    size = os.path.getsize(path)
+    if size == 0:
+        raise CorruptFile(f"an empty .vdb file ({path})")
+    with open(path, "rb") as handle:
+        data = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+    reader = _Reader(data, path)
+    try:
+        reader.header()
+        if not reader.has_offsets:
+            return
+        (count,) = reader.unpack("<i")
+        if count < 0:
+            reader.fail(f"a grid count of {count}")
+        for _ in range(count):
+            for _name in range(3):  # unique name, tree type, instance parent
+                reader.string()
+            grid_pos, block_pos, end_pos = reader.unpack("<qqq")
+            if not reader.pos <= grid_pos <= block_pos <= end_pos <= size:
+                reader.fail(f"a grid said to end at byte {end_pos} of a file of {size} bytes (cut short)")
+            reader.pos = end_pos
+        if reader.pos != size:
+            reader.fail(f"{size - reader.pos} bytes after the last grid")
+    finally:
+        reader.view.release()
+        try:
+            data.close()
+        except BufferError:  # a slice still alive: the map closes when it goes
+            pass
 
 
 def readMetadata(filename):

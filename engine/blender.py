@@ -14,6 +14,7 @@ import time
 import bpy
 import numpy as np
 
+from ..adapter import grid_files
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
@@ -68,6 +69,8 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
     key = (path, settings.transfer_function_json, settings.value_offset, settings.opacity_scale)
     if key not in _prepared:
+        if grid_files.file_problem(path):  # gone or damaged: say which and what to do (Rebuild Grids)
+            raise EngineError(grid_files.describe(obj))
         data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
         tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json)).scaled(settings.opacity_scale)
         index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)

@@ -1,6 +1,8 @@
 """Shared by the real-Blender tests: bpy started with an isolated user folder, the built zip, and a render reader."""
 
+import atexit
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -13,6 +15,7 @@ if "bpy" in sys.modules and os.environ.get("BLENDER_USER_RESOURCES"):
     USER_DIR = os.environ["BLENDER_USER_RESOURCES"]  # inside a Blender binary (tests/binary): its own user folder
 else:
     USER_DIR = tempfile.mkdtemp(prefix="voxel-optics-user-")
+    atexit.register(shutil.rmtree, USER_DIR, ignore_errors=True)  # (38 were left in /tmp before this)
 # Compiling the engine's kernel ahead (engine/compile_ahead.py) starts two worker processes per fresh install; the
 # tests' many short-lived Blender processes (fresh user folders, ten installs in a row) would each start them.
 # They compile in-process if they render with the engine, as before; the session's own install compiles ahead

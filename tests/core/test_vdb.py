@@ -215,3 +215,65 @@ def test_bad_vdb_files(ov, tmp_path):
         vdb.read_vdb(tmp_path / "empty.vdb")
     with pytest.raises(ValueError, match="one 3D grid"):
         vdb.write_vdb(Volume(data=np.zeros((2, 2, 2, 2))), tmp_path / "4d.vdb")
+
+
+_CUT_SHORT_WRITE = """
+import json, os, resource, sys
+sys.path.insert(0, {tools!r})
+import source_package
+source_package.install()
+import numpy as np
+from voxel_optics.core import vdb
+from voxel_optics.core.volume import Volume
+volume = Volume(data=np.random.default_rng(1).random((40, 40, 40)).astype(np.float32), name="noise")
+soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+resource.setrlimit(resource.RLIMIT_FSIZE, (50_000, hard))  # the disk takes 50 kB of a 260 kB file
+try:
+    vdb.write_vdb(volume, os.path.join({folder!r}, "noise.vdb"))
+    print(json.dumps({{"raised": None}}))
+except OSError as exc:
+    print(json.dumps({{"raised": type(exc).__name__, "message": str(exc), "errno": exc.errno}}))
+"""
+
+
+def test_a_write_cut_short_is_refused_and_leaves_nothing(tmp_path):
+    """OpenVDB's writer returns as if it had written a file the disk took only part of (its C++ stream fails
+    silently; seen with a file-size limit here): write_vdb checks the grids' extents and raises instead of moving a
+    cut-off file into the cache. The limit is set in a child process (it would cut pytest's own files too)."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    tools = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "tools")
+    script = _CUT_SHORT_WRITE.format(tools=tools, folder=str(folder))
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    outcome = json.loads(result.stdout.strip().splitlines()[-1])
+    assert outcome["raised"] == "CacheWriteError", (outcome, result.stderr[-2000:])
+    assert "cut short while writing" in outcome["message"] and "noise.vdb" in outcome["message"], outcome
+    assert os.listdir(folder) == []  # neither the cut-off file nor the temporary one
+
+
+def test_a_file_cut_short_is_named_as_such(ov, tmp_path):
+    path = tmp_path / "whole.vdb"
+    report = vdb.write_vdb(oblique_volume(), path)
+    assert vdb.cache_file_problem(path, report["content_hash"][:16]) is None
+    whole = path.read_bytes()
+    for cut in (0, 40, 300, len(whole) // 2, len(whole) - 1):
+        (tmp_path / "cut.vdb").write_bytes(whole[:cut])
+        problem = vdb.cache_file_problem(tmp_path / "cut.vdb")
+        assert problem is not None and problem.startswith("cannot be read"), (cut, problem)
+    assert vdb.cache_file_problem(tmp_path / "absent.vdb") == "is missing"
+
+
+def test_a_foreign_file_in_the_cache_is_told_apart(ov, tmp_path):
+    """A .vdb another program wrote, or ours holding other content than its name's digest says."""
+    foreign = tmp_path / "foreign.vdb"
+    grid = ov.FloatGrid()
+    grid.copyFromArray(np.ones((4, 4, 4), np.float32))
+    grid.name = "density"
+    ov.write(str(foreign), grids=[grid])
+    assert "not written by Voxel Optics" in vdb.cache_file_problem(foreign)
+    ours = tmp_path / "ours.vdb"
+    vdb.write_vdb(oblique_volume(), ours)
+    assert "other content than its name says" in vdb.cache_file_problem(ours, "0123456789abcdef")
