@@ -13,13 +13,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from ..core import cancel
 from ..core import io as core_io
 from ..core.io._common import crop_and_downsample
 from ..core.spec import SAMPLE_PREFIX, UNIT_SCALE, automatic_scale, float32_decimal
 from ..sample_data import synthetic
 from .paths import cache_dir
 from .progress import Progress
-from .volume_object import create_volume_object
+from .volume_object import create_volume_object, write_frames
 
 UNIT_ITEMS = [
     ("AUTO", "Automatic", "Millimetres, unless the voxels are too small for OpenVDB at that scale: then µm or Å → mm"),
@@ -133,23 +134,42 @@ class ImportOptions:
         return UNIT_SCALE[self.unit_scale]
 
 
-def import_file(context, path, options):
-    """Read ``path`` with ``options`` (ImportOptions) and make its Volume object: (object, write report, the
-    Volume read), with progress (wm.progress_* in the UI, a console line per step in batch mode). Raises one of
-    IMPORT_ERRORS and makes nothing when the file or the options are bad."""
-    with Progress(context, f"importing {os.path.basename(path)}", 2) as progress:
+def read_and_convert(path, options, cache, progress=None):
+    """The part of an import that needs no bpy (a worker thread runs it: adapter.jobs): read ``path`` with
+    ``options`` and write its grids into the folder ``cache``; (volume, scene units per mm, write_frames' result).
+    Stops at the next checkpoint once the cancel token in force is cancelled (core.cancel), leaving no file.
+    ``progress`` (a Progress, in the main thread only) hears of each of the two steps."""
+    with cancel.phase(0.0, 0.6, "reading"):
         volume = read_source(path, options)
+    if progress is not None:
         progress.step(f"read {volume.shape} {volume.data.dtype}")
+    scale = options.scene_scale(volume)
+    with cancel.phase(0.6, 1.0, "converting to OpenVDB"):
+        frames = write_frames(volume, cache, scale, options.prune_tolerance)
+    if progress is not None:
+        progress.step("converted to OpenVDB")
+    return volume, scale, frames
+
+
+def import_file(context, path, options, converted=None):
+    """Read ``path`` with ``options`` (ImportOptions) and make its Volume object: (object, write report, the
+    Volume read), with progress (wm.progress_* in the UI, a console line per step in batch mode). ``converted``:
+    what :func:`read_and_convert` returned, when a worker thread did that part. Raises one of IMPORT_ERRORS (or
+    core.cancel.Cancelled) and makes nothing when the file or the options are bad (or the import was cancelled)."""
+    cache = cache_dir(context)
+    with Progress(context, f"importing {os.path.basename(path)}", 3) as progress:
+        volume, scale, frames = converted or read_and_convert(path, options, cache, progress)
         obj, report = create_volume_object(
             context,
             volume,
-            cache_dir(context),
-            scene_units_per_mm=options.scene_scale(volume),
+            cache,
+            scene_units_per_mm=scale,
             prune_tolerance=options.prune_tolerance,
+            frames_written=frames,
         )
         obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
         obj.data.voxel_optics.import_warnings_json = json.dumps(volume.metadata.get("warnings", []))
-        progress.step("converted to OpenVDB")
+        progress.step(f"made {obj.name}")
     return obj, report, volume
 
 

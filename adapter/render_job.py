@@ -445,16 +445,25 @@ def _render_frame(scene, job, n, count, frame, path):
     spec, obj, tf, facts = job["spec"], job["obj"], job["tf"], job["facts"]
     scene.frame_set(frame)
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    scene.render.filepath = path
+    folder, name = os.path.split(path)
+    stem, extension = os.path.splitext(name)
+    part = os.path.join(folder, f".{stem}.part{extension}")  # whole or absent: the image is moved into place last
+    scene.render.filepath = part
     t0 = time.perf_counter()
-    bpy.ops.render.render(write_still=True)
-    t1 = time.perf_counter()
-    if not os.path.isfile(path):
-        raise RenderError(
-            f"frame {frame}: Blender rendered but wrote no file at {path} "
-            "(is the folder writable and the format available?)"
-        )
-    overlays = overlay_drawing.draw_overlays(path, spec.image_format, spec.overlays, obj, tf, scene, job["text"])
+    try:
+        bpy.ops.render.render(write_still=True)
+        t1 = time.perf_counter()
+        if not os.path.isfile(part):
+            raise RenderError(
+                f"frame {frame}: Blender rendered but wrote no file at {part} "
+                "(is the folder writable and the format available?)"
+            )
+        overlays = overlay_drawing.draw_overlays(part, spec.image_format, spec.overlays, obj, tf, scene, job["text"])
+        os.replace(part, path)
+    finally:
+        if os.path.exists(part):
+            os.remove(part)
+        scene.render.filepath = path
     t2 = time.perf_counter()
     settings = obj.data.voxel_optics
     report = {

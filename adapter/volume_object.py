@@ -8,7 +8,7 @@ import os
 import bpy
 import numpy as np
 
-from ..core import _deps
+from ..core import _deps, cancel
 from ..core import overlay as core_overlay
 from ..core import prepare as core_prepare
 from ..core import transfer as core_transfer
@@ -62,14 +62,20 @@ def write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
     or holds other content than its name says (core.vdb.cache_file_problem) is written again; a file that cannot
     be written raises core.vdb.CacheWriteError with what to do (and leaves nothing behind).
     """
+    try:
+        os.makedirs(cache_dir, exist_ok=True)
+    except OSError as error:
+        raise _advised(error, f"cannot make the cache folder {cache_dir}: {error.strerror}") from error
     frames = _frames(volume)
     offset = frames[0].outside_value()
     paths = frame_paths(volume, cache_dir, scene_units_per_mm, prune_tolerance)
     key = name_digest(paths[0])  # every frame carries the name's digest: core.vdb.cache_file_problem checks it
     written, report = [], {"cached": True, "nan_count": 0, "frames": len(frames), "value_offset": offset}
     try:
-        for frame, path in zip(frames, paths):
-            if core_vdb.cache_file_problem(path, key) is not None:
+        for n, (frame, path) in enumerate(zip(frames, paths)):
+            if core_vdb.cache_file_problem(path, key) is None:
+                continue
+            with cancel.phase(n / len(frames), (n + 1) / len(frames)):  # (a series' frames share the progress)
                 frame_report = core_vdb.write_vdb(
                     frame,
                     path,
@@ -78,10 +84,10 @@ def write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
                     prune_tolerance=prune_tolerance,
                     metadata={"value_offset": offset, "value_units": frame.units, "cache_key": key},
                 )
-                written.append(path)
-                report["cached"] = False
-                report["nan_count"] += frame_report.get("nan_count", 0)
-                report["active_voxel_count"] = frame_report.get("active_voxel_count")
+            written.append(path)
+            report["cached"] = False
+            report["nan_count"] += frame_report.get("nan_count", 0)
+            report["active_voxel_count"] = frame_report.get("active_voxel_count")
     except core_vdb.CacheWriteError as error:
         _remove(written)
         raise _advised(error) from error
@@ -115,18 +121,17 @@ def _advised(error, what=None):
     return core_vdb.CacheWriteError(error.errno, message, error.filename)
 
 
-def create_volume_object(context, volume, cache_dir, scene_units_per_mm=0.001, tf=None, prune_tolerance=0.0):
+def create_volume_object(
+    context, volume, cache_dir, scene_units_per_mm=0.001, tf=None, prune_tolerance=0.0, frames_written=None
+):
     """Write the .vdb (if not cached), make the Volume datablock and object, link, select; returns (object, report).
 
-    A 4D series becomes a VDB sequence whose frame range is the series. On any failure, everything
-    made here (datablocks and newly written .vdb files) is removed again.
+    ``frames_written``: what :func:`write_frames` returned when the files were written beforehand (in a worker
+    thread: adapter.jobs). A 4D series becomes a VDB sequence whose frame range is the series. On any failure,
+    everything made here (datablocks and newly written .vdb files) is removed again.
     """
-    try:
-        os.makedirs(cache_dir, exist_ok=True)
-    except OSError as error:
-        raise _advised(error, f"cannot make the cache folder {cache_dir}: {error.strerror}") from error
     data = obj = None
-    path, written, report = write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance)
+    path, written, report = frames_written or write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance)
     try:
         data = bpy.data.volumes.new(volume.name)
         data.filepath = path

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import cancel
 from .camera import Camera
 from .volume import Spacing
 
@@ -152,6 +153,7 @@ def build_pyramid(data, affine, levels=None, max_levels=MAX_LEVELS, min_axis=MIN
     ]
     values = None
     for geo in geometry[1:]:
+        cancel.checkpoint(None, f"building level-of-detail level {geo.level}")
         values = downsample(result[-1].data if values is None else values, geo.halved)
         result.append(Level(geo.level, geo.shape, geo.affine, geo.factors, geo.halved, data=values))
     return result

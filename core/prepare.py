@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import lod, march, modes, reference, sparsity
+from . import cancel, lod, march, modes, reference, sparsity
 from .camera import Camera
 from .transfer import classify_voxels
 from .volume import Volume
@@ -327,7 +327,8 @@ def prepare(
     if level is not None or camera is None or not estimate_error:
         bound = None
     choice = (quality, level, use_lod, bound, estimate_error)
-    level_choice = _level(volume, tf, camera, cache, scale, choice, render_options, timings)
+    with cancel.phase(0.0, 0.6, "choosing the level of detail"):
+        level_choice = _level(volume, tf, camera, cache, scale, choice, render_options, timings)
     chosen, level_grid, level_tf, level_info, error = level_choice
     timings["level"] = time.perf_counter() - t0
     data = level_grid.data
@@ -340,12 +341,14 @@ def prepare(
         dilate = max(int(dilate), int(np.ceil(step_voxels * float(np.mean(spacing)) / float(spacing.min()) - 1e-9)))
     asked = (mode, classification, camera, cutting_planes, crop, iso_value, light_direction)
     request = _Request(*asked, step_voxels, use_sparsity, dilate)
+    cancel.checkpoint(0.6, "finding the visible voxels")
     kept = _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background)
     mask, background, sparsity_report = kept
     timings["mask"] = time.perf_counter() - t
 
     t = time.perf_counter()
     needs = grids_for(mode, classification, shadows, gradient)
+    cancel.checkpoint(0.75, "making the grids the mode needs")
     grids = _grids(needs, level_grid, index_to_scene, level_tf, mask, background, request)
     timings["grids"] = time.perf_counter() - t
 

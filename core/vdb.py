@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from . import _deps, vdbfile
+from . import _deps, cancel, vdbfile
 from .io._common import (
     VDB_MAGIC,
     VolumeReadError,
@@ -183,9 +183,11 @@ def write_vdb(
         if active_mask.shape != volume.data.shape:
             raise ValueError(f"active_mask must be shaped {volume.data.shape}, found {active_mask.shape}")
         active_mask = _flipped(active_mask, flip)
+    cancel.checkpoint(0.0, "converting to OpenVDB")
     grid, nan_count = _value_grid(
         openvdb, volume, flip, active_mask, background, value_offset, prune_tolerance, keep_bounds
     )
+    cancel.checkpoint(0.4)
     grid.name = grid_name
     grid.transform = transform
     hashed = dict(scene_units_per_mm=scene_units_per_mm, background=background, prune_tolerance=prune_tolerance)
@@ -219,6 +221,7 @@ def write_vdb(
         )
         for name, item in (extra_grids or {}).items()
     ]
+    cancel.checkpoint(0.5, "writing OpenVDB grids")
     _write_atomically(openvdb, path, grids)
     report = {
         "path": path,
@@ -568,6 +571,7 @@ def _write_atomically(openvdb, path, grids):
                 "disk, or a file-size limit)",
                 path,
             ) from exc
+        cancel.checkpoint()  # the last moment to stop: nothing is in place yet
         os.replace(temporary, path)
     except CacheWriteError:
         raise

@@ -18,6 +18,7 @@ from ..adapter import grid_files
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
+from ..core import cancel
 from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
@@ -28,6 +29,9 @@ STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 CLASSIFICATION = {"POST": "POST", "PREINTEGRATED": "PREINTEGRATED", "PARTIAL": "PARTIAL"}
 _prepared = {}  # (vdb path, TF JSON, offset) → KernelScene: the grid is read and prepared once per TF
 _jit_seconds = {}  # grid storage type → seconds its kernel took to compile (or load)
+LAST_RENDER = {}
+"""How the last F12 render ended: {"ended": time.monotonic(), "cancelled": bool, "seconds": float} (a render's
+scene is its evaluated copy: what the render writes there an F12 render in the window does not keep)."""
 
 
 class EngineError(ValueError):
@@ -177,6 +181,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         "seconds": stats.get("seconds"),
         "threads": stats.get("threads"),
         "jit_seconds_first_render": dict(_jit_seconds),
+        "cancelled": bool(stats.get("cancelled")),
     }
     if settings.mode in ("LIT", "SHADOWS"):
         report["light"] = "headlight (no Sun in the scene)" if light_direction is None else "the scene's first Sun"
@@ -200,11 +205,14 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
             obj = target_volume(scene).evaluated_get(depsgraph)
             started = time.perf_counter()
 
+            def stop():  # Esc in the render window, or the cancel token in force (a script's, the batch Ctrl-C)
+                return self.test_break() or cancel.cancelled()
+
             def progress(row_start, row_stop, image, alpha):
                 self.update_progress(row_stop / height)
                 if bpy.app.background:
                     print(f"Voxel Optics: rendering rows {row_stop}/{height}", file=sys.stderr, flush=True)
-                return self.test_break()
+                return stop()
 
             def status(text):
                 self.update_stats("", text)
@@ -212,10 +220,14 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
                     print(text, file=sys.stderr, flush=True)
 
             image, alpha, report = render_volume(
-                scene, camera, obj, tile_callback=progress, status=status, cancelled=self.test_break
+                scene, camera, obj, tile_callback=progress, status=status, cancelled=stop
             )
         except (EngineError, ValueError, ImportError) as error:
             self.report({"ERROR"}, str(error))
+            return
+        LAST_RENDER.update(ended=time.monotonic(), cancelled=report["cancelled"], seconds=time.perf_counter() - started)
+        if report["cancelled"]:  # the rows not yet rendered hold nothing: no image rather than a part of one
+            self.report({"WARNING"}, "Voxel Optics render cancelled")
             return
         result = self.begin_result(0, 0, width, height)
         rgba = np.empty((height, width, 4), dtype=np.float32)

@@ -1,6 +1,7 @@
 """Operator: import a volume file (any format core.io reads) as a Blender Volume object with a default transfer
 function."""
 
+import functools
 import os
 
 import bpy
@@ -15,18 +16,22 @@ from bpy.props import (
 )
 from bpy_extras.io_utils import ImportHelper
 
-from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file
+from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file, read_and_convert
+from ..adapter.paths import cache_dir
 from ..adapter.staging import frame_camera
 from ..adapter.volume_object import overlapping_volumes, voxel_optics_volumes
 from ..core import io as core_io
+from ..core.cancel import Cancelled
+from ._base import InBackground
 
 
-class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
+class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelper):
     """Import a CT, MRI, microscopy, cryo-EM or simulation volume as a Volume object"""
 
     bl_idname = "voxel_optics.import_volume"
     bl_label = "Import Volume"
     bl_options = {"REGISTER", "UNDO", "PRESET"}
+    background_errors = IMPORT_ERRORS
 
     filter_glob: StringProperty(
         default="*.nii;*.nii.gz;*.nrrd;*.nhdr;*.dcm;*.tif;*.tiff;*.raw;*.npy;*.npz;*.mrc;*.map;*.ccp4;*.dx;*.dx.gz;*.vdb",
@@ -54,6 +59,12 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
     raw_offset: IntProperty(name="Header Bytes", default=0, min=0)
     raw_spacing: FloatVectorProperty(name="Raw Spacing (mm)", size=3, default=(1.0, 1.0, 1.0), min=1e-9)
     series_uid: StringProperty(name="DICOM Series UID", description="Empty: the largest series")
+    in_background: BoolProperty(
+        name="In the Background",
+        description="Read and convert in a worker thread, the window live, Esc to cancel (set when invoked)",
+        default=False,
+        options={"HIDDEN", "SKIP_SAVE"},
+    )
     prune_tolerance: FloatProperty(
         name="Prune Tolerance",
         default=0.0,
@@ -89,10 +100,37 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
             layout.prop(self, "series_uid", text="Series UID")
         layout.prop(self, "prune_tolerance")
 
+    def invoke(self, context, event):
+        """From the window: the file browser (unless a file is given: drag and drop, a script's INVOKE_DEFAULT),
+        then the import in the background, Esc to cancel."""
+        self.in_background = True
+        if self.properties.is_property_set("filepath") and os.path.exists(bpy.path.abspath(self.filepath)):
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
+        options = ImportOptions.of_operator(self)
+        if self.in_background and self.in_window(context):
+            cache = cache_dir(context)
+            work = functools.partial(read_and_convert, path, options, cache)
+            title = f"Importing {os.path.basename(path)}"
+            return self.start_in_background(context, work, title, undo=_remove_written)
         try:
-            obj, report, volume = import_file(context, path, ImportOptions.of_operator(self))
+            converted = read_and_convert(path, options, cache_dir(context))
+        except IMPORT_ERRORS as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        except Cancelled as stopped:  # a script's token (core.cancel), or the batch command's Ctrl-C
+            self.report({"WARNING"}, f"Import of {os.path.basename(path)} {stopped}: nothing was changed")
+            return {"CANCELLED"}
+        return self.finish(context, converted)
+
+    def finish(self, context, converted):
+        """The main thread's part: the Volume object from what was read and written, framed; the reports."""
+        path = bpy.path.abspath(self.filepath)
+        try:
+            obj, report, volume = import_file(context, path, ImportOptions.of_operator(self), converted)
             if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed
                 frame_camera(context.scene, obj)
             _frame_view(context)
@@ -123,6 +161,13 @@ class VOXEL_OPTICS_OT_import_volume(bpy.types.Operator, ImportHelper):
         chose = chose if classify.preset == "AUTOMATIC" and classify.automatic_rule else ""
         self.report({"INFO"}, f"Imported {obj.name}: {volume.shape} voxels of {volume.data.dtype}{chose}")
         return {"FINISHED"}
+
+
+def _remove_written(converted):
+    """Take back what read_and_convert wrote (the cache files it made; files it found cached stay)."""
+    for path in converted[2][1]:
+        if os.path.exists(path):
+            os.remove(path)
 
 
 _KINDS = {}  # (path, size, mtime) → kind: the dialog redraws often, the file is read once

@@ -30,12 +30,15 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 import time
 import traceback
 
 import bpy
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # (Blender's --python does not add the script's folder)
+import window_driver  # noqa: E402
+from window_driver import area_of, geometry, redraw, region_of, screen_point, window, xdotool  # noqa: E402
 
 EXTENSION = "bl_ext.user_default.voxel_optics"
 CATEGORY = "Voxel Optics"
@@ -105,43 +108,12 @@ def say(text):
 # -- the window, its areas and regions -----------------------------------------------------------------
 
 
-def window():
-    return bpy.context.window_manager.windows[0]
-
-
-def area_of(kind):
-    return next(a for a in window().screen.areas if a.type == kind)
-
-
-def region_of(area, kind):
-    return next(r for r in area.regions if r.type == kind)
-
-
-def redraw():
-    for area in window().screen.areas:
-        area.tag_redraw()
-
-
 def call(idname, **props):
     """Run an operator as the 3D View's button would, with the 3D View as context; its result set as a list."""
     win, area = window(), area_of("VIEW_3D")
     family, name = idname.split(".")
     with bpy.context.temp_override(window=win, screen=win.screen, area=area, region=region_of(area, "WINDOW")):
         return sorted(getattr(getattr(bpy.ops, family), name)(**props))
-
-
-def geometry(region):
-    return {"x": region.x, "y": region.y, "width": region.width, "height": region.height}
-
-
-def screen_point(region, x, y_from_top):
-    """Region coordinates (x from the left, y from the region's top) → X screen coordinates (origin top-left)."""
-    win = window()
-    return (win.x + region.x + int(x), win.y + win.height - (region.y + region.height) + int(y_from_top))
-
-
-def xdotool(*words):
-    subprocess.run(["xdotool", *map(str, words)], check=True, timeout=30)
 
 
 def park_mouse():
@@ -166,9 +138,7 @@ def click(region, x, y_from_top, ctrl=False):
 
 
 def screenshot(step):
-    path = os.path.join(ARGS.out, f"ui_{step}.png")
-    subprocess.run(["import", "-window", "root", path], check=True, timeout=60)
-    return path
+    return window_driver.screenshot(os.path.join(ARGS.out, f"ui_{step}.png"))
 
 
 # -- what the extension draws --------------------------------------------------------------------------

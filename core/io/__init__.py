@@ -23,6 +23,7 @@ import importlib
 import os
 from dataclasses import dataclass
 
+from .. import cancel
 from ._common import (
     VDB_MAGIC,
     VolumeReadError,
@@ -173,7 +174,8 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
         )
     limit = max_volume_bytes()  # a bad $VOXEL_OPTICS_MAX_VOLUME_BYTES is said as such, not as a bad file
     try:
-        volume = fmt.reader()(path, **options)
+        with cancel.phase(0.0, 0.9, "reading"):  # (Cancelled is no Exception: it passes the handlers below)
+            volume = fmt.reader()(path, **options)
     except VolumeReadError:
         raise
     except MemoryError as exc:  # a reader's allocation this machine cannot give: a message, never the exception

@@ -12,6 +12,8 @@ import zlib
 
 import numpy as np
 
+from .. import cancel
+
 #: Length units as files spell them → millimetres per unit.
 MM_PER_UNIT = {
     "m": 1e3,
@@ -347,8 +349,22 @@ def crop_and_downsample(volume, crop=None, downsample=1):
     return volume
 
 
-def _block_mean(data, factor):
-    """Mean over factor³ blocks of the first three axes (partial blocks at the far edges included)."""
+def _block_mean(data, factor, slab_bytes=64 << 20):
+    """Mean over factor³ blocks of the first three axes (partial blocks at the far edges included), in slabs of
+    whole blocks along the third axis with a cancel checkpoint between them (core.cancel)."""
+    n = data.shape[2]
+    slice_bytes = max(1, data[:, :, :1].size * 8)  # (the sums are float64)
+    per = max(1, slab_bytes // (slice_bytes * factor)) * factor
+    if per >= n:
+        return _block_mean_slab(data, factor)
+    parts = []
+    for start in range(0, n, per):
+        cancel.checkpoint(start / n, "downsampling")
+        parts.append(_block_mean_slab(data[:, :, start : start + per], factor))
+    return np.concatenate(parts, axis=2)
+
+
+def _block_mean_slab(data, factor):
     result = data
     counts = np.ones((1, 1, 1))
     for axis in range(3):

@@ -18,6 +18,7 @@ import os
 
 import numpy as np
 
+from .. import cancel
 from ..volume import Volume
 from ._common import VolumeReadError, check_array, check_file, value_range
 
@@ -258,6 +259,7 @@ def _read_slices(where, items, pydicom):
     rows, columns = int(first.Rows), int(first.Columns)
     data = np.empty((columns, rows, len(chosen)), dtype=dtype, order="F")
     for k, (file_path, _) in enumerate(chosen):
+        cancel.checkpoint(k / len(chosen), "reading DICOM slices")
         try:
             dataset = pydicom.dcmread(file_path)
         except (pydicom.errors.InvalidDicomError, OSError, ValueError, EOFError) as exc:

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from .. import cancel
 from ..volume import Volume
 from ._common import (
     GZIP_MAGIC,
@@ -35,6 +36,28 @@ def is_nifti(head):
     return head[344:348] in NIFTI1_MAGICS or head[4:8] in NIFTI2_MAGICS
 
 
+SLAB_BYTES = 32 << 20
+"""Voxels are read in slabs of about this size along the last axis (a quarter of a second each here), with a
+cancel checkpoint between them (core.cancel): a 2 GiB .nii.gz inflating for 14 s stops within a second."""
+
+
+def _read_in_slabs(proxy):
+    """nibabel's array proxy as an array, read slab by slab along its last axis (in file order for gzip)."""
+    shape = tuple(proxy.shape)
+    if len(shape) < 3 or int(np.prod(shape, dtype=np.int64)) * proxy.dtype.itemsize <= SLAB_BYTES:
+        return np.asanyarray(proxy)
+    per_index = int(np.prod(shape[:-1], dtype=np.int64)) * proxy.dtype.itemsize
+    step = max(1, SLAB_BYTES // per_index)
+    cancel.checkpoint(0.0, "reading voxels")
+    first = np.asanyarray(proxy[..., :step])
+    data = np.empty(shape, dtype=first.dtype, order="F")
+    data[..., :step] = first
+    for start in range(step, shape[-1], step):
+        cancel.checkpoint(start / shape[-1], "reading voxels")
+        data[..., start : start + step] = np.asanyarray(proxy[..., start : start + step])
+    return data
+
+
 def read(path):
     """The NIfTI file as a Volume (4D files keep their frames on the last axis)."""
     import nibabel
@@ -48,14 +71,14 @@ def read(path):
             f"bytes {head[344:348]!r} at 344 and {head[4:8]!r} at 4",
         )
     try:
-        image = nibabel.load(path, mmap=False)
+        image = nibabel.load(path, mmap=False, keep_file_open=True)  # (open between slabs: gzip reads on)
         header = image.header
     except Exception as exc:  # nibabel raises ImageFileError, OSError, ValueError or EOFError
         raise VolumeReadError(path, "a NIfTI header nibabel reads", f"{type(exc).__name__}: {exc}") from exc
     _check_size(path, header, read_head(path, 2, decompress=False) == GZIP_MAGIC)
     zero_pixdims = _zero_pixdims(path, head)
     try:
-        data = np.asanyarray(image.dataobj)
+        data = _read_in_slabs(image.dataobj)
     except Exception as exc:  # nibabel raises ImageFileError, OSError, ValueError or EOFError
         raise VolumeReadError(
             path, f"a complete NIfTI file of shape {_header_shape(path)}", f"{type(exc).__name__}: {exc}"

@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ElementTree
 
 import numpy as np
 
+from .. import cancel
 from ..volume import Volume
 from ._common import (
     VolumeReadError,
@@ -268,6 +269,7 @@ def _read_folder(path, tifffile):
     data = None
     spacing, source = (1.0, 1.0, 1.0), "default 1 mm (none stored)"
     for k, name in enumerate(names):
+        cancel.checkpoint(k / len(names), "reading TIFF slices")
         file_path = os.path.join(path, name)
         try:
             with tifffile.TiffFile(file_path) as tif:
