@@ -8,6 +8,7 @@ renderer registers here with its Renderer record in core/modes.py. Each refuses 
 :class:`ModeError` that names what it offers and who offers the rest.
 """
 
+import functools
 from dataclasses import dataclass
 
 from .. import compat
@@ -22,7 +23,9 @@ from .scene_camera import core_camera
 from .volume_object import (
     cutting_planes,
     describe_transfer_function,
+    grid_path,
     optical_tf,
+    prepare_grids,
     transfer_function,
     use_prepared,
     use_values_only,
@@ -43,6 +46,7 @@ class ModeRequest:
     anisotropy: float = 0.0
     jitter: bool = True
     eevee_shadows: bool = False
+    prepared: object = None  # volume_object.prepare_grids' result, when a worker thread made it (Cycles, EEVEE)
 
 
 class Backend:
@@ -106,6 +110,7 @@ class NativeBackend(Backend):
             camera=camera,
             quality=request.quality,
             classification=request.classification,
+            computed=request.prepared,
         )
         material = native.build_material(
             obj,
@@ -206,6 +211,18 @@ def get(name):
         raise ModeError(f"engine must be one of {', '.join(BACKENDS)}, found {name!r}") from None
 
 
+def prepare_inputs(context, obj, mode, engine, quality, classification):
+    """What Apply Mode's long part needs, read from the scene now, as a call a worker thread can make without bpy
+    (volume_object.prepare_grids: level of detail, sparsity, the mode's grids, written to the cache); None when
+    the renderer prepares nothing that takes long (OSL, the engine, a 4D sequence)."""
+    if engine not in ("CYCLES", "EEVEE") or obj.data.is_sequence:
+        return None
+    camera = core_camera(context.scene) if context.scene.camera is not None else None
+    settings = obj.data.voxel_optics
+    arguments = (grid_path(obj), transfer_function(obj), mode, cache_dir(context), settings.voxel_size, camera)
+    return functools.partial(prepare_grids, *arguments, quality, classification)
+
+
 def applied_key(mode, engine, quality, classification):
     """What the Mode panel compares with its settings to say whether Apply Mode is still to be pressed."""
     return "|".join((mode, engine, quality, classification))
@@ -222,10 +239,12 @@ def apply_mode(
     anisotropy=0.0,
     jitter=True,
     eevee_shadows=False,
+    prepared=None,
 ):
-    """Set ``obj`` to ``mode`` on ``engine``: material and exactly the render settings it needs; the report dict."""
+    """Set ``obj`` to ``mode`` on ``engine``: material and exactly the render settings it needs; the report dict.
+    ``prepared``: the grids :func:`prepare_inputs`' work made in a worker thread (Cycles and EEVEE)."""
     backend = get(engine)
-    request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows)
+    request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows, prepared)
     backend.check(request)
     report = backend.apply(context, obj, request)
     obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)

@@ -20,6 +20,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
+from ..core import cancel
 from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
@@ -419,6 +420,7 @@ def render_frames(
     reports = []
     try:
         for n, frame, path in chosen:
+            cancel.checkpoint((n - 1) / max(1, count), f"frame {n} of {count}")
             if before_frame is not None:
                 before_frame()
             reports.append(_render_frame(scene, job, n, count, frame, path))
@@ -453,6 +455,7 @@ def _render_frame(scene, job, n, count, frame, path):
     try:
         bpy.ops.render.render(write_still=True)
         t1 = time.perf_counter()
+        cancel.checkpoint()  # a render stopped by a cancel wrote an empty or partial image: never moved into place
         if not os.path.isfile(part):
             raise RenderError(
                 f"frame {frame}: Blender rendered but wrote no file at {part} "

@@ -250,19 +250,13 @@ def values_volume(obj):
 _PREPARE_CACHES = {}  # values file → core.prepare cache (pyramid, cell ranges): reused across TF edits
 
 
-def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="POST"):
-    """Point `obj` at the grids `mode` needs under `tf` (core.prepare: TF-aware sparsity, level of detail from
-    `camera`, gradient/light/pre-classified grids only on demand); returns prepare's report.
-
-    Cutting planes are not baked in: they stay live in the material. A 4D sequence keeps its full grids.
-    """
-    settings = obj.data.voxel_optics
-    if obj.data.is_sequence:
-        use_values_only(obj)
-        return {"prepared": False, "why": "a 4D sequence renders its imported frames"}
-    source = grid_path(obj)
-    volume = values_volume(obj)
-    scale = settings.voxel_size / volume.mean_spacing
+def prepare_grids(source, tf, mode, cache_dir, voxel_size, camera=None, quality="STANDARD", classification="POST"):
+    """The bpy-free part of :func:`use_prepared` (a worker thread may run it: adapter.jobs): the grids ``mode``
+    needs under ``tf`` from the values file ``source`` (core.prepare: TF-aware sparsity, level of detail from
+    ``camera``, gradient/light/pre-classified grids only on demand), written into ``cache_dir`` unless a whole
+    copy is there; (PreparedGrids, its file, whether this call wrote it). Stops at a checkpoint when cancelled."""
+    volume = core_vdb.read_vdb(source, grid_name="density")  # read_vdb adds the stamped offset back
+    scale = voxel_size / volume.mean_spacing
     if len(_PREPARE_CACHES) > 4:
         _PREPARE_CACHES.clear()
     prepared = core_prepare.prepare(
@@ -277,11 +271,28 @@ def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", clas
     )
     stem = os.path.splitext(os.path.basename(source))[0]
     path = os.path.join(cache_dir, f"{stem}-prepared-{core_vdb.prepared_content_hash(prepared)[:16]}.vdb")
-    if core_vdb.cache_file_problem(path, name_digest(path)) is not None:  # absent, or damaged: (re)written
+    wrote = core_vdb.cache_file_problem(path, name_digest(path)) is not None  # absent, or damaged: (re)written
+    if wrote:
         try:
             core_vdb.write_prepared(prepared, path)
         except core_vdb.CacheWriteError as error:
             raise _advised(error) from error
+    return prepared, path, wrote
+
+
+def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="POST", computed=None):
+    """Point `obj` at the grids `mode` needs under `tf` (:func:`prepare_grids`, or ``computed``: what it returned
+    in a worker thread); returns prepare's report.
+
+    Cutting planes are not baked in: they stay live in the material. A 4D sequence keeps its full grids.
+    """
+    settings = obj.data.voxel_optics
+    if obj.data.is_sequence:
+        use_values_only(obj)
+        return {"prepared": False, "why": "a 4D sequence renders its imported frames"}
+    prepared, path, _ = computed or prepare_grids(
+        grid_path(obj), tf, mode, cache_dir, settings.voxel_size, camera, quality, classification
+    )
     if bpy.path.abspath(obj.data.filepath) != path:
         obj.data.filepath = path
         obj.data.grids.load()

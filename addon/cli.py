@@ -7,14 +7,19 @@
     blender -b -c voxel_optics serve     (render tasks read from stdin: tools/farm.py's workers; addon/serve.py)
 
 Exit status 0 when every spec rendered (or validated), 1 when one failed (the message names the spec,
-the field, what was expected and what was found), 2 for a wrong command line.
+the field, what was expected and what was found; with several specs a summary names each failure last), 2 for a
+wrong command line, 130 when SIGTERM (or a script's core.cancel call) cancelled it: the frame being rendered
+stops, the frames already written stay whole.
 """
 
 import argparse
 import contextlib
+import signal
 import sys
 
 import bpy
+
+from ..core import cancel
 
 COMMAND = "voxel_optics"
 _handles = []
@@ -80,8 +85,8 @@ def _scene_context():
 
 def main(argv):
     """Run the command line ``argv`` (the words after `--command voxel_optics`); returns the exit status."""
-    from ..adapter.render_job import RenderError, render_spec_file
-    from ..core.spec import RenderSpec, SpecError
+    from ..adapter.render_job import RenderError
+    from ..core.spec import SpecError
 
     parser = _parser()
     try:
@@ -104,41 +109,89 @@ def main(argv):
             if value is not None and value < 1:
                 _error(f"{name} must be at least 1, found {value}")
                 return 2
-    failed = 0
-    for path in args.specs:
-        try:
-            if args.command == "validate":
-                RenderSpec.load(path).check_files()
-                print(f"Voxel Optics: {path}: valid", flush=True)
-                continue
-            with _scene_context():
-                reports = render_spec_file(
-                    bpy.context,
-                    path,
-                    args.output,
-                    clear_scene=not args.keep_scene,
-                    output_dir=args.output_dir,
-                    resolution=args.resolution,
-                    samples=args.samples,
-                    max_frames=args.frames,
-                    only=args.only_frames,
-                    skip_done=args.skip_done,
-                    threads=args.threads,
-                )
-            if not reports:
-                print(f"Voxel Optics: {path}: nothing to render (every frame asked for is done)", flush=True)
-                continue
-            print(f"Voxel Optics: {path}: {len(reports)} frame(s) written, last {reports[-1]['image']}", flush=True)
-        except (SpecError, RenderError, OSError, ValueError) as error:
-            _error(str(error))
-            failed += 1
-        except Exception as error:  # an unexpected failure still ends in a message and a non-zero status
-            import traceback
+    failures = []
+    with cancel.scope(cancel.Token()), _cancelled_by_signals():
+        for n, path in enumerate(args.specs):
+            try:
+                _run_spec(args, path)
+            except cancel.Cancelled:
+                left = len(args.specs) - n
+                _error(f"cancelled (SIGTERM or a cancel call) in {path}: {left} spec(s) not finished")
+                _summary(args.specs, failures, cancelled=args.specs[n:])
+                return 130
+            except (SpecError, RenderError, OSError, ValueError) as error:
+                _error(str(error))
+                failures.append((path, str(error)))
+            except Exception as error:  # an unexpected failure still ends in a message and a non-zero status
+                import traceback
 
-            traceback.print_exc()
-            _error(f"{path}: {type(error).__name__}: {error}")
-            failed += 1
-    return 1 if failed else 0
+                traceback.print_exc()
+                _error(f"{path}: {type(error).__name__}: {error}")
+                failures.append((path, f"{type(error).__name__}: {error}"))
+    _summary(args.specs, failures)
+    return 1 if failures else 0
+
+
+def _run_spec(args, path):
+    """Validate or render one spec."""
+    from ..adapter.render_job import render_spec_file
+    from ..core.spec import RenderSpec
+
+    if args.command == "validate":
+        RenderSpec.load(path).check_files()
+        print(f"Voxel Optics: {path}: valid", flush=True)
+        return
+    with _scene_context():
+        reports = render_spec_file(
+            bpy.context,
+            path,
+            args.output,
+            clear_scene=not args.keep_scene,
+            output_dir=args.output_dir,
+            resolution=args.resolution,
+            samples=args.samples,
+            max_frames=args.frames,
+            only=args.only_frames,
+            skip_done=args.skip_done,
+            threads=args.threads,
+        )
+    if not reports:
+        print(f"Voxel Optics: {path}: nothing to render (every frame asked for is done)", flush=True)
+        return
+    print(f"Voxel Optics: {path}: {len(reports)} frame(s) written, last {reports[-1]['image']}", flush=True)
+
+
+def _summary(specs, failures, cancelled=()):
+    """The last lines of a batch of several specs: how many did what, and each failure with its message."""
+    if len(specs) < 2 and not cancelled:
+        return
+    ok = len(specs) - len(failures) - len(cancelled)
+    print(
+        f"Voxel Optics: {ok} of {len(specs)} spec(s) done, {len(failures)} failed"
+        + (f", {len(cancelled)} cancelled" if cancelled else ""),
+        file=sys.stderr,
+        flush=True,
+    )
+    for path, message in failures:
+        print(f"  failed: {path}: {message}", file=sys.stderr, flush=True)
+    for path in cancelled:
+        print(f"  cancelled: {path}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _cancelled_by_signals():
+    """SIGTERM (a scheduler's, `kill`) cancels the work in force (core.cancel): the frame being rendered stops at
+    its next checkpoint, finished frames stay whole, and the command exits 130. (SIGINT stays Blender's own: its
+    first Ctrl-C stops the render in progress.)"""
+    try:
+        previous = signal.signal(signal.SIGTERM, lambda signum, frame: cancel.cancel_all())
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def register():

@@ -20,14 +20,14 @@ class OnVolume:
 
 
 def refusing(*errors):
-    """Decorator of ``Operator.execute``: one of ``errors`` (what bad input raises) becomes the operator's ERROR
+    """Decorator of ``Operator.execute`` (or ``finish``): one of ``errors`` (what bad input raises) becomes the operator's ERROR
     report and ``{'CANCELLED'}``; anything else is a bug and propagates."""
 
     def wrap(execute):
         @functools.wraps(execute)
-        def run(self, context):
+        def run(self, context, *more):
             try:
-                return execute(self, context)
+                return execute(self, context, *more)
             except errors as error:
                 self.report({"ERROR"}, str(error))
                 return {"CANCELLED"}

@@ -2,19 +2,22 @@
 them)."""
 
 import json
+import os
 
 import bpy
 from bpy.app.handlers import persistent
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from ..adapter.backends import apply_mode
+from ..adapter.backends import ModeRequest, apply_mode, prepare_inputs
+from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
+from ..core.cancel import Cancelled
 from ..nodes import modes, osl_material
-from ._base import refusing, unset_from
+from ._base import InBackground, refusing, unset_from
 
 
-class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
+class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
     """Set the optical model (and renderer) of the active volume and the render settings it needs (what is not
     given: the volume's Mode panel settings)"""
 
@@ -35,15 +38,48 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
         description="Self-shadowing in EEVEE's lit mode (darkens dense volumes to a rim)",
     )
 
+    in_background: BoolProperty(
+        name="In the Background",
+        description="Make the grids in a worker thread, the window live, Esc to cancel (set when invoked)",
+        default=False,
+        options={"HIDDEN", "SKIP_SAVE"},
+    )
+    background_errors = (modes.ModeError, osl_material.OSLBuildError, OSError, ValueError)
+
     @classmethod
     def poll(cls, context):
         return active_volume(context) is not None
+
+    def invoke(self, context, event):
+        """From the window (Apply Mode): the grids Cycles and EEVEE need are made in the background, Esc cancels."""
+        self.in_background = True
+        return self.execute(context)
 
     @refusing(modes.ModeError, osl_material.OSLBuildError, OSError)
     def execute(self, context):
         obj = active_volume(context)
         unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "jitter"))
         unset_from(self, obj.data.voxel_optics_classify, ("phase", "anisotropy"))
+        get_backend(self.engine).check(ModeRequest(self.mode, self.quality, self.classification))
+        work = prepare_inputs(context, obj, self.mode, self.engine, self.quality, self.classification)
+        if work is not None and self.in_background and self.in_window(context):
+            self._volume_name = obj.name
+            return self.start_in_background(context, work, f"Applying {self.mode.title()} to {obj.name}", _undo)
+        try:  # the long, cancellable part first, before anything in the scene changes
+            prepared = work() if work is not None else None
+        except Cancelled as stopped:  # a script's token (core.cancel)
+            self.report({"WARNING"}, f"Apply Mode {stopped}: nothing was changed")
+            return {"CANCELLED"}
+        return self.finish(context, prepared)
+
+    @refusing(modes.ModeError, osl_material.OSLBuildError, OSError)
+    def finish(self, context, prepared):
+        """Apply the mode (with the grids a worker made, or making them now) and report."""
+        obj = active_volume(context)
+        if prepared is not None and (obj is None or obj.name != getattr(self, "_volume_name", obj.name)):
+            _undo(prepared)
+            self.report({"WARNING"}, "Apply Mode: the volume is no longer active; nothing was changed")
+            return {"CANCELLED"}
         report = apply_mode(
             context,
             obj,
@@ -55,6 +91,7 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
             self.anisotropy,
             self.jitter,
             self.eevee_shadows,
+            prepared,
         )
         settings = obj.data.voxel_optics
         settings.mode, settings.engine, settings.quality = self.mode, self.engine, self.quality
@@ -78,6 +115,13 @@ class VOXEL_OPTICS_OT_set_mode(bpy.types.Operator):
             f"{label('mode')} with {label('engine')}, {label('quality')} quality; transfer function "
             f"{report.get('transfer_function', '?')} (details in the system console)"
         )
+
+
+def _undo(prepared):
+    """Take back the prepared grids' file a cancelled Apply Mode wrote (one it found cached stays)."""
+    _, path, wrote = prepared
+    if wrote and os.path.exists(path):
+        os.remove(path)
 
 
 @persistent

@@ -10,6 +10,9 @@
 3. F12 with the Voxel Optics engine on a large image, whole and then with Esc after a second: how long until the
    engine's render returned (it stops between bands of rows), and until Blender's render job ended.
 
+4. Apply Mode to Cycles (level of detail, sparsity, the prepared grids: made in the background), Esc; then the
+   same Apply Mode not cancelled.
+
 DIR/cancel.json logs it all; Blender exits 0 when every step ran (the test judges the numbers), 1 otherwise.
 """
 
@@ -155,6 +158,44 @@ def steps():
             "engine_seconds_after_escape": None if engine_stopped is None else engine_stopped - pressed,
             "job_seconds_after_escape": ended,
         }
+
+    # 4. Apply Mode (Cycles: level of detail, sparsity and the prepared grids made in the background), Esc
+    before = dict(state(), filepath=obj.data.filepath, material=obj.active_material.name if obj.active_material else "")
+    with bpy.context.temp_override(window=window(), area=area, region=region_of(area, "WINDOW")):
+        result = sorted(bpy.ops.voxel_optics.set_mode("INVOKE_DEFAULT", engine="CYCLES", quality="FINAL"))
+    yield 0.5
+    running = [op.bl_idname for op in window().modal_operators if "set_mode" in op.bl_idname.lower()]
+    xdotool("key", "Escape")
+    pressed = time.monotonic()
+    ended = yield from wait_until(
+        lambda: not [op for op in window().modal_operators if "set_mode" in op.bl_idname.lower()], 10.0
+    )
+    stopped = yield from wait_until(lambda: not workers(), 60.0)
+    after = dict(state(), filepath=obj.data.filepath, material=obj.active_material.name if obj.active_material else "")
+    LOG["cancelled_apply_mode"] = {
+        "invoke_result": result,
+        "modal_running": running,
+        "seconds_to_end": None if ended is None else time.monotonic() - pressed,
+        "worker_seconds_to_stop": stopped,
+        "before": before,
+        "after": after,
+        "engine_after": obj.data.voxel_optics.engine,
+    }
+
+    # 5. the same Apply Mode, not cancelled: the grids made in the background are the ones Cycles then renders
+    with bpy.context.temp_override(window=window(), area=area, region=region_of(area, "WINDOW")):
+        result = sorted(bpy.ops.voxel_optics.set_mode("INVOKE_DEFAULT", engine="CYCLES", quality="FINAL"))
+    took = yield from wait_until(
+        lambda: not [op for op in window().modal_operators if "set_mode" in op.bl_idname.lower()], 300.0, poll=0.2
+    )
+    LOG["finished_apply_mode"] = {
+        "invoke_result": result,
+        "seconds": took,
+        "engine": obj.data.voxel_optics.engine,
+        "filepath": obj.data.filepath,
+        "render_engine": bpy.context.scene.render.engine,
+        "cache": state()["cache"],
+    }
 
 
 WALK = steps()

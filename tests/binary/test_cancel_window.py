@@ -1,6 +1,7 @@
 """Esc in a real window: Debian's Blender 4.3.2 under Xvfb runs tests/binary/cancel_in_window.py, which starts an
 import as a person does (the window stays live, the status bar shows the progress), presses Esc with xdotool, then
-imports again uncancelled, then presses Esc during a large F12 render with the Voxel Optics engine. Checked here:
+imports again uncancelled, then presses Esc during a large F12 render with the Voxel Optics engine and during Apply
+Mode to Cycles (its grids made in the background). Checked here:
 each cancel ends within a second and leaves the scene and the cache folder as they were."""
 
 import json
@@ -61,3 +62,18 @@ def test_escape_stops_an_engine_render_within_a_second(log):
     assert cancelled["running_before_escape"] and cancelled["engine"]["cancelled"] is True, cancelled
     assert cancelled["engine_seconds_after_escape"] < 1.0, cancelled
     assert cancelled["job_seconds_after_escape"] is not None, cancelled  # and Blender's render job ended
+
+
+def test_escape_cancels_apply_mode_within_a_second_and_changes_nothing(log):
+    step = log["cancelled_apply_mode"]
+    assert step["invoke_result"] == ["RUNNING_MODAL"] and step["modal_running"], step
+    assert step["seconds_to_end"] is not None and step["seconds_to_end"] < 1.0, step
+    assert step["worker_seconds_to_stop"] is not None, step
+    assert step["after"] == step["before"] and step["engine_after"] == "VOXEL_OPTICS", step
+
+
+def test_apply_mode_in_the_background_applies_its_grids(log):
+    step = log["finished_apply_mode"]
+    assert step["invoke_result"] == ["RUNNING_MODAL"] and step["seconds"] is not None, step
+    assert step["engine"] == "CYCLES" and step["render_engine"] == "CYCLES", step
+    assert "-prepared-" in step["filepath"] and os.path.basename(step["filepath"]) in step["cache"], step

@@ -411,3 +411,39 @@ def test_command_is_registered_and_the_spec_lists_agree_with_blender(module):
     assert set(spec.SAMPLES) == {item.identifier for item in sample_op.properties["kind"].enum_items}
     assert set(spec.LIGHT_RIGS) == {key for key, *_ in properties.LIGHT_RIG_ITEMS}
     assert set(spec.ANIMATIONS) == {key for key, *_ in properties.ANIMATION_ITEMS}
+
+
+def test_sigterm_cancels_a_batch_keeps_whole_frames_and_names_each_spec(tmp_path):
+    """SIGTERM (a scheduler's stop) during an animation: the command exits 130 within seconds, every frame it wrote
+    has its report, no partial image is left (frames are written as hidden .part files, moved into place whole),
+    and its summary names the spec that failed before and the one cancelled."""
+    import signal
+    import time
+
+    bad = write_spec(tmp_path, "bad.json", quality="ULTRA")
+    anim = write_spec(
+        tmp_path,
+        "anim.json",
+        samples=16,
+        animation={"kind": "TURNTABLE", "frames": 40, "degrees": 360},
+        output={"path": "turn/t_###.png"},
+    )
+    command = [sys.executable, RENDER_SPEC, bad, anim, "--user-dir", str(tmp_path / "user")]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    folder = tmp_path / "turn"
+    deadline = time.monotonic() + 400
+    while not (folder.is_dir() and any(name.endswith(".report.json") for name in os.listdir(folder))):
+        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+        time.sleep(0.1)
+    process.send_signal(signal.SIGTERM)
+    sent = time.monotonic()
+    stdout, stderr = process.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert process.returncode == 130, stdout[-2000:] + stderr[-3000:]
+    assert took < 10, took
+    names = sorted(os.listdir(folder))
+    images = [n for n in names if n.endswith(".png")]
+    assert not [n for n in names if n.startswith(".")], names  # no partial frame
+    assert 1 <= len(images) < 40 and len(names) == 2 * len(images), names  # each image with its report
+    assert "0 of 2 spec(s) done, 1 failed, 1 cancelled" in stderr, stderr[-3000:]
+    assert f"failed: {bad}" in stderr and f"cancelled: {anim}" in stderr, stderr[-3000:]

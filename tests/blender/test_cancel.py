@@ -98,3 +98,29 @@ def test_a_cancelled_engine_render_returns_early_without_a_result(clean_scene, c
     assert whole > 1.0, f"the whole render took {whole:.2f} s: too short to cancel in the middle"
     assert took < min(1.2, 0.5 * whole), (took, whole)
     assert "voxel_optics_last_render" not in scene  # it wrote no result (the report comes with one)
+
+
+def test_apply_mode_cancelled_through_the_api_changes_nothing(clean_scene, extension, cancel, big_nifti):
+    """Apply Mode to Cycles makes its grids (level of detail, sparsity, the prepared file) before it touches the
+    scene: cancelled then, the volume keeps its material, file and mode, and the cache holds no new file."""
+    cache = bpy.path.abspath(bpy.context.preferences.addons[extension].preferences.cache_dir)
+    assert bpy.ops.voxel_optics.import_volume(filepath=big_nifti) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert bpy.ops.voxel_optics.set_mode(engine="VOXEL_OPTICS") == {"FINISHED"}
+
+    def look():
+        settings = obj.data.voxel_optics
+        return (_state(cache), obj.data.filepath, obj.active_material.name, settings.engine, settings.applied)
+
+    before = look()
+    token, timer = _cancel_after(cancel, 0.3)
+    started = time.perf_counter()
+    with cancel.scope(token):
+        result = bpy.ops.voxel_optics.set_mode(engine="CYCLES", quality="FINAL")
+    took = time.perf_counter() - started
+    timer.cancel()
+    assert result == {"CANCELLED"}, f"Apply Mode finished in {took:.2f} s, before the cancel at 0.3 s"
+    assert took < 1.3, took
+    assert look() == before
+    assert bpy.ops.voxel_optics.set_mode(engine="CYCLES", quality="FINAL") == {"FINISHED"}  # uncancelled: it works
+    assert look() != before
