@@ -20,7 +20,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from ..core import cancel
+from ..core import atomic, cancel
 from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
@@ -446,27 +446,28 @@ def _render_frame(scene, job, n, count, frame, path):
 
     spec, obj, tf, facts = job["spec"], job["obj"], job["tf"], job["facts"]
     scene.frame_set(frame)
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    folder, name = os.path.split(path)
-    stem, extension = os.path.splitext(name)
-    part = os.path.join(folder, f".{stem}.part{extension}")  # whole or absent: the image is moved into place last
-    scene.render.filepath = part
-    t0 = time.perf_counter()
-    try:
+    times, drawn = {}, {}
+
+    def render_into(temporary):  # (core.atomic: the image is moved into place whole, overlays drawn, or not at all)
+        scene.render.filepath = temporary
+        times["start"] = time.perf_counter()
         bpy.ops.render.render(write_still=True)
-        t1 = time.perf_counter()
+        times["rendered"] = time.perf_counter()
         cancel.checkpoint()  # a render stopped by a cancel wrote an empty or partial image: never moved into place
-        if not os.path.isfile(part):
+        if not os.path.getsize(temporary):
             raise RenderError(
-                f"frame {frame}: Blender rendered but wrote no file at {part} "
+                f"frame {frame}: Blender rendered but wrote no image for {path} "
                 "(is the folder writable and the format available?)"
             )
-        overlays = overlay_drawing.draw_overlays(part, spec.image_format, spec.overlays, obj, tf, scene, job["text"])
-        os.replace(part, path)
+        drawn.update(
+            overlay_drawing.draw_overlays(temporary, spec.image_format, spec.overlays, obj, tf, scene, job["text"])
+        )
+
+    try:
+        atomic.write_whole(path, render_into)
     finally:
-        if os.path.exists(part):
-            os.remove(part)
         scene.render.filepath = path
+    t0, t1, overlays = times["start"], times["rendered"], drawn
     t2 = time.perf_counter()
     settings = obj.data.voxel_optics
     report = {
@@ -505,10 +506,7 @@ def _render_frame(scene, job, n, count, frame, path):
         "blender": bpy.app.version_string,
         "spec": spec.to_dict(),
     }
-    written = report_path(path)
-    with open(written + ".part", "w", encoding="utf-8") as handle:  # whole or absent: a killed render leaves none
-        json.dump(report, handle, indent=2)
-    os.replace(written + ".part", written)
+    atomic.write_text(report_path(path), json.dumps(report, indent=2))  # whole or absent: a killed render leaves none
     if job["announce"]:
         _say(
             f"frame {n}/{count} (scene frame {frame}) → {path}  {t1 - t0:.2f} s render, "

@@ -45,12 +45,11 @@ Files are tiled 64 × 64 EXRs (zip) written to a temporary name and moved into p
 """
 
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import _deps, march, preintegrate
+from . import _deps, atomic, march, preintegrate
 from .transfer import max_opacity_over
 
 BORDER_TEXELS = 1
@@ -158,7 +157,7 @@ def _write_exr(path, pixels, half=False):
         if not ok:
             raise OSError(f"OpenImageIO failed writing {temporary!r}: {error}")
 
-    return _atomically(os.path.abspath(os.fspath(path)), write)
+    return atomic.write_whole(os.path.abspath(os.fspath(path)), write)
 
 
 def _write_tiff(path, pixels, half=False):
@@ -171,27 +170,9 @@ def _write_tiff(path, pixels, half=False):
     if extra:
         options["extrasamples"] = [0] * extra  # unspecified, not alpha: OpenImageIO must not premultiply them
     path = os.path.splitext(os.path.abspath(os.fspath(path)))[0] + ".tif"
-    return _atomically(
+    return atomic.write_whole(
         path, lambda temporary: tifffile.imwrite(temporary, pixels if channels > 1 else pixels[..., 0], **options)
     )
-
-
-def _atomically(path, write):
-    """``write(temporary)`` beside ``path``, then move it into place (a failed write leaves no file); returns path."""
-    folder = os.path.dirname(path)
-    os.makedirs(folder, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(
-        prefix="." + os.path.basename(path) + ".", suffix=os.path.splitext(path)[1], dir=folder
-    )
-    os.close(handle)
-    try:
-        write(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.remove(temporary)
-        raise
-    return path
 
 
 def read_exr(path):

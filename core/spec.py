@@ -35,6 +35,7 @@ from typing import Optional
 
 import numpy as np
 
+from . import atomic
 from . import modes as registry
 
 FORMAT = "voxel_optics.RenderSpec/1"
@@ -1096,9 +1097,7 @@ class RenderSpec:
         """Write the spec as JSON to ``path``, its relative paths rewritten relative to that file's folder."""
         path = os.path.abspath(os.fspath(path))
         spec = self.rebased(os.path.dirname(path))
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(path, "w", encoding="utf-8") as handle:
-            handle.write(spec.dumps())
+        atomic.write_text(path, spec.dumps())  # whole or not at all
         spec.source = path
         return spec
 

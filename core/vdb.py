@@ -28,12 +28,11 @@ import inspect
 import json
 import os
 import shutil
-import tempfile
 import time
 
 import numpy as np
 
-from . import _deps, cancel, vdbfile
+from . import _deps, atomic, cancel, vdbfile
 from .io._common import (
     VDB_MAGIC,
     VolumeReadError,
@@ -551,15 +550,10 @@ class CacheWriteError(OSError):
 
 
 def _write_atomically(openvdb, path, grids):
-    """Write to a temporary file beside ``path``, check that every grid's bytes reached it, then move it into place:
-    a failed write leaves the old file (or none) and no temporary file."""
+    """Write the grids whole or not at all (core.atomic), checking that every grid's bytes reached the disk."""
     folder, name = os.path.split(os.path.abspath(path))
-    try:
-        handle, temporary = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise CacheWriteError(exc.errno, f"cannot write {name} in {folder}: {exc.strerror}", path) from exc
-    os.close(handle)
-    try:
+
+    def write(temporary):
         openvdb.write(temporary, grids=grids)
         try:
             vdbfile.check_complete(temporary)
@@ -571,15 +565,13 @@ def _write_atomically(openvdb, path, grids):
                 "disk, or a file-size limit)",
                 path,
             ) from exc
-        cancel.checkpoint()  # the last moment to stop: nothing is in place yet
-        os.replace(temporary, path)
+
+    try:
+        atomic.write_whole(path, write)
     except CacheWriteError:
         raise
     except OSError as exc:
         raise CacheWriteError(exc.errno, f"cannot write {name} in {folder}: {exc.strerror or exc}", path) from exc
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
 
 
 def cache_file_problem(path, digest=None):

@@ -29,7 +29,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from .. import compat
-from ..core import atlas, geometry, modes, preintegrate, reference
+from ..core import atlas, atomic, geometry, modes, preintegrate, reference
 from ..core.composite import ShadingParams
 
 SHADER_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl", "voxel_optics_march.osl")
@@ -212,8 +212,7 @@ def write_tables(
             if os.path.exists(stored.get("path", "")):  # the .exr, or the .tif written without OpenImageIO
                 return (atlas.AtlasInfo if "tiles_x" in stored else atlas.TableInfo)(**stored)
         info = write(path)
-        with open(info_path, "w") as handle:
-            json.dump(info.to_dict(), handle)
+        atomic.write_text(info_path, json.dumps(info.to_dict()))
         return info
 
     tables = {"data_range": data_range, "macrocell_size": int(macrocell)}

@@ -20,8 +20,9 @@ class OnVolume:
 
 
 def refusing(*errors):
-    """Decorator of ``Operator.execute`` (or ``finish``): one of ``errors`` (what bad input raises) becomes the operator's ERROR
-    report and ``{'CANCELLED'}``; anything else is a bug and propagates."""
+    """Decorator of ``Operator.execute`` (or ``finish``): one of ``errors`` (what bad input raises) becomes the
+    operator's ERROR report and ``{'CANCELLED'}``, a cancel (core.cancel) a WARNING and ``{'CANCELLED'}``; anything
+    else is a bug and propagates."""
 
     def wrap(execute):
         @functools.wraps(execute)
@@ -30,6 +31,9 @@ def refusing(*errors):
                 return execute(self, context, *more)
             except errors as error:
                 self.report({"ERROR"}, str(error))
+                return {"CANCELLED"}
+            except cancel.Cancelled as stopped:  # a script's cancel token, the batch command's SIGTERM
+                self.report({"WARNING"}, f"{self.bl_label}: {stopped}")
                 return {"CANCELLED"}
 
         return run

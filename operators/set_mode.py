@@ -64,7 +64,8 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
         work = prepare_inputs(context, obj, self.mode, self.engine, self.quality, self.classification)
         if work is not None and self.in_background and self.in_window(context):
             self._volume_name = obj.name
-            return self.start_in_background(context, work, f"Applying {self.mode.title()} to {obj.name}", _undo)
+            mode = bpy.types.UILayout.enum_item_name(self, "mode", self.mode)
+            return self.start_in_background(context, work, f"Applying {mode} to {obj.name}", _undo)
         try:  # the long, cancellable part first, before anything in the scene changes
             prepared = work() if work is not None else None
         except Cancelled as stopped:  # a script's token (core.cancel)

@@ -50,7 +50,7 @@ def _cancel_after(cancel, seconds):
 
 @pytest.mark.parametrize("after", [0.05, 0.4, 0.9])
 def test_an_import_cancelled_through_the_api_stops_within_a_second_and_changes_nothing(
-    clean_scene, extension, cancel, big_nifti, after
+    clean_scene, extension, cancel, big_nifti, after, capfd
 ):
     """Cancelled while reading (0.05 s), while reading or converting (0.4 s, 0.9 s): the operator ends
     {'CANCELLED'} within a second of the cancel, with no object, datablock or cache file left."""
@@ -66,6 +66,7 @@ def test_an_import_cancelled_through_the_api_stops_within_a_second_and_changes_n
     assert result == {"CANCELLED"}, f"the import finished in {took:.2f} s before the cancel at {after} s"
     assert took < after + 1.0, took
     assert _state(cache) == before
+    assert "Import of noise.nii.gz cancelled while" in capfd.readouterr().out  # the operator's WARNING
 
 
 def test_an_uncancelled_import_of_the_same_file_still_works(clean_scene, cancel, big_nifti):
@@ -124,3 +125,14 @@ def test_apply_mode_cancelled_through_the_api_changes_nothing(clean_scene, exten
     assert look() == before
     assert bpy.ops.voxel_optics.set_mode(engine="CYCLES", quality="FINAL") == {"FINISHED"}  # uncancelled: it works
     assert look() != before
+
+
+def test_a_spec_render_cancelled_through_the_api_says_so(clean_scene, cancel, tmp_path, capfd):
+    from test_batch import write_spec
+
+    token = cancel.Token()
+    token.cancel()
+    with cancel.scope(token):
+        assert bpy.ops.voxel_optics.render_spec(filepath=write_spec(tmp_path)) == {"CANCELLED"}
+    assert "Render Spec: cancelled" in capfd.readouterr().out
+    assert not (tmp_path / "image.exr").exists()
