@@ -426,14 +426,16 @@ def read_vdb_grids(path, scene_units_per_mm=None, untrusted=False):
 def _read_untrusted(path):
     """(grids, file metadata) of a .vdb file someone gave us: by the built-in reader, which checks every size
     against the file before it allocates, and by OpenVDB's own only for Blosc-compressed grids, which the built-in
-    one does not decode (OpenVDB's C++ reader allocates what a corrupt size says: 20 GB for a 2 kB file, found by
-    fuzzing)."""
+    one does not decode — after the built-in one checked the file's structure and each Blosc chunk's sizes
+    (vdbfile.check_blosc_structure): OpenVDB's C++ reader allocates what a corrupt size says (20 GB for a 2 kB
+    file, found by fuzzing)."""
     try:
         return vdbfile.readAll(path)
     except vdbfile.BloscCompressed:
         openvdb = _deps.openvdb()
         if openvdb is vdbfile:
             raise
+        vdbfile.check_blosc_structure(path)  # every size checked first: OpenVDB's reader trusts them
         return openvdb.readAll(path)
 
 

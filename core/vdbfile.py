@@ -1562,14 +1562,14 @@ class _Reader:
 
     def take(self, count):
         start = self.pos
-        if count < 0 or start + count > len(self.data):
+        if count < 0 or start < 0 or start + count > len(self.data):
             self.fail("truncated or corrupt .vdb file")
         self.pos = start + count
         return self.view[start : start + count]
 
     def unpack(self, fmt):
         size = struct.calcsize(fmt)
-        values = struct.unpack_from(fmt, self.data, self.pos) if self.pos + size <= len(self.data) else None
+        values = struct.unpack_from(fmt, self.data, self.pos) if 0 <= self.pos <= len(self.data) - size else None
         if values is None:
             self.fail("truncated .vdb file")
         self.pos += size
@@ -1652,6 +1652,8 @@ class _Reader:
             parent = self.string()
             grid_pos, block_pos, end_pos = self.unpack("<qqq")
             if self.has_offsets:
+                if not self.pos <= grid_pos <= end_pos <= len(self.data):
+                    self.fail(f"a grid said to lie at bytes {grid_pos}…{end_pos} of a {len(self.data)}-byte file")
                 self.pos = grid_pos
             skip = metadata_only or (only is not None and unique.split(_SEP)[0] != only)
             grid = self.grid(tree_type, parent, by_unique, skip, unique)
@@ -1901,6 +1903,33 @@ def readGridMetadata(filename, gridname):
         if grid.name == gridname:
             return grid
     raise KeyError(f"{filename}: no grid named {gridname!r}")
+
+
+def _blosc_stand_in(chunk, nbytes):
+    """Zeros for one Blosc chunk whose header agrees with where it sits: the uncompressed size its leaf needs, its
+    compressed size the bytes stored. (What :func:`check_blosc_structure` reads in place of the values.)"""
+    if len(chunk) < 16:
+        raise CorruptFile(f"a Blosc chunk of {len(chunk)} bytes (its header alone takes 16)")
+    version, _, _, typesize, claimed, blocksize, stored = struct.unpack_from("<BBBBIII", chunk)
+    if claimed != nbytes or stored != len(chunk) or not 0 < typesize <= 255 or version == 0 or blocksize == 0:
+        raise CorruptFile(
+            f"a Blosc chunk claiming {claimed} bytes ({stored} stored) where its leaf holds {nbytes} "
+            f"({len(chunk)} stored)"
+        )
+    return bytes(nbytes)
+
+
+def check_blosc_structure(filename):
+    """Raise CorruptFile unless a Blosc-compressed file's every size agrees with the file: its topology (as the
+    built-in reader checks any file's) and each Blosc chunk's header (sizes, not contents). OpenVDB's own reader
+    allocates whatever a corrupt size says (20 GB for a 2 kB file: fuzzing found it); a file that passes this
+    makes it allocate no more than the grids' voxels."""
+    path = os.fspath(filename)
+    with open(path, "rb") as handle:
+        data = handle.read()
+    reader = _Reader(data, path, blosc=_blosc_stand_in)
+    reader.header()
+    reader.grids()
 
 
 def check_complete(filename):

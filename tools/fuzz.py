@@ -41,6 +41,7 @@ TARGETS = {
     "opendx": ("input.dx", "reader"),
     "dicom": ("input.dcm", "reader"),
     "vdb": ("input.vdb", "reader"),
+    "vdb_blosc": ("input.vdb", "blosc"),  # the sizes check before OpenVDB's own reader reads a Blosc file
     "spec": ("spec.json", "spec"),
     "slicer_xml": ("presets.xml", "transfer"),
     "slicer_vp": ("preset.vp", "transfer"),
@@ -85,6 +86,12 @@ def _transfer(target, path):
         tf.lut(16)  # what the Classify panel and the renderers sample next
 
 
+def _blosc(target, path):
+    from voxel_optics.core import vdbfile
+
+    vdbfile.check_blosc_structure(path)
+
+
 def _documented(kind):
     if kind == "reader":
         from voxel_optics.core.io import VolumeReadError
@@ -112,6 +119,7 @@ def fuzz_one(target, corpus, runs, seconds, rss_limit_mb, crash_dir, strict=Fals
         import voxel_optics.core.io  # noqa: F401  the readers, instrumented for coverage
         import voxel_optics.core.spec  # noqa: F401
         import voxel_optics.core.transfer_import  # noqa: F401
+        import voxel_optics.core.vdbfile  # noqa: F401
     if target == "vdb":  # our own reader only: OpenVDB's C++ one (Blosc files) leaks and is not ours to fix
         from voxel_optics.core import _deps, vdbfile
 
@@ -120,7 +128,7 @@ def fuzz_one(target, corpus, runs, seconds, rss_limit_mb, crash_dir, strict=Fals
     work = os.path.join("/dev/shm" if os.path.isdir("/dev/shm") else crash_dir, f"voxel-optics-fuzz-{os.getpid()}")
     os.makedirs(work, exist_ok=True)
     path = os.path.join(work, name)
-    read = {"reader": _reader, "spec": _spec, "transfer": _transfer}[kind]
+    read = {"reader": _reader, "spec": _spec, "transfer": _transfer, "blosc": _blosc}[kind]
     allowed = _documented(kind)
 
     import hashlib
@@ -221,6 +229,18 @@ def write_seeds(target, folder):
         grid.name = "density"
         vdbfile.write(path + ".vdb", [grid])
         vdbfile.write(path + "-z.vdb", [grid], compression="zip") if _accepts_compression(vdbfile) else None
+    elif target == "vdb_blosc":  # written by the compiled OpenVDB, which compresses with Blosc
+        sys.path.insert(0, os.path.join(ROOT, "tools"))
+        import source_package
+
+        source_package.install()
+        from voxel_optics.core import _deps
+
+        openvdb = _deps.compiled_openvdb()
+        grid = openvdb.FloatGrid()
+        grid.copyFromArray(volume.astype(np.float32))
+        grid.name = "density"
+        openvdb.write(path + ".vdb", grids=[grid])
     elif target == "spec":
         for spec in sorted(os.listdir(os.path.join(ROOT, "sample_data", "specs"))):
             shutil.copy(os.path.join(ROOT, "sample_data", "specs", spec), os.path.join(folder, spec))

@@ -201,7 +201,7 @@ FAULTS = {  # the README's fault table: each row's label → what its message sa
     "the source file deleted after import": "is gone: the cached grids are used",
     "the source and the cache both gone": "is gone too: import the scan again",
     "the source changed since import, the cache gone": "has changed since it was imported",
-    # cancels: tests/blender/test_cancel.py, test_batch.py and (Esc in the window) tests/binary/test_cancel_window.py
+    # cancels: tests/blender/test_cancel_blender.py, test_batch.py and (Esc in the window) tests/binary/test_cancel_window.py
     "Esc during an import (the window)": "cancelled: nothing was changed",
     "Esc during Apply Mode (its grids made in the background)": "cancelled: nothing was changed",
     "Esc during an F12 render with the Voxel Optics engine": "Voxel Optics render cancelled",

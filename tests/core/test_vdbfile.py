@@ -826,3 +826,26 @@ def test_blender_style_volume_written_both_ways_reads_the_same_everywhere(real, 
         np.testing.assert_array_equal(other.data, ours.data)
         np.testing.assert_array_equal(other.affine, ours.affine)
         assert other.metadata["content_hash"] == ours.metadata["content_hash"]
+
+
+def test_a_blosc_file_is_checked_before_openvdb_reads_it(real, tmp_path):
+    """OpenVDB's reader allocates what a Blosc chunk's header claims: a file whose chunk claims 1 GiB for a leaf of
+    2 kB is refused by the built-in structure check first (each chunk's sizes against its leaf and the bytes
+    stored), while an intact Blosc file passes and reads as before."""
+    grid = real.FloatGrid()
+    grid.copyFromArray(np.random.default_rng(2).random((20, 20, 20)).astype(np.float32))
+    grid.name = "density"
+    path = tmp_path / "blosc.vdb"
+    real.write(str(path), grids=[grid])  # OpenVDB writes Blosc
+    vdbfile.check_blosc_structure(str(path))
+    np.testing.assert_array_equal(vdb.read_vdb(path, untrusted=True).data.shape, (20, 20, 20))
+    _, reader = read_blosc(str(path))
+    start, _, _ = reader.chunks[0]
+    data = bytearray(path.read_bytes())
+    struct.pack_into("<I", data, start + 8 + 4, 1 << 30)  # (after its int64 size) the header's nbytes: 1 GiB
+    bad = tmp_path / "claims.vdb"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(vdbfile.CorruptFile, match="Blosc chunk claiming 1073741824 bytes"):
+        vdbfile.check_blosc_structure(str(bad))
+    with pytest.raises(VolumeReadError, match="Blosc chunk claiming"):
+        vdb.read_vdb_file(bad)
