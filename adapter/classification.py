@@ -26,8 +26,19 @@ def rebuild_material(context, obj):
     )
 
 
+_SYNCING = []  # while sync_stops fills the stops, their update callbacks are not edits
+
+
 def sync_stops(obj):
     """Fill the volume's editable colour and opacity stops from its transfer function."""
+    _SYNCING.append(obj.name)
+    try:
+        _fill_stops(obj)
+    finally:
+        _SYNCING.pop()
+
+
+def _fill_stops(obj):
     tf, classify = transfer_function(obj), obj.data.voxel_optics_classify
     classify.color_stops.clear()
     for value, r, g, b in tf.color_points:
@@ -52,6 +63,29 @@ def tf_from_stops(obj):
     return core_transfer.TransferFunction(
         old.name, colors, opacities, old.unit_distance_voxels, old.units, old.gradient_opacity_points, metadata
     )
+
+
+LIVE_ENGINES = ("VOXEL_OPTICS",)
+"""Renderers that follow stop edits at once: the engine classifies at draw time (new tables, the grid kept). Cycles
+and EEVEE render prepared grids and materials built for one transfer function: Apply Stops rebuilds them."""
+
+
+def follow_stops(obj):
+    """A stop edited in the panel: when the volume's renderer follows edits live, store the stops as its transfer
+    function (its viewport redraws with them); returns whether it did. Half-edited stops that make no function
+    (none of a kind) wait."""
+    if _SYNCING or obj.data.voxel_optics.engine not in LIVE_ENGINES:
+        return False
+    try:
+        tf = tf_from_stops(obj)
+    except ValueError:
+        return False
+    old = transfer_function(obj)
+    if np.array_equal(tf.color_points, old.color_points) and np.array_equal(tf.opacity_points, old.opacity_points):
+        return False  # (the stops as they were: no edit)
+    obj.data.voxel_optics.transfer_function_json = json.dumps(tf.to_dict())
+    obj.data.voxel_optics_classify.preset = "CUSTOM"
+    return True
 
 
 def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):

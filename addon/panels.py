@@ -14,9 +14,12 @@ import numpy as np
 from .. import compat
 from ..adapter import grid_files
 from ..adapter.backends import applied_key
+from ..adapter.backends import get as get_backend
+from ..adapter.classification import LIVE_ENGINES
 from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
 from ..core import transfer as core_transfer
+from ..engine.blender import viewport_frame_rate
 
 HISTOGRAM_SIZE = (128, 128)  # square: Blender draws an icon square, so a wide picture sat in an empty box
 _previews = {}
@@ -209,13 +212,16 @@ def draw_classify(layout, context):
         ):
             box.label(text="Value → colour" if kind == "COLOR" else "Value → α (opacity)")
             row = box.row()
-            row.template_list(ul, "", classify, prop, classify, active, rows=3)
+            rows = max(3, len(getattr(classify, prop)))  # all shown: a list that scrolls takes the wheel from the panel
+            row.template_list(ul, "", classify, prop, classify, active, rows=rows, maxrows=rows)
             col = row.column(align=True)
             col.operator("voxel_optics.add_stop", text="", icon="ADD").kind = kind
             col.operator("voxel_optics.remove_stop", text="", icon="REMOVE").kind = kind
         row = box.row(align=True)
         row.operator("voxel_optics.apply_stops", icon="CHECKMARK")
         row.operator("voxel_optics.load_stops", icon="LOOP_BACK")
+        for n, line in enumerate(wrapped(_stops_note(settings), context)):
+            box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
     box = layout.box()
     box.prop(classify, "tf_file")
     box.prop(classify, "tf_file_name")
@@ -223,6 +229,15 @@ def draw_classify(layout, context):
     op.filepath, op.name = classify.tf_file, classify.tf_file_name
     op.use_window, op.window_min, op.window_max = classify.use_window, classify.window_min, classify.window_max
     layout.prop(settings, "opacity_scale")
+
+
+def _stops_note(settings):
+    """How edits reach the image: live in the engine's viewport (at its measured frame rate), else at Apply Stops."""
+    if settings.engine in LIVE_ENGINES:
+        rate = viewport_frame_rate()
+        speed = f" ({rate:.1f} frames/s in the viewport)" if rate else ""
+        return f"Edits show at once in the Voxel Optics viewport{speed}; Apply Stops keeps them for every renderer"
+    return f"Apply Stops to see edits ({get_backend(settings.engine).noun} is set up for one function at a time)"
 
 
 def draw_mode(layout, context):

@@ -160,18 +160,35 @@ LEGEND_POSITION_ITEMS = [(p, p.title(), "") for p in core_spec.LEGEND_POSITIONS]
 CORNER_ITEMS = [(p, p.replace("_", " ").title(), "") for p in core_spec.CORNERS]
 
 
+def _stop_edited(self, context):
+    """A stop changed: the Voxel Optics engine's viewport follows at once (adapter.classification.follow_stops);
+    the other renderers at Apply Stops."""
+    from ..adapter.classification import follow_stops
+
+    volume = self.id_data
+    obj = next((o for o in context.scene.objects if o.data == volume), None) if context.scene else None
+    if obj is not None:
+        follow_stops(obj)
+
+
 class ColorStop(bpy.types.PropertyGroup):
     """One colour control point of the active volume's transfer function (linear RGB)."""
 
-    value: FloatProperty(name="Value", description="Data value, in the volume's units", precision=4)
-    color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(1.0, 1.0, 1.0))
+    value: FloatProperty(
+        name="Value", description="Data value, in the volume's units", precision=4, update=_stop_edited
+    )
+    color: FloatVectorProperty(
+        name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(1.0, 1.0, 1.0), update=_stop_edited
+    )
 
 
 class OpacityStop(bpy.types.PropertyGroup):
     """One opacity control point of the active volume's transfer function (α per reference length)."""
 
-    value: FloatProperty(name="Value", description="Data value, in the volume's units", precision=4)
-    alpha: FloatProperty(name="Opacity", min=0.0, max=1.0, default=0.5)
+    value: FloatProperty(
+        name="Value", description="Data value, in the volume's units", precision=4, update=_stop_edited
+    )
+    alpha: FloatProperty(name="Opacity", min=0.0, max=1.0, default=0.5, update=_stop_edited)
 
 
 class ClassifySettings(bpy.types.PropertyGroup):

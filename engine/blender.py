@@ -7,6 +7,7 @@ extension is enabled (engine.compile_ahead) and cached in the extension's user f
 before they finish waits for them (F12 and batch renders say so in the status line), the viewport draws a note.
 """
 
+import collections
 import json
 import sys
 import time
@@ -27,8 +28,11 @@ from . import compile_ahead, kernel
 
 STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 CLASSIFICATION = {"POST": "POST", "PREINTEGRATED": "PREINTEGRATED", "PARTIAL": "PARTIAL"}
-_prepared = {}  # (vdb path, TF JSON, offset) → KernelScene: the grid is read and prepared once per TF
+_prepared = {}  # ((vdb path, offset, affine, voxel size), TF JSON, Opacity Scale) → KernelScene (one at a time)
 _jit_seconds = {}  # grid storage type → seconds its kernel took to compile (or load)
+VIEWPORT_SECONDS = collections.deque(maxlen=8)
+"""Seconds of the last viewport draws (the kernel's image, the tables rebuilt after a stop edit included): the
+Classify panel reports their frame rate."""
 LAST_RENDER = {}
 """How the last F12 render ended: {"ended": time.monotonic(), "cancelled": bool, "seconds": float} (a render's
 scene is its evaluated copy: what the render writes there an F12 render in the window does not keep)."""
@@ -71,15 +75,21 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
     it raises KernelCompiling (the viewport's choice: Blender's UI must not freeze)."""
     settings = obj.data.voxel_optics
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
-    key = (path, settings.transfer_function_json, settings.value_offset, settings.opacity_scale)
+    grid = (path, settings.value_offset, settings.affine_json, settings.voxel_size)
+    key = (grid, settings.transfer_function_json, settings.opacity_scale)
     if key not in _prepared:
-        if grid_files.file_problem(path):  # gone or damaged: say which and what to do (Rebuild Grids)
-            raise EngineError(grid_files.describe(obj))
-        data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
         tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json)).scaled(settings.opacity_scale)
-        index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
+        same_grid = next((scene for (g, _, _), scene in _prepared.items() if g == grid), None)
+        if same_grid is not None:  # a new transfer function (a stop edited): new tables, the grid as it was
+            scene = kernel.with_transfer_function(same_grid, tf)
+        else:
+            if grid_files.file_problem(path):  # gone or damaged: say which and what to do (Rebuild Grids)
+                raise EngineError(grid_files.describe(obj))
+            data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
+            index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
+            scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
         _prepared.clear()  # one volume's tables at a time: memory stays bounded
-        _prepared[key] = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
+        _prepared[key] = scene
     prepared = _prepared[key]
     storage = prepared.data.dtype.name
     if storage not in _jit_seconds:  # compiled once per install (by a worker), then loaded from the cache
@@ -249,6 +259,7 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         full = getattr(self, "_needs_full", True)
         scale = 0.5 if full else 1.0
         width, height = max(1, int(region.width * scale)), max(1, int(region.height * scale))
+        started = time.perf_counter()
         try:
             camera = viewport_camera(context, width, height)
             image, alpha, _ = render_volume(depsgraph.scene, camera, target_volume(depsgraph.scene), wait=False)
@@ -258,6 +269,7 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
             return
         except (EngineError, ValueError, ImportError):
             return
+        VIEWPORT_SECONDS.append(time.perf_counter() - started)
         rgba = np.empty((height, width, 4), dtype=np.float32)
         rgba[..., :3], rgba[..., 3] = image, 1.0
         buffer = gpu.types.Buffer("FLOAT", width * height * 4, np.ascontiguousarray(rgba[::-1]).ravel())
@@ -266,6 +278,11 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         if full:
             self._needs_full = False
             self.tag_redraw()
+
+
+def viewport_frame_rate():
+    """Frames per second of the last viewport draws (None before the first)."""
+    return len(VIEWPORT_SECONDS) / sum(VIEWPORT_SECONDS) if VIEWPORT_SECONDS and sum(VIEWPORT_SECONDS) > 0 else None
 
 
 def _draw_note(region, text):

@@ -70,6 +70,7 @@ Blender side does when the extension is enabled: its user folder, which survives
 :func:`warm_up` compiles (or loads) everything and reports the seconds it took.
 """
 
+import dataclasses
 import math
 import os
 import time
@@ -540,6 +541,19 @@ def prepare(
     scene.cell_empty = _empty_cells(scene)
     scene.cell_leap = leap_codes(scene.cell_empty)
     return scene
+
+
+def with_transfer_function(scene, tf, lut_size=DEFAULT_LUT_SIZE):
+    """``scene`` classified by another ``tf``: new tables and empty-cell codes, the bricks and macrocells shared
+    (a stop edit in the UI redraws the preview from this, without reading or storing the grid again)."""
+    tables = _tf_tables(tf, scene.voxel_size, int(lut_size))
+    fields = dict(zip(("lut_lo", "lut_scale", "lut_color", "lut_sigma", "lut_alpha"), tables))
+    changed = dataclasses.replace(
+        scene, tf=tf, **fields, cell_empty=None, cell_leap=None, _step_tables={}, _preintegration={}, _psi=None
+    )
+    changed.cell_empty = _empty_cells(changed)
+    changed.cell_leap = leap_codes(changed.cell_empty)
+    return changed
 
 
 # -- render ---------------------------------------------------------------------------------------------

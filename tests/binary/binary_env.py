@@ -18,6 +18,7 @@ SHARED_DATA = os.path.join(os.path.dirname(ROOT), "shared", "data")
 OUT = os.path.join(ROOT, "out", "binary")
 LOGS = os.path.join(OUT, "logs")
 IMAGE_STATS = os.path.join(ROOT, "tests", "binary", "image_stats.py")
+IMAGE_DIFF = os.path.join(ROOT, "tests", "binary", "image_diff.py")
 EXTENSION_ID = "voxel_optics"
 SETUP_TIMEOUT = 3600  # a first run builds the root: debootstrap + apt-get, 2-10 minutes with a fast mirror
 
@@ -95,6 +96,19 @@ def image_stats(paths):
     """Pixel statistics of image files (PNG, EXR, …), read inside the root by Debian's OpenImageIO."""
     result = run_in_root(f"image_stats_{len(TIMINGS)}", ["python3", IMAGE_STATS, *paths], timeout=300, check=True)
     return json.loads(result.stdout)
+
+
+def image_diff(golden, new, diff):
+    """How ``new`` differs from ``golden`` (tests/binary/image_diff.py, inside the root); the differences drawn
+    into ``diff``."""
+    name = f"image_diff_{os.path.basename(new)[:-4]}"
+    return json.loads(run_in_root(name, ["python3", IMAGE_DIFF, golden, new, diff], timeout=300, check=True).stdout)
+
+
+def package_versions(names):
+    """{package: version} of Debian packages installed in the root."""
+    result = run_in_root("package_versions", ["dpkg-query", "-W", "-f", "${Package} ${Version}\\n", *names])
+    return dict(line.split(" ", 1) for line in result.stdout.splitlines() if " " in line)
 
 
 def spec_files():

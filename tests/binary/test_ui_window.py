@@ -4,8 +4,9 @@ Apply, the viewport's shading RENDERED → cut with a plane → render), clicks 
 panels' headers with xdotool, and screenshots each step with ImageMagick. The walk's JSON log and the screenshots
 are checked here.
 
-The screenshots stay in out/binary/ui/; with VOXEL_OPTICS_UPDATE_DOCS_IMAGES=1 they are also written, as palette
-PNGs, to docs/images/ui_<step>.png (the README's pictures).
+The screenshots stay in out/binary/ui/ and are compared, as the README's palette PNGs, with the golden ones in
+docs/images/ui_<step>.png (the README's pictures) within a tolerance; with VOXEL_OPTICS_UPDATE_DOCS_IMAGES=1 they
+become the golden ones, the root's package versions recorded beside them (docs/images/ui_golden.json).
 """
 
 import json
@@ -14,7 +15,7 @@ import shutil
 
 import pytest
 
-from binary_env import OUT, ROOT, SHARED_DATA, image_stats, run_in_root
+from binary_env import OUT, ROOT, SHARED_DATA, image_diff, image_stats, package_versions, run_in_root
 
 VOLUME = os.path.join(SHARED_DATA, "volumes", "mri_head_colin27.nii.gz")
 SCREEN = (1600, 1000)
@@ -22,6 +23,9 @@ STEPS = ("import", "classify", "mode", "cut", "render")
 WALK_TIMEOUT = 1500  # the engine's kernel compiles on the first viewport draw (1-3 minutes on 2 loaded cores)
 DOCS_IMAGES = os.path.join(ROOT, "docs", "images")
 DOCS_MAX_BYTES = 500_000
+GOLDEN_RECORD = os.path.join(DOCS_IMAGES, "ui_golden.json")
+GOLDEN_PACKAGES = ("blender", "libgl1-mesa-dri", "xvfb", "imagemagick", "libfreetype6", "fonts-dejavu-core")
+GOLDEN_CHANGED, GOLDEN_MEAN = 0.02, 0.01  # (calibrated: two walks on one root differ by … ; see the test)
 
 
 @pytest.fixture(scope="module")
@@ -130,16 +134,60 @@ def test_screenshots(walk):
     assert side["crop"]["std"] > 0.03, f"the sidebar looks empty: {side['crop']}"
     solid, rendered = stats[paths[0]]["crop"], stats[os.path.join(folder, "ui_mode.png")]["crop"]
     assert abs(solid["mean"] - rendered["mean"]) > 0.02 or abs(solid["std"] - rendered["std"]) > 0.02, (solid, rendered)
-    docs = os.path.join(folder, "docs")
+
+
+@pytest.fixture(scope="module")
+def pictures(walk):
+    """Each screenshot as the README shows it (a 256-colour PNG), in out/binary/ui/docs/; with
+    VOXEL_OPTICS_UPDATE_DOCS_IMAGES=1 copied to docs/images/ as the new golden pictures, with the root's package
+    versions recorded beside them (docs/images/ui_golden.json)."""
+    docs = os.path.join(walk["folder"], "docs")
     os.makedirs(docs, exist_ok=True)
-    for path in paths:
+    smalls = {}
+    for name in STEPS:
+        path = os.path.join(walk["folder"], f"ui_{name}.png")
         small = os.path.join(docs, os.path.basename(path))
         run_in_root(
-            f"docs_{os.path.basename(path)[:-4]}",
+            f"docs_{name}",
             ["convert", path, "-strip", "-resize", "1600x>", "-colors", "256", f"PNG8:{small}"],
             timeout=120,
             check=True,
         )
+        smalls[name] = small
+    if os.environ.get("VOXEL_OPTICS_UPDATE_DOCS_IMAGES") == "1":
+        for small in smalls.values():
+            shutil.copyfile(small, os.path.join(DOCS_IMAGES, os.path.basename(small)))
+        record = {"blender": walk["log"]["blender"], "packages": package_versions(GOLDEN_PACKAGES)}
+        with open(GOLDEN_RECORD, "w") as handle:
+            json.dump(record, handle, indent=1, sort_keys=True)
+            handle.write("\n")
+    return smalls
+
+
+def test_readme_pictures_are_small(pictures):
+    for small in pictures.values():
         assert os.path.getsize(small) < DOCS_MAX_BYTES, (small, os.path.getsize(small))
-        if os.environ.get("VOXEL_OPTICS_UPDATE_DOCS_IMAGES") == "1":
-            shutil.copyfile(small, os.path.join(DOCS_IMAGES, os.path.basename(path)))
+
+
+def test_screenshots_match_the_golden_ones(walk, pictures):
+    """Each step's picture against the README's (docs/images/ui_<step>.png, the golden one) within a tolerance wide
+    enough for fonts and Mesa of a rebuilt root: at most GOLDEN_CHANGED of the pixels differ by over 0.1, the mean
+    difference at most GOLDEN_MEAN. On failure the differences are drawn into out/binary/ui/diff_<step>.png and the
+    message compares the root's package versions with those recorded beside the golden pictures."""
+    recorded = json.load(open(GOLDEN_RECORD)) if os.path.isfile(GOLDEN_RECORD) else {}
+    failures = []
+    for name, small in pictures.items():
+        diff = os.path.join(walk["folder"], f"diff_{name}.png")
+        found = image_diff(os.path.join(DOCS_IMAGES, os.path.basename(small)), small, diff)
+        if found["changed"] > GOLDEN_CHANGED or found["mean_abs"] > GOLDEN_MEAN:
+            failures.append(f"{name}: {found} (differences drawn in {diff})")
+    if failures:
+        now = package_versions(GOLDEN_PACKAGES)
+        moved = {k: (recorded.get("packages", {}).get(k), v) for k, v in now.items()}
+        moved = {k: v for k, v in moved.items() if v[0] != v[1]}
+        raise AssertionError(
+            "the UI looks different from the golden pictures:\n"
+            + "\n".join(failures)
+            + f"\npackages that changed since they were recorded: {moved or 'none'} "
+            "(a deliberate change: make test-binary with VOXEL_OPTICS_UPDATE_DOCS_IMAGES=1, and look at them)"
+        )

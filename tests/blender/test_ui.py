@@ -255,6 +255,38 @@ def test_stops_are_edited_and_applied(volume):
     assert classify.opacity_stops[0].alpha == pytest.approx(0.0), "reset to the applied function"
 
 
+def test_stop_edits_reach_the_engine_at_once_and_its_grid_is_not_read_again(volume, mod, monkeypatch):
+    """With the Voxel Optics engine a stop edit is the volume's transfer function at once (its viewport redraws
+    from new tables; the grid is not read or stored again, and the panel says so with the viewport's frame rate);
+    with Cycles it waits for Apply Stops (the panel says that too). Filling the stops is no edit."""
+    assert bpy.ops.voxel_optics.apply_preset(preset="grey_ramp", use_window=True, window_min=0.0, window_max=1.0)
+    classify, settings = volume.data.voxel_optics_classify, volume.data.voxel_optics
+    assert classify.preset == "grey_ramp"
+    applied = tf_of(volume).opacity(1.0)
+    classify.opacity_stops[1].alpha = 0.7  # Cycles: waits
+    assert tf_of(volume).opacity(1.0) == applied != 0.7 and classify.preset == "grey_ramp"
+    panels = mod("addon.panels")
+    assert panels._stops_note(settings).startswith("Apply Stops to see edits (Cycles")
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS") == {"FINISHED"}
+    assert bpy.ops.voxel_optics.load_stops() == {"FINISHED"} and classify.preset == "grey_ramp"  # (no edit)
+    engine, scene = mod("engine.blender"), bpy.context.scene
+    camera = mod("adapter.scene_camera").core_camera(scene)
+    first, _, _ = engine.render_volume(scene, camera, volume)
+    reads = []
+    real = engine.core_vdb.read_vdb
+    monkeypatch.setattr(engine.core_vdb, "read_vdb", lambda *a, **k: reads.append(a) or real(*a, **k))
+    classify.opacity_stops[1].alpha = 0.2  # the engine: at once
+    assert tf_of(volume).opacity(1.0) == pytest.approx(0.2, abs=1e-6) and classify.preset == "CUSTOM"
+    second, _, _ = engine.render_volume(scene, camera, volume)
+    assert reads == [] and np.abs(second - first).max() > 1e-3  # new tables, the same grid
+    engine.VIEWPORT_SECONDS.clear()
+    engine.VIEWPORT_SECONDS.extend([0.05, 0.05])
+    assert panels._stops_note(settings) == (
+        "Edits show at once in the Voxel Optics viewport (20.0 frames/s in the viewport); "
+        "Apply Stops keeps them for every renderer"
+    )
+
+
 @pytest.mark.skipif(not os.path.isdir(SHARED), reason="shared data not present")
 def test_transfer_function_from_a_file(volume):
     path = os.path.join(SHARED, "presets", "slicer_presets.xml")

@@ -648,3 +648,22 @@ def test_step_tables_follow_the_step_and_tf_swaps_keep_the_grid():
 def test_warm_up_reports_seconds():
     seconds = kernel.warm_up()
     assert 0.0 < seconds < 600.0
+
+
+@pytest.mark.parametrize("mode", ["EMISSION_ABSORPTION", "MIP", "XRAY"])
+def test_a_new_transfer_function_on_a_prepared_scene_renders_as_a_fresh_one(mode):
+    """A stop edited in the UI: the engine swaps the tables of its prepared scene (with_transfer_function) instead of
+    storing the grid again; the image is the one a scene prepared from scratch with that function gives, bit for
+    bit, and it differs from the old function's (so the swap is seen)."""
+    data, affine = analytic.gaussian_volume(n=20, spacing_mm=1.0, width_mm=4.0)
+    camera = view(centre_of(data.shape, affine), 40.0)
+    old, new = colour_tf(peak=0.6), colour_tf(lo=0.1, hi=0.9, peak=0.3)
+    swapped = kernel.with_transfer_function(kernel.prepare(data, affine, old), new)
+    fresh = kernel.prepare(data, affine, new)
+    assert swapped.data is not fresh.data  # (two scenes; the swapped one shares the old scene's bricks)
+    image, alpha, _ = kernel.render(swapped, camera, mode, jitter=False)
+    expected, expected_alpha, _ = kernel.render(fresh, camera, mode, jitter=False)
+    np.testing.assert_array_equal(image, expected)
+    np.testing.assert_array_equal(alpha, expected_alpha)
+    before, _, _ = kernel.render(kernel.prepare(data, affine, old), camera, mode, jitter=False)
+    assert np.abs(before - image).max() > 1e-3
