@@ -454,7 +454,7 @@ def _render_frame(scene, job, n, count, frame, path):
         bpy.ops.render.render(write_still=True)
         times["rendered"] = time.perf_counter()
         cancel.checkpoint()  # a render stopped by a cancel wrote an empty or partial image: never moved into place
-        if not os.path.getsize(temporary):
+        if not os.path.isfile(temporary) or not os.path.getsize(temporary):
             raise RenderError(
                 f"frame {frame}: Blender rendered but wrote no image for {path} "
                 "(is the folder writable and the format available?)"
@@ -464,7 +464,7 @@ def _render_frame(scene, job, n, count, frame, path):
         )
 
     try:
-        atomic.write_whole(path, render_into)
+        atomic.write_whole(path, render_into, fixed=True)  # (a killed worker leaves .<frame>.part.png, no more)
     finally:
         scene.render.filepath = path
     t0, t1, overlays = times["start"], times["rendered"], drawn

@@ -8,18 +8,23 @@ import tempfile
 from . import cancel
 
 
-def write_whole(path, write, suffix=None):
+def write_whole(path, write, suffix=None, fixed=False):
     """``write(temporary)`` into a temporary file beside ``path``, then move it into place; returns ``path``.
 
-    ``suffix`` (default: ``path``'s extension) ends the temporary name, for writers that pick a format by it. A
-    cancel checkpoint (core.cancel) comes last before the move: a cancelled write leaves nothing."""
+    ``suffix`` (default: ``path``'s extension) ends the temporary name, for writers that pick a format by it. The
+    temporary file is made unique (two processes may write one cache file), or with ``fixed`` named
+    `.<stem>.part<suffix>` and not made beforehand: a process killed while it renders a frame for seconds then
+    leaves at most that file, which the next write of the frame replaces. A cancel checkpoint (core.cancel) comes
+    last before the move: a cancelled write leaves nothing."""
     path = os.fspath(path)
     folder, name = os.path.split(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(
-        prefix=f".{name}.", suffix=os.path.splitext(name)[1] if suffix is None else suffix, dir=folder
-    )
-    os.close(handle)
+    suffix = os.path.splitext(name)[1] if suffix is None else suffix
+    if fixed:
+        temporary = os.path.join(folder, f".{os.path.splitext(name)[0]}.part{suffix}")
+    else:
+        handle, temporary = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=folder)
+        os.close(handle)
     try:
         write(temporary)
         cancel.checkpoint()

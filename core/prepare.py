@@ -235,11 +235,13 @@ def lod_error(
     if base is not None and key in base:
         base_result = base[key]
     else:
+        cancel.checkpoint(None, "estimating the level of detail's error")
         base_result = reference.render(volume.data, scale @ volume.affine, tf, small, ref_mode, **common)
         if base is not None:
             base[key] = base_result
     base = base_result
     ratio = lod.spacing_ratio(level, volume.affine)
+    cancel.checkpoint()
     coarse = reference.render(level.data, scale @ level.affine, lod.tf_for_level(tf, ratio), small, ref_mode, **common)
     difference = coarse.image - base.image
     return {
@@ -412,6 +414,7 @@ def _finest_level_within(
     error, tried, base = None, [], {}
     o = render_options
     while True:
+        cancel.checkpoint()
         level_grid = _cache_level(cache, volume, chosen)
         if chosen == 0:
             error = {"rmse": 0.0, "max_abs": 0.0, "estimated": False}

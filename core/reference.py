@@ -76,7 +76,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import composite, march, modes, optics, preintegrate, sparsity
+from . import cancel, composite, march, modes, optics, preintegrate, sparsity
 from .camera import Camera
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
@@ -693,6 +693,7 @@ def render(
     samples = rays_hit = 0
     miss_rgb, miss_alpha = _miss_pixel(mode, background)
     for start in range(0, len(origins), CHUNK_RAYS):
+        cancel.checkpoint()  # (the reference estimates Apply Mode's level-of-detail error: a cancel stops it here)
         chunk = slice(start, start + CHUNK_RAYS)
         rays = march.clip_rays(
             origins[chunk], directions[chunk], t_max[chunk], renderer.index_to_world, renderer.shape, planes

@@ -60,11 +60,11 @@ def _cut_short(path):
 
 def _reopen(tmp_path):
     blend = str(tmp_path / "scene.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)
     return blend
 
 
-def test_a_values_file_cut_short_is_rebuilt_when_the_file_opens(clean_scene, tmp_path):
+def test_a_values_file_cut_short_is_rebuilt_when_the_file_opens(clean_scene, extension, tmp_path):
     from voxel_optics.adapter import grid_files
 
     obj, _ = _imported(tmp_path)
@@ -75,12 +75,16 @@ def test_a_values_file_cut_short_is_rebuilt_when_the_file_opens(clean_scene, tmp
     name, blend = obj.name, _reopen(tmp_path)
     _cut_short(values)
     os.remove(prepared)
-    bpy.ops.wm.open_mainfile(filepath=blend)  # load_post: both written again from the source
-    obj = bpy.data.objects[name]
-    assert grid_files.problems(obj) == []
-    assert core_vdb.cache_file_problem(values) is None and os.path.isfile(prepared)
-    after = _render(bpy.context.scene, tmp_path / "after.exr")
-    np.testing.assert_allclose(after, before, atol=1e-6)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=blend)  # load_post: both written again from the source
+        obj = bpy.data.objects[name]
+        assert grid_files.problems(obj) == []
+        assert core_vdb.cache_file_problem(values) is None and os.path.isfile(prepared)
+        after = _render(bpy.context.scene, tmp_path / "after.exr")
+        np.testing.assert_allclose(after, before, atol=1e-6)
+    finally:  # the next tests start from an unsaved file, as they would without this one
+        bpy.ops.wm.read_homefile()
+    assert bpy.data.filepath == "" and extension in bpy.context.preferences.addons
 
 
 def test_a_foreign_file_under_a_prepared_grid_name_is_replaced(clean_scene, tmp_path):
@@ -201,7 +205,7 @@ FAULTS = {  # the README's fault table: each row's label → what its message sa
     "the source file deleted after import": "is gone: the cached grids are used",
     "the source and the cache both gone": "is gone too: import the scan again",
     "the source changed since import, the cache gone": "has changed since it was imported",
-    # cancels: tests/blender/test_cancel_blender.py, test_batch.py and (Esc in the window) tests/binary/test_cancel_window.py
+    # cancels: tests/blender/test_cancel_blender.py, test_batch.py, (Esc) tests/binary/test_cancel_window.py
     "Esc during an import (the window)": "cancelled: nothing was changed",
     "Esc during Apply Mode (its grids made in the background)": "cancelled: nothing was changed",
     "Esc during an F12 render with the Voxel Optics engine": "Voxel Optics render cancelled",
