@@ -11,8 +11,8 @@ from .volume_object import describe_transfer_function, transfer_function, transf
 
 
 def rebuild_material(context, obj):
-    """Re-apply the volume's mode (adapter.backends.apply_mode) with its stored TF, classification and phase;
-    returns the mode's settings report."""
+    """Re-apply the volume's mode (adapter.backends.apply_mode) with its stored TF, classification, phase and
+    jitter; returns the mode's settings report."""
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
     return apply_mode(
         context,
@@ -23,6 +23,7 @@ def rebuild_material(context, obj):
         settings.classification,
         classify.phase,
         classify.anisotropy,
+        settings.jitter,
     )
 
 

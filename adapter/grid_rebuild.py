@@ -10,7 +10,7 @@ import bpy
 from ..core import spec as core_spec
 from ..core import vdb as core_vdb
 from . import importing
-from .backends import apply_mode
+from .classification import rebuild_material
 from .grid_files import describe, file_problem, is_sample, problems, source_available, values_paths
 from .volume_object import frame_paths, voxel_optics_volumes, write_frames
 
@@ -25,27 +25,15 @@ def rebuild(context, obj):
     found = problems(obj)
     if not found:
         return []
-    settings = obj.data.voxel_optics
     paths = values_paths(obj)
     rebuilt = []
     if any(path in paths for path, _ in found):
         rebuilt += _rebuild_values(context, obj, paths, found)
     in_use = bpy.path.abspath(obj.data.filepath)
     if in_use not in paths and file_problem(in_use):
-        classify = obj.data.voxel_optics_classify
         if os.path.exists(in_use):
             os.remove(in_use)  # damaged: the prepared grids are written again under the same name
-        apply_mode(
-            context,
-            obj,
-            settings.mode,
-            settings.engine,
-            settings.quality,
-            settings.classification,
-            classify.phase,
-            classify.anisotropy,
-            settings.jitter,
-        )
+        rebuild_material(context, obj)  # (the volume's mode applied again: its prepared grids with it)
         rebuilt.append(bpy.path.abspath(obj.data.filepath))
     obj.data.grids.unload()
     obj.data.grids.load()

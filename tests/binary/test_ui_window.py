@@ -25,7 +25,9 @@ DOCS_IMAGES = os.path.join(ROOT, "docs", "images")
 DOCS_MAX_BYTES = 500_000
 GOLDEN_RECORD = os.path.join(DOCS_IMAGES, "ui_golden.json")
 GOLDEN_PACKAGES = ("blender", "libgl1-mesa-dri", "xvfb", "imagemagick", "libfreetype6", "fonts-dejavu-core")
-GOLDEN_CHANGED, GOLDEN_MEAN = 0.02, 0.01  # (calibrated: two walks on one root differ by … ; see the test)
+# Two walks on one root give identical pictures (0 pixels differ); another step's panel open differs in 5.9 % of the
+# pixels (mean 0.020): the tolerance leaves room for fonts and Mesa of a rebuilt root, not for another panel.
+GOLDEN_CHANGED, GOLDEN_MEAN = 0.005, 0.005
 
 
 @pytest.fixture(scope="module")
