@@ -341,8 +341,9 @@ def scene_state():
     }
 
 
-def step(name, panel, action):
-    """Do `action` (a generator returning a dict for the log), open `panel`, screenshot; log it all."""
+def step(name, panel, action, probe=None):
+    """Do `action` (a generator returning a dict for the log), open `panel`, screenshot, then `probe` (a generator
+    returning a dict: what the open panel does under the pointer); log it all."""
     say(f"step {name}")
     started = time.monotonic()
     entry = {"step": name}
@@ -353,8 +354,71 @@ def step(name, panel, action):
     yield 1.0
     entry["state"] = scene_state()
     entry["screenshot"] = screenshot(name)
+    if probe is not None:
+        entry.update((yield from probe()) or {})
     entry["seconds"] = round(time.monotonic() - started, 2)
     write_log()
+
+
+def wheel_probe():
+    """The mouse wheel at heights from the sidebar's top to its bottom over the open panel (its stop lists
+    included): whether the sidebar scrolled there. A list that scrolls itself takes the wheel from the panel."""
+    sidebar = sidebar_region()
+
+    def top():
+        return sidebar.view2d.region_to_view(0, sidebar.height)[1]
+
+    found = []
+    for y in range(80, sidebar.height - 40, 45):
+        x, screen_y = screen_point(sidebar, sidebar.width // 2, y)
+        xdotool("mousemove", x, screen_y)
+        yield 0.3
+        before = top()
+        xdotool("click", "5")  # wheel down
+        yield 0.4
+        after = top()
+        xdotool("click", "4")  # and back up
+        yield 0.4
+        found.append({"y": y, "scrolled": after != before})
+    park_mouse()
+    return {"wheel": found}
+
+
+def stop_edit_probe():
+    """A stop edited as a drag in the Classify panel sets it (the engine's viewport on): how soon the viewport drew
+    with the new function, and the frame rate the panel reports; then the stop set back."""
+    obj = volume_object()
+    classify = obj.data.voxel_optics_classify
+    engine = sys.modules[EXTENSION + ".engine.blender"]
+    stop = classify.opacity_stops[len(classify.opacity_stops) // 2]
+    old, function_before = stop.alpha, obj.data.voxel_optics.transfer_function_json
+    since = len(LOG["viewport"]["renders"])
+    edited = time.monotonic()
+    stop.alpha = max(0.0, old * 0.25)
+    drawn = yield from wait_for_viewport(since, 60)
+    seconds = time.monotonic() - edited
+    changed = obj.data.voxel_optics.transfer_function_json != function_before
+    rate = engine.viewport_frame_rate()
+    stop.alpha = old
+    since = len(LOG["viewport"]["renders"])
+    yield from wait_for_viewport(since, 60)
+    return {
+        "stop_edit": {
+            "function_changed": changed,
+            "seconds_to_redraw": round(seconds, 3),
+            "viewport_render": drawn,
+            "frame_rate": rate,
+            "restored": max(  # (the stops are single precision)
+                abs(a - b)
+                for p, q in zip(
+                    json.loads(obj.data.voxel_optics.transfer_function_json)["opacity_points"],
+                    json.loads(function_before)["opacity_points"],
+                )
+                for a, b in zip(p, q)
+            )
+            < 1e-6,
+        }
+    }
 
 
 def wait_for_viewport(since, timeout):
@@ -491,8 +555,8 @@ def walk():
     park_mouse()
     yield from open_sidebar()
     yield from step("import", "import", do_import)
-    yield from step("classify", "classify", do_classify)
-    yield from step("mode", "mode", do_mode)
+    yield from step("classify", "classify", do_classify, probe=wheel_probe)
+    yield from step("mode", "mode", do_mode, probe=stop_edit_probe)
     yield from step("cut", "cut", do_cut)
     yield from step("render", "render", do_render)
     LOG["ok"] = True

@@ -82,6 +82,23 @@ def test_import_classify_mode_cut_state(walk):
     assert cut["cutting_planes"] == ["VO Cutting Plane"], cut
 
 
+def test_the_mouse_wheel_scrolls_the_sidebar_wherever_it_is(walk):
+    """Over the Classify panel, its stop lists included, the wheel scrolls the sidebar (lists that scrolled
+    themselves took it: the panels below were hard to reach)."""
+    wheel = walk["steps"]["classify"]["wheel"]
+    assert len(wheel) >= 10, wheel
+    assert all(probe["scrolled"] for probe in wheel), [p["y"] for p in wheel if not p["scrolled"]]
+
+
+def test_a_stop_edit_redraws_the_engine_viewport_at_once(walk):
+    """The edit is the volume's transfer function at once, the engine's viewport draws with it within seconds
+    (new tables, the grid kept), and the panel has a frame rate to report."""
+    edit = walk["steps"]["mode"]["stop_edit"]
+    assert edit["function_changed"] and edit["restored"], edit
+    assert edit["viewport_render"]["ok"] and edit["seconds_to_redraw"] < 5.0, edit
+    assert edit["frame_rate"] and edit["frame_rate"] > 0.2, edit
+
+
 def test_engine_viewport_preview(walk):
     """The engine's view_draw ran with the 3D View's shading RENDERED and drew the volume at the region's size;
     the cutting plane changed what it drew."""
