@@ -121,7 +121,7 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         except IMPORT_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        except Cancelled as stopped:  # a script's token (core.cancel), or the batch command's Ctrl-C
+        except Cancelled as stopped:  # a script's token (core.cancel), or the batch command's SIGTERM
             self.report({"WARNING"}, f"Import of {os.path.basename(path)} {stopped}: nothing was changed")
             return {"CANCELLED"}
         return self.finish(context, converted)
