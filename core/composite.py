@@ -171,3 +171,68 @@ def _value_pixels(hit, values, background, color_of):
     if np.any(hit):
         rgb[hit] = color_of(values[hit])
     return rgb, hit.astype(np.float64)
+
+
+# -- several volumes in one view ----------------------------------------------------------------------------------
+
+LAYER_RULES = {"XRAY": "product", "EMISSION": "sum", "MIP": "brightest", "MINIP": "darkest", "AVERAGE": "mean"}
+"""How the images of several volumes seen by one camera combine, per mode (others: "over", front to back)."""
+
+
+def entry_depths(origins, directions, index_to_world, shape):
+    """(H, W): where each ray (origins, directions (H, W, 3), scene space) enters the voxel-cell box of a grid of
+    ``shape`` seen through ``index_to_world`` (0 for a ray starting inside), inf where it misses. Distances are in
+    the rays' units (unit directions: scene units)."""
+    from .march import box_interval
+
+    height, width = origins.shape[:2]
+    world_to_index = np.linalg.inv(np.asarray(index_to_world, dtype=np.float64))
+    o = origins.reshape(-1, 3) @ world_to_index[:3, :3].T + world_to_index[:3, 3]
+    d = directions.reshape(-1, 3) @ world_to_index[:3, :3].T
+    near, far = box_interval(o, d, np.full(3, -0.5), np.asarray(shape, dtype=np.float64) - 0.5)
+    near = np.maximum(near, 0.0)
+    return np.where(far >= near, near, np.inf).reshape(height, width)
+
+
+def composite_layers(layers, mode, background):
+    """Several volumes' images of one view as one image: ``layers`` = [(rgb (H, W, 3), alpha (H, W), depth (H, W))],
+    each volume rendered alone over black (XRAY: its transmittance, as XRAY renders), ``depth`` where the pixel's
+    ray enters its box (:func:`entry_depths`). Returns (rgb, alpha, rule) with ``background`` behind.
+
+    The rule per mode (:data:`LAYER_RULES`): XRAY multiplies transmittances and EMISSION adds emissions — both
+    exact however the volumes overlap (optical depths and emissions add along a ray); MIP / MINIP keep the
+    brightest / darkest hit (exact for transfer functions monotone in brightness); AVERAGE the mean of the hits;
+    the others ("over": emission–absorption, shaded, shadows, lit, isosurface) composite front to back in the order
+    the ray enters the volumes — exact where their boxes do not overlap along the ray (one behind the other),
+    an approximation where they do (each is integrated whole in turn; a joint march would interleave them)."""
+    background = np.asarray(background, dtype=np.float64).reshape(3)
+    rule = LAYER_RULES.get(mode, "over")
+    rgb = np.stack([np.asarray(layer[0], dtype=np.float64) for layer in layers])
+    alpha = np.stack([np.asarray(layer[1], dtype=np.float64) for layer in layers])
+    if rule == "product":
+        transmittance = np.prod(rgb, axis=0)
+        return transmittance, 1.0 - transmittance.mean(axis=-1), rule
+    if rule == "sum":
+        return rgb.sum(axis=0) + background, 1.0 - np.prod(1.0 - alpha, axis=0), rule
+    if rule in ("brightest", "darkest", "mean"):
+        hit = alpha > 0.0
+        brightness = rgb @ np.array([0.2126, 0.7152, 0.0722])
+        if rule == "mean":
+            count = hit.sum(axis=0)
+            mean = np.where(hit[..., None], rgb, 0.0).sum(axis=0) / np.maximum(count, 1)[..., None]
+            chosen, any_hit = mean, count > 0
+        else:
+            score = np.where(hit, brightness if rule == "brightest" else -brightness, -np.inf)
+            index = np.argmax(score, axis=0)
+            chosen = np.take_along_axis(rgb, index[None, ..., None], axis=0)[0]
+            any_hit = hit.any(axis=0)
+        return np.where(any_hit[..., None], chosen, background), any_hit.astype(np.float64), rule
+    order = np.argsort(np.stack([np.asarray(layer[2], dtype=np.float64) for layer in layers]), axis=0, kind="stable")
+    color, remaining = np.zeros(rgb.shape[1:]), np.ones(alpha.shape[1:])
+    for k in range(len(layers)):
+        index = order[k]
+        layer_rgb = np.take_along_axis(rgb, index[None, ..., None], axis=0)[0]
+        layer_alpha = np.take_along_axis(alpha, index[None], axis=0)[0]
+        color += remaining[..., None] * layer_rgb
+        remaining *= 1.0 - layer_alpha
+    return color + remaining[..., None] * background, 1.0 - remaining, rule

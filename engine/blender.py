@@ -19,7 +19,7 @@ from ..adapter import grid_files
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
-from ..core import cancel
+from ..core import cancel, composite
 from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
@@ -49,8 +49,8 @@ def _cache_dir():
         return None
 
 
-def target_volume(scene):
-    """The scene's one renderable Voxel Optics volume (the active one if several)."""
+def scene_volumes(scene):
+    """The scene's renderable Voxel Optics volumes (not hidden from renders), the active one first."""
     volumes = [
         ob
         for ob in scene.objects
@@ -59,7 +59,8 @@ def target_volume(scene):
     if not volumes:
         raise EngineError("the Voxel Optics engine found no Voxel Optics volume to render: import one first")
     active = bpy.context.view_layer.objects.active if bpy.context.view_layer else None
-    return active if active in volumes else volumes[0]
+    return sorted(volumes, key=lambda ob: ob is not active)
+
 
 
 class KernelCompiling(RuntimeError):
@@ -131,8 +132,55 @@ ANISOTROPY_LIMIT = 0.999
 """|g| the engine scatters with at most (Henyey–Greenstein is singular at ±1, which the UI allows)."""
 
 
-def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled=None, wait=True):
-    """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report)."""
+def render_volumes(scene, camera, volumes, tile_callback=None, status=None, cancelled=None, wait=True):
+    """Render every volume of ``volumes`` as ``camera`` sees it, each with its own settings, composited into one
+    image (core.composite.composite_layers: exact for X-ray and emission, front to back for the others); one
+    volume is :func:`render_volume`. (image, alpha, report: the first volume's, with each volume's beside it)."""
+    if len(volumes) == 1:
+        return render_volume(scene, camera, volumes[0], tile_callback, status, cancelled, wait)
+    modes = {obj.data.voxel_optics.mode for obj in volumes}
+    mode = modes.pop() if len(modes) == 1 else "EMISSION_ABSORPTION"  # mixed: front to back
+    origins, directions = camera.rays()
+    layers, reports = [], []
+    for n, obj in enumerate(volumes):
+
+        def part(row_start, row_stop, image, alpha, n=n):  # the whole job's progress, volume after volume
+            height = image.shape[0]
+            done = (n * height + row_stop) // len(volumes)
+            return tile_callback(row_start, done, image, alpha)
+
+        image, alpha, report = render_volume(
+            scene, camera, obj, part if tile_callback else None, status, cancelled, wait, background=(0.0, 0.0, 0.0)
+        )
+        reports.append(report)
+        if report["cancelled"]:
+            return image, alpha, dict(report, volumes=[r.get("volume") for r in reports])
+        if report["mode"] == "XRAY" and mode != "XRAY":  # an absorber among other modes: its opacity, no colour
+            image, alpha = np.zeros_like(image), 1.0 - image.mean(axis=-1)
+        index_to_world = np.array(obj.matrix_world, dtype=np.float64) @ np.array(
+            json.loads(obj.data.voxel_optics.affine_json), dtype=np.float64
+        )
+        depth = composite.entry_depths(origins, directions, index_to_world, tuple(obj.data.voxel_optics.grid_shape))
+        layers.append((image, alpha, depth))
+    image, alpha, rule = composite.composite_layers(layers, mode, _world_background(scene, mode))
+    report = dict(reports[0], mode=mode, composited=rule, volumes=reports)
+    report["samples"] = sum(r.get("samples") or 0 for r in reports)
+    report["seconds"] = sum(r.get("seconds") or 0.0 for r in reports)
+    return image.astype(np.float32), alpha.astype(np.float32), report
+
+
+def _world_background(scene, mode):
+    """The colour behind the volume: the world's Background node's (X-ray: white, its back-light)."""
+    background = (1.0, 1.0, 1.0) if mode == "XRAY" else (0.0, 0.0, 0.0)
+    world = scene.world
+    if world is not None and world.node_tree and "Background" in world.node_tree.nodes:
+        background = tuple(world.node_tree.nodes["Background"].inputs["Color"].default_value[:3])
+    return background
+
+
+def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled=None, wait=True, background=None):
+    """Render `obj` as `camera` (core Camera) sees it with the volume's mode settings; (image, alpha, report).
+    ``background``: the colour behind it (default: the world's; :func:`render_volumes` renders each over black)."""
     settings = obj.data.voxel_optics
     if settings.mode not in kernel.MODES:
         raise EngineError(
@@ -153,10 +201,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
     planes_scene = scene_planes(scene)
     planes = [(to_object @ np.append(p, 1.0))[:3] for p, _ in planes_scene]
     normals = [matrix[:3, :3].T @ n for _, n in planes_scene]  # n·(M x − M p) = (Mᵀ n)·(x − p)
-    world = scene.world
-    background = (1.0, 1.0, 1.0) if settings.mode == "XRAY" else (0.0, 0.0, 0.0)
-    if world is not None and world.node_tree and "Background" in world.node_tree.nodes:
-        background = tuple(world.node_tree.nodes["Background"].inputs["Color"].default_value[:3])
+    background = _world_background(scene, settings.mode) if background is None else background
     tf = prepared.tf
     light_direction, irradiance = sun_light(scene)
     if light_direction is not None:
@@ -192,6 +237,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         "threads": stats.get("threads"),
         "jit_seconds_first_render": dict(_jit_seconds),
         "cancelled": bool(stats.get("cancelled")),
+        "volume": obj.name,
     }
     if settings.mode in ("LIT", "SHADOWS"):
         report["light"] = "headlight (no Sun in the scene)" if light_direction is None else "the scene's first Sun"
@@ -212,7 +258,7 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         height = int(scene.render.resolution_y * scene.render.resolution_percentage / 100)
         try:
             camera = core_camera(scene, scene.camera.evaluated_get(depsgraph) if scene.camera else None)
-            obj = target_volume(scene).evaluated_get(depsgraph)
+            volumes = [ob.evaluated_get(depsgraph) for ob in scene_volumes(scene)]
             started = time.perf_counter()
 
             def stop():  # Esc in the render window, or the cancel token in force (a script's, the batch Ctrl-C)
@@ -229,8 +275,8 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
                 if bpy.app.background:
                     print(text, file=sys.stderr, flush=True)
 
-            image, alpha, report = render_volume(
-                scene, camera, obj, tile_callback=progress, status=status, cancelled=stop
+            image, alpha, report = render_volumes(
+                scene, camera, volumes, tile_callback=progress, status=status, cancelled=stop
             )
         except (EngineError, ValueError, ImportError) as error:
             self.report({"ERROR"}, str(error))
@@ -262,7 +308,7 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
         started = time.perf_counter()
         try:
             camera = viewport_camera(context, width, height)
-            image, alpha, _ = render_volume(depsgraph.scene, camera, target_volume(depsgraph.scene), wait=False)
+            image, alpha, _ = render_volumes(depsgraph.scene, camera, scene_volumes(depsgraph.scene), wait=False)
         except KernelCompiling as compiling:
             _draw_note(region, f"Compiling the Voxel Optics render kernel for {compiling} grids (once per install)…")
             _redraw_later(self)

@@ -171,3 +171,61 @@ def test_engine_lit_scatters_the_scenes_sun_and_refuses_a_phase_it_lacks(clean_s
     assert rmse <= 1e-3, f"LIT: RMSE {rmse}"
     report = json.loads(clean_scene["voxel_optics_last_render"])
     assert report["mode"] == "LIT" and report["phase"] == "HENYEY_GREENSTEIN" and report["light_irradiance"] == 20.0
+
+
+def _two_samples(scene, mode, apart):
+    """Two head phantoms, the second moved ``apart`` (scene units) along x, both on the engine in ``mode``."""
+    volumes = []
+    for n in range(2):
+        assert bpy.ops.voxel_optics.add_sample_volume(resolution=24, size_mm=200.0) == {"FINISHED"}
+        obj = bpy.context.active_object
+        obj.location.x = n * apart
+        assert bpy.ops.voxel_optics.set_mode(mode=mode, engine="VOXEL_OPTICS", jitter=False) == {"FINISHED"}
+        volumes.append(obj)
+    bpy.context.view_layer.objects.active = volumes[0]
+    bpy.ops.object.select_all(action="SELECT")
+    assert bpy.ops.voxel_optics.frame_camera(azimuth=0.0, elevation=0.0, orthographic=True) == {"FINISHED"}
+    scene.render.resolution_x, scene.render.resolution_y = 64, 32
+    return volumes
+
+
+def _alone(scene, volumes, keep, path):
+    for obj in volumes:
+        obj.hide_render = obj is not keep
+    try:
+        return render_to_array(scene, path)[..., :3]
+    finally:
+        for obj in volumes:
+            obj.hide_render = False
+
+
+def test_the_engine_draws_every_volume_of_the_scene(clean_scene, tmp_path):
+    """Two volumes side by side (none in front of the other): the engine's image of both is, pixel for pixel, each
+    one's image alone where it lies (it drew only the active one); its report names both."""
+    volumes = _two_samples(clean_scene, "EMISSION_ABSORPTION", apart=0.25)
+    both = render_to_array(clean_scene, tmp_path / "both.exr")[..., :3]
+    report = json.loads(clean_scene["voxel_optics_last_render"])
+    assert [r["volume"] for r in report["volumes"]] == [o.name for o in volumes] and report["composited"] == "over"
+    first, second = (_alone(clean_scene, volumes, obj, tmp_path / f"{obj.name}.exr") for obj in volumes)
+    assert first.max() > 0.05 and second.max() > 0.05
+    np.testing.assert_allclose(both, first + second, atol=1e-5)  # (each is black where the other lies)
+    assert np.abs(first - second).max() > 0.05  # two places, not one image twice
+
+
+@pytest.mark.parametrize("mode", ["XRAY", "EMISSION"])
+def test_overlapping_volumes_add_their_optics_exactly(clean_scene, tmp_path, mode):
+    """Two identical volumes in one place: optical depths add, so X-ray transmittance is one volume's at twice its
+    Opacity Scale; emissions add, so the emission is twice one volume's (closed forms of the overlap, not of the
+    compositing code)."""
+    volumes = _two_samples(clean_scene, mode, apart=0.0)
+    both = render_to_array(clean_scene, tmp_path / "both.exr")[..., :3]
+    volumes[1].hide_render = True
+    one = render_to_array(clean_scene, tmp_path / "one.exr")[..., :3]
+    if mode == "XRAY":
+        volumes[0].data.voxel_optics.opacity_scale = 2.0
+        doubled = render_to_array(clean_scene, tmp_path / "doubled.exr")[..., :3]
+        assert one.min() < 0.9 and np.abs(doubled - one).max() > 0.05
+        np.testing.assert_allclose(both, doubled, atol=1e-5)
+    else:
+        assert one.max() > 0.05
+        np.testing.assert_allclose(both, 2.0 * one, atol=1e-5)
