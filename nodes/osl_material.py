@@ -106,6 +106,10 @@ def apply_osl_render_settings(scene, samples=MAX_SAMPLES, pixel_centres=False):
     cycles.use_adaptive_sampling = False
     cycles.use_denoising = False
     cycles.transparent_max_bounces = max(cycles.transparent_max_bounces, 8)
+    # Cycles' Russian roulette ends a path that passes a transparent surface by chance past its minimum bounces
+    # (0 by default), and brightens the ones it keeps: through two boxes a 1-sample image was black or too bright
+    # in 8 % of its pixels. The boxes' transparency is the volume's transmittance, exact: no roulette on it.
+    cycles.min_transparent_bounces = cycles.transparent_max_bounces
     if pixel_centres:
         cycles.pixel_filter_type = "BOX"
         cycles.filter_width = 0.01
@@ -122,6 +126,7 @@ def apply_osl_render_settings(scene, samples=MAX_SAMPLES, pixel_centres=False):
         "denoising": False,
         "view_transform": "Standard",
         "transparent_max_bounces": cycles.transparent_max_bounces,
+        "min_transparent_bounces": cycles.min_transparent_bounces,
         "pixel_filter": f"{cycles.pixel_filter_type} {cycles.filter_width:g} px",
     }
 

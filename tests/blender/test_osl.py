@@ -564,3 +564,50 @@ def test_back_to_cycles_switches_osl_shading_off_again(clean_scene):
     assert bpy.ops.voxel_optics.set_mode(engine="OSL") == {"FINISHED"}
     assert bpy.ops.voxel_optics.set_mode(engine="CYCLES") == {"FINISHED"}
     assert clean_scene.cycles.shading_system
+
+
+def _two_osl_samples(scene, mode, apart, behind=0.0):
+    volumes = []
+    for n in range(2):
+        assert bpy.ops.voxel_optics.add_sample_volume(resolution=24, size_mm=200.0) == {"FINISHED"}
+        obj = bpy.context.active_object
+        obj.location.x, obj.location.y = n * apart, n * behind
+        assert bpy.ops.voxel_optics.set_mode(mode=mode, engine="OSL", jitter=False) == {"FINISHED"}
+        volumes.append(obj)
+    osl_material.apply_osl_render_settings(scene, samples=1, pixel_centres=True)
+    camera = Camera.look_at((apart / 2, -1.0, 0.0), (apart / 2, 0.0, 0.0), type="ORTHO", ortho_scale=0.5,
+                            resolution_x=48, resolution_y=24)  # fmt: skip
+    blender_camera(scene, camera)
+    return volumes
+
+
+def _osl_alone(scene, volumes, keep, path):
+    boxes = [bpy.data.objects[osl_material.box_name(obj.name)] for obj in volumes]
+    for obj, box in zip(volumes, boxes):
+        box.hide_render = obj is not keep
+    try:
+        return render_to_array(scene, path)[..., :3]
+    finally:
+        for box in boxes:
+            box.hide_render = False
+
+
+def test_the_osl_ray_marcher_draws_every_volume(clean_scene, tmp_path):
+    """Two volumes side by side on OSL: each box's shader marches its own volume, and the image of both is each
+    one's alone where it lies."""
+    volumes = _two_osl_samples(clean_scene, "EMISSION_ABSORPTION", apart=0.25)
+    both = render_to_array(clean_scene, tmp_path / "both.exr")[..., :3]
+    first, second = (_osl_alone(clean_scene, volumes, obj, tmp_path / f"{obj.name}.exr") for obj in volumes)
+    assert first.max() > 0.05 and second.max() > 0.05 and np.abs(first - second).max() > 0.05
+    background = _osl_alone(clean_scene, volumes, None, tmp_path / "none.exr")
+    np.testing.assert_allclose(both, first + second - background, atol=2e-3)
+
+
+def test_osl_volumes_one_behind_the_other_multiply_their_transmittance(clean_scene, tmp_path):
+    """X-ray through two volumes one behind the other: Cycles passes the ray through one box's transparency, then
+    the other's: the transmittance is the product of each one's alone (their optical depths add)."""
+    volumes = _two_osl_samples(clean_scene, "XRAY", apart=0.0, behind=0.25)
+    both = render_to_array(clean_scene, tmp_path / "both.exr")[..., :3]
+    first, second = (_osl_alone(clean_scene, volumes, obj, tmp_path / f"{obj.name}.exr") for obj in volumes)
+    assert first.min() < 0.9 and second.min() < 0.9
+    np.testing.assert_allclose(both, first * second, atol=2e-3)
