@@ -435,7 +435,7 @@ def _eevee_volume_range(scene, obj, frames):
     current, near, far = scene.frame_current, math.inf, -math.inf
     for frame in frames:
         scene.frame_set(frame)
-        a, b = modes.volume_depth_range(obj, scene.camera)
+        a, b = modes.scene_depth_range(scene, obj, scene.camera)
         near, far = min(near, a), max(far, b)
     scene.frame_set(current)
     if (scene.eevee.volumetric_start, scene.eevee.volumetric_end) != (near, far):

@@ -1,7 +1,7 @@
 """Builds a volume's material for one optical model and sets only the render settings that model needs.
 
 Every model starts from the same classification chain: Volume Info density + the volume's value
-offset (= the data's own values) → `VO TF <name>` (colour, optical thickness per reference length) →
+offset (= the data's own values) → `VO TF <volume>` (colour, optical thickness per reference length) →
 `VO Extinction` (σ per scene unit) → cutting-plane masks. Then, per model (docs/CONVENTIONS.md):
 
   EMISSION_ABSORPTION  Volume Absorption (black, σ) + Emission (colour, strength σ)
@@ -103,7 +103,7 @@ def _classification_chain(tree, settings, tf, engine, planes):
     links = tree.links
     info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
     tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
-    tf_node.node_tree = transfer.build_transfer_group(tf, engine)
+    tf_node.node_tree = transfer.build_transfer_group(tf, engine, owner=settings.id_data.name)
     to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
     to_data_units.operation = "ADD"
     to_data_units.inputs[1].default_value = settings.grid_offset
@@ -174,6 +174,18 @@ def _world(scene, colour):
     return world
 
 
+def scene_depth_range(scene, obj, camera_obj):
+    """(nearest, farthest) view depth over ``obj`` and every other Voxel Optics volume the scene renders: EEVEE
+    draws volumes only inside its one volumetric range (set to one volume's, a second one behind it vanished)."""
+    others = [
+        ob
+        for ob in scene.objects
+        if ob.type == "VOLUME" and ob.data.voxel_optics.is_voxel_optics and not ob.hide_render and ob is not obj
+    ]
+    ranges = [volume_depth_range(ob, camera_obj) for ob in [obj, *others]]
+    return min(near for near, _ in ranges), max(far for _, far in ranges)
+
+
 def volume_depth_range(obj, camera_obj):
     """(nearest, farthest) view depth of the object's bounding box from the camera, clamped in front of it."""
     from mathutils import Vector
@@ -222,7 +234,7 @@ def apply_render_settings(scene, obj, mode, engine, quality, eevee_shadows=False
         eevee.use_volumetric_shadows = mode == "LIT" and eevee_shadows
         eevee.use_volume_custom_range = True
         if scene.camera is not None:
-            near, far = volume_depth_range(obj, scene.camera)
+            near, far = scene_depth_range(scene, obj, scene.camera)
             eevee.volumetric_start, eevee.volumetric_end = near, far
         report.update(
             volumetric_samples=eevee.volumetric_samples,

@@ -1,13 +1,13 @@
 """Builds one shader node group per transfer function: data value → colour and thickness, through an exact LUT image.
 
-The group `VO TF <name>` has an input `Value` (the data's own units, e.g. HU) and outputs `Color`
+The group `VO TF <volume>` (one per volume) has an input `Value` (the data's own units, e.g. HU) and outputs `Color`
 (linear RGB) and `Thickness`, the optical thickness per reference length −ln(1 − α) = σ·Δ0 (computed
 in float64 when the LUT is made, and interpolated linearly between texels as every renderer does). It
 maps the value onto the LUT's texel centres, which sit on the TF's first and last control points and
 evenly between (texel_centred_range), so Blender's linear image interpolation reproduces the
 piecewise-linear function between texel centres and clamps beyond its ends as the TF does, with no
-32-stop limit of a ColorRamp. Rebuilt in place when the function changes (materials that use it keep
-their links).
+32-stop limit of a ColorRamp. Rebuilt in place when the function changes, its sockets kept (materials that
+use it keep their links).
 
 EEVEE samples "Linear" images with mipmaps, and the screen-space derivatives that choose the mip
 level are meaningless inside a volume shader: the LUT then shows as stripes (seen here). For
@@ -23,8 +23,11 @@ INTERPOLATION = {"CYCLES": "Linear", "EEVEE": "Closest"}
 EXTINCTION_GROUP = "VO Extinction"
 
 
-def group_name(tf_name):
-    return f"VO TF {tf_name}"
+def group_name(owner):
+    """The TF group of one volume (its Volume datablock's name): each volume has its own, so that applying a
+    mode to one never rebuilds another's (two volumes with a preset of one name once shared a group, and each
+    rebuild broke the other's material)."""
+    return f"VO TF {owner}"
 
 
 def _lut_image(name, rgba):
@@ -44,9 +47,19 @@ def _lut_image(name, rgba):
     return image
 
 
-def _clear(tree):
+def _rebuild(tree, sockets):
+    """Empty ``tree`` of nodes and give it exactly ``sockets`` ((name, in_out, type, default or None), in order),
+    keeping the sockets it already has: a material's links to a group node stay valid across rebuilds (clearing
+    the interface dropped them, and reset the node's unlinked inputs)."""
     tree.nodes.clear()
-    tree.interface.clear()
+    wanted = [(name, in_out, kind) for name, in_out, kind, _ in sockets]
+    have = [(i.name, i.in_out, i.socket_type) for i in tree.interface.items_tree if i.item_type == "SOCKET"]
+    if sorted(have) != sorted(wanted):  # (Blender lists a group's outputs before its inputs)
+        tree.interface.clear()
+        for name, in_out, kind, default in sockets:
+            socket = tree.interface.new_socket(name, in_out=in_out, socket_type=kind)
+            if default is not None:
+                socket.default_value = default
 
 
 def texel_centred_range(value_range, n):
@@ -63,16 +76,21 @@ def texel_centred_range(value_range, n):
     return lo - half, hi + half
 
 
-def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE):
-    """Create or rebuild `VO TF <tf.name>` for `engine` (its LUT interpolation); returns the node group."""
-    name = group_name(tf.name)
+def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE, owner=None):
+    """Create or rebuild `VO TF <owner>` (the volume's datablock name; default the TF's name) for `engine` (its
+    LUT interpolation); returns the node group."""
+    name = group_name(owner if owner is not None else tf.name)
     tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
-    _clear(tree)
-    tree.interface.new_socket("Value", in_out="INPUT", socket_type="NodeSocketFloat")
-    tree.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
-    tree.interface.new_socket("Thickness", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    _rebuild(
+        tree,
+        [
+            ("Value", "INPUT", "NodeSocketFloat", None),
+            ("Color", "OUTPUT", "NodeSocketColor", None),
+            ("Thickness", "OUTPUT", "NodeSocketFloat", None),
+        ],
+    )
     lo, hi, rgba = tf.lut(lut_size, value_range=texel_centred_range(tf.value_range, lut_size), thickness=True)
-    image = _lut_image(f"VO LUT {tf.name}", rgba)
+    image = _lut_image(f"VO LUT {owner if owner is not None else tf.name}", rgba)
 
     nodes, links = tree.nodes, tree.links
     group_in = nodes.new("NodeGroupInput")
@@ -102,14 +120,15 @@ def build_extinction_group():
     tree = bpy.data.node_groups.get(EXTINCTION_GROUP)
     if tree is None:
         tree = bpy.data.node_groups.new(EXTINCTION_GROUP, "ShaderNodeTree")
-    _clear(tree)
-    iface = tree.interface
-    iface.new_socket("Thickness", in_out="INPUT", socket_type="NodeSocketFloat")
-    length = iface.new_socket("Reference Length", in_out="INPUT", socket_type="NodeSocketFloat")
-    length.default_value = 1.0
-    scale = iface.new_socket("Scale", in_out="INPUT", socket_type="NodeSocketFloat")
-    scale.default_value = 1.0
-    iface.new_socket("Extinction", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    _rebuild(  # (shared by every volume's material: its sockets stay, so the others' links do too)
+        tree,
+        [
+            ("Thickness", "INPUT", "NodeSocketFloat", None),
+            ("Reference Length", "INPUT", "NodeSocketFloat", 1.0),
+            ("Scale", "INPUT", "NodeSocketFloat", 1.0),
+            ("Extinction", "OUTPUT", "NodeSocketFloat", None),
+        ],
+    )
     nodes, links = tree.nodes, tree.links
     group_in, group_out = nodes.new("NodeGroupInput"), nodes.new("NodeGroupOutput")
     per_length = nodes.new("ShaderNodeMath")

@@ -554,3 +554,23 @@ def test_pre_and_post_classification_match_the_reference(clean_scene, tmp_path, 
     assert gap > 0.02, "the test TF must make pre- and post-classification differ"
     assert rmse < 0.5 * gap, f"{classification}: RMSE {rmse:.4f} against the reference's {mine}"
     assert rmse < float(np.sqrt(np.mean((image - want[other]) ** 2)))
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE", "OSL", "VOXEL_OPTICS"])
+def test_two_boxes_one_above_the_other_are_one_radiograph(clean_scene, tmp_path, engine):
+    """Every renderer draws every volume of the scene: two boxes stacked along the view are, in X-ray, the
+    closed form of their summed length, exp(−σ·2L) (each of them alone is exp(−σL))."""
+    first, inside, _, sigma, length = box(clean_scene, tmp_path)
+    second = import_array(tmp_path, np.asarray(_box_data(), np.float32), "box_below", tf=step_tf())
+    second.location.z = -(HI - LO + 2) * MM  # straight below the first, with a gap: one behind the other
+    for obj in (second, first):
+        bpy.context.view_layer.objects.active = obj
+        assert bpy.ops.voxel_optics.set_mode(mode="XRAY", engine=engine) == {"FINISHED"}
+    image = render(clean_scene, tmp_path, "XRAY", engine, first)
+    check(engine, image.mean(axis=2), float(analytic.slab_transmittance(sigma, 2 * length)), inside, "two boxes")
+
+
+def _box_data():
+    data = np.zeros((N, N, N), np.float32)
+    data[LO:HI, LO:HI, LO:HI] = 1.0
+    return data

@@ -99,7 +99,7 @@ def test_transfer_function_lut_holds_the_optical_thickness(clean_scene):
     faint = TransferFunction("faint", [[0.0, 1, 1, 1], [255.0, 1, 1, 1]], [[0.0, 3e-8], [255.0, 0.9]])
     settings.transfer_function_json = json.dumps(faint.to_dict())
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
-    group = bpy.data.node_groups["VO TF faint"]
+    group = bpy.data.node_groups[f"VO TF {obj.data.name}"]
     assert "Thickness" in group.interface.items_tree
     lut = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
     thickness = np.array(lut.pixels[:]).reshape(-1, 4)[:, 3]
@@ -112,7 +112,7 @@ def test_transfer_function_group_is_rebuilt_in_place(clean_scene):
     obj = _scene_with_mri(clean_scene)
     settings = obj.data.voxel_optics
     tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
-    group = bpy.data.node_groups[f"VO TF {tf.name}"]
+    group = bpy.data.node_groups[f"VO TF {obj.data.name}"]
     lut = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
     before = np.array(lut.pixels[:]).reshape(-1, 4)
     red = TransferFunction(
@@ -120,7 +120,7 @@ def test_transfer_function_group_is_rebuilt_in_place(clean_scene):
     )
     settings.transfer_function_json = json.dumps(red.to_dict())
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
-    assert bpy.data.node_groups[f"VO TF {tf.name}"] == group
+    assert bpy.data.node_groups[f"VO TF {obj.data.name}"] == group
     image = next(n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage").image
     after = np.array(image.pixels[:]).reshape(-1, 4)
     assert image == lut and not np.allclose(before[:, :3], after[:, :3])

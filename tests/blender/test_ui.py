@@ -184,7 +184,7 @@ def test_preset_with_a_window(volume):
     assert (classify.preset, classify.use_window) == ("ct_bone", True)
     assert len(classify.color_stops) == len(tf_of(volume).color_points)
     group = volume.data.materials[0].node_tree.nodes["Group"].node_tree
-    assert group.name == "VO TF ct_bone"
+    assert group.name == f"VO TF {volume.data.name}"  # (one group per volume)
     with pytest.raises(RuntimeError, match="empty"):
         bpy.ops.voxel_optics.apply_preset(preset="ct_bone", use_window=True, window_min=1.0, window_max=1.0)
 
