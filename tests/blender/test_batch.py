@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from blender_env import ROOT, bpy
+from blender_env import ROOT, bpy, read_image
 from voxel_optics.core import transfer as core_transfer
 
 SPECS = sorted(glob.glob(os.path.join(ROOT, "sample_data", "specs", "*.json")))
@@ -21,14 +21,9 @@ SHARED = os.path.join(os.path.dirname(ROOT), "shared", "data")
 
 
 def read_pixels(path):
-    """(H, W, C) float pixels straight from the file (no image cache)."""
-    import OpenImageIO as oiio
-
-    image = oiio.ImageInput.open(str(path))
-    assert image is not None, oiio.geterror()
-    pixels = image.read_image(0, 0, 0, image.spec().nchannels, oiio.FLOAT)
-    image.close()
-    return np.asarray(pixels)
+    """(H, W, C) float pixels straight from the file (no image cache; OpenImageIO, or Blender's own reader where
+    the bpy wheel has none: 4.2)."""
+    return read_image(path)
 
 
 def _settings_of(scene):
