@@ -579,8 +579,8 @@ def _write_atomically(openvdb, path, grids):
 def cache_file_problem(path, digest=None):
     """What is wrong with a .vdb file this extension wrote, as a phrase ("is missing", "cannot be read …", …), or
     None when it is whole and (with ``digest``, the prefix of a content hash its name carries) holds what its name
-    says: its value grid's ``cache_key`` stamp (the frames of a series share their name's) or else its
-    ``content_hash`` starts with it. Reads the file's structure and metadata, not its voxels."""
+    says: its value grid's ``cache_key`` stamp (the frames of a series share their name's), where it has one,
+    or its ``content_hash`` starts with it. Reads the file's structure and metadata, not its voxels."""
     path = os.fspath(path)
     if not os.path.exists(path):
         return "is missing"
@@ -593,9 +593,11 @@ def cache_file_problem(path, digest=None):
     ours = [m for m in stamps if m.get("voxel_optics") == FORMAT_TAG and "content_hash" in m]
     if not ours:
         return "was not written by Voxel Optics (no voxel_optics stamp on its grids)"
-    if digest and not any(str(m.get("cache_key") or m["content_hash"]).startswith(digest) for m in ours):
-        return f"holds other content than its name says (content hash {str(ours[0]['content_hash'])[:16]})"
-    return None
+    keys = [str(m["cache_key"]) for m in ours if m.get("cache_key")]
+    named = [*keys, *(str(m["content_hash"]) for m in ours)]
+    if digest and keys and not any(key.startswith(digest) for key in named):
+        return f"holds other content than its name says (stamped {keys[0][:16]})"
+    return None  # (values files of earlier versions carry no cache_key: their name's digest is another hash)
 
 
 def _data_values(stored, value_type, metadata):

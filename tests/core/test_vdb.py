@@ -275,5 +275,9 @@ def test_a_foreign_file_in_the_cache_is_told_apart(ov, tmp_path):
     ov.write(str(foreign), grids=[grid])
     assert "not written by Voxel Optics" in vdb.cache_file_problem(foreign)
     ours = tmp_path / "ours.vdb"
-    vdb.write_vdb(oblique_volume(), ours)
+    vdb.write_vdb(oblique_volume(), ours, metadata={"cache_key": "fedcba9876543210"})
     assert "other content than its name says" in vdb.cache_file_problem(ours, "0123456789abcdef")
+    assert vdb.cache_file_problem(ours, "fedcba9876543210") is None
+    older = tmp_path / "older.vdb"  # a values file of an earlier version: no cache_key, another hash in its name
+    vdb.write_vdb(oblique_volume(), older)
+    assert vdb.cache_file_problem(older, "0123456789abcdef") is None
