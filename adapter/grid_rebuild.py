@@ -45,7 +45,7 @@ def _rebuild_values(context, obj, paths, found):
     source = settings.source_path
     if not source_available(source):
         raise GridFileError(describe(obj, found))
-    scale, prune = None, settings.prune_tolerance
+    prune = settings.prune_tolerance
     if is_sample(source):
         spec_input = core_spec.InputSpec(path=source)
         volume = importing.sample_volume(*spec_input.sample)
@@ -74,8 +74,9 @@ def check_all(context):
     for scene in bpy.data.scenes:
         for obj in voxel_optics_volumes(scene):
             try:
-                for path in rebuild(context, obj):
-                    print(f"Voxel Optics: {obj.name}: rebuilt {path}", flush=True)
+                with context.temp_override(scene=scene):  # (its mode is applied in its own scene)
+                    for path in rebuild(bpy.context, obj):
+                        print(f"Voxel Optics: {obj.name}: rebuilt {path}", flush=True)
             except (GridFileError, importing.IMPORT_ERRORS) as error:
                 unfixable.append(str(error))
                 print(f"Voxel Optics: {error}", flush=True)
