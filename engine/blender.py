@@ -62,7 +62,6 @@ def scene_volumes(scene):
     return sorted(volumes, key=lambda ob: ob is not active)
 
 
-
 class KernelCompiling(RuntimeError):
     """The kernel for this grid type is being compiled by a worker (engine.compile_ahead): draw a note, not wait."""
 
