@@ -391,8 +391,14 @@ def prepared_content_hash(prepared, pyramid_levels=(), **write_options):
 
 
 def vdb_is_current(path, volume, **write_options):
-    """True when path is a whole .vdb that write_vdb made from this very volume with the same options."""
-    return cache_file_problem(path, content_hash(volume, **write_options)) is None
+    """True when path is a whole .vdb that write_vdb made from this very volume with the same options (its value
+    grid's content_hash is theirs)."""
+    if cache_file_problem(path) is not None:
+        return False
+    grid_name = write_options.get("grid_name", "density")
+    grids = _deps.openvdb().readAllGridMetadata(os.fspath(path))
+    stored = next((g.metadata.get("content_hash") for g in grids if g.name == grid_name), None)
+    return stored is not None and stored == content_hash(volume, **write_options)
 
 
 def read_vdb_grids(path, scene_units_per_mm=None, untrusted=False):
