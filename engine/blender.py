@@ -28,7 +28,7 @@ from . import compile_ahead, kernel
 
 STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
 CLASSIFICATION = {"POST": "POST", "PREINTEGRATED": "PREINTEGRATED", "PARTIAL": "PARTIAL"}
-_prepared = {}  # ((vdb path, offset, affine, voxel size), TF JSON, Opacity Scale) → KernelScene (one at a time)
+_prepared = {}  # ((vdb path, offset, affine, voxel size), TF JSON, Opacity Scale) → KernelScene (four at most)
 _jit_seconds = {}  # grid storage type → seconds its kernel took to compile (or load)
 VIEWPORT_SECONDS = collections.deque(maxlen=8)
 """Seconds of the last viewport draws (the kernel's image, the tables rebuilt after a stop edit included): the
@@ -88,8 +88,9 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
             data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
             index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
             scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
-        _prepared.clear()  # one volume's tables at a time: memory stays bounded
-        _prepared[key] = scene
+        for old in [k for k in _prepared if k[0] == grid] + list(_prepared)[: max(0, len(_prepared) - 3)]:
+            _prepared.pop(old, None)  # this grid's older tables, and all but the newest three other volumes'
+        _prepared[key] = scene  # (a scene of several volumes keeps each prepared: at most four, memory bounded)
     prepared = _prepared[key]
     storage = prepared.data.dtype.name
     if storage not in _jit_seconds:  # compiled once per install (by a worker), then loaded from the cache
@@ -260,7 +261,7 @@ class VoxelOpticsRenderEngine(bpy.types.RenderEngine):
             volumes = [ob.evaluated_get(depsgraph) for ob in scene_volumes(scene)]
             started = time.perf_counter()
 
-            def stop():  # Esc in the render window, or the cancel token in force (a script's, the batch Ctrl-C)
+            def stop():  # Esc in the render window, or the cancel token in force (a script's, the batch SIGTERM)
                 return self.test_break() or cancel.cancelled()
 
             def progress(row_start, row_stop, image, alpha):
