@@ -18,6 +18,10 @@ Blender process looks up. A worker refreshes its ``compiling-<storage>-<python>-
 one older than STALE_SECONDS belongs to a worker that died, and :func:`start` replaces it. Disabling the extension
 ends this process's workers (:func:`stop`).
 
+Where the zip carries the kernel compiled when it was built (engine/prebuilt.py: linux-x64 zips, both Pythons),
+one worker installs it for every storage type instead, in about a second, and the markers say ``"prebuilt"``;
+on a CPU without the features it was compiled for, that worker compiles as above (and starts the others).
+
 Only inside a worker, numba's IR inliner gets a fix for a known compile-time problem (numba issue #8989 and
 PR #9245: ``InlineWorker.inline_ir`` deep-copies the callee's whole scope once per basic block): one copy memo
 per inlining instead of one per block — the same IR, in half the time (107 → 56 s for one storage type on
@@ -125,23 +129,39 @@ def _command(script_args):
     return [executable, __file__, *script_args]
 
 
-def start(cache_dir, package, storages=STORAGE):
-    """Launch a worker for each of ``storages`` that is neither ready nor being compiled; returns their Popen
-    objects ([] when there is nothing to do, no cache folder, or no way to run one). ``package``: the extension's
-    package name (this module's package's parent, e.g. ``bl_ext.user_default.voxel_optics``)."""
+def _shipped(storages):
+    """The zip's prebuilt kernel (engine/prebuilt.py) for ``storages`` on this Python and numba, or None;
+    VOXEL_OPTICS_PREBUILT=0 ignores it (then the workers compile, as on a platform the zip carries none for)."""
+    if os.environ.get("VOXEL_OPTICS_PREBUILT", "1") == "0":
+        return None
+    from . import prebuilt
+
+    return prebuilt.find(source_digest(), _numba_version(), storages)
+
+
+def start(cache_dir, package, storages=STORAGE, use_prebuilt=True):
+    """Launch workers for those of ``storages`` that are neither ready nor being compiled; returns their Popen
+    objects ([] when there is nothing to do, no cache folder, or no way to run one). Where the zip carries the
+    kernel for them (engine/prebuilt.py) one worker installs it for all of them (about a second); else one worker
+    per storage type compiles it (a minute each, in parallel). ``package``: the extension's package name (this
+    module's package's parent, e.g. ``bl_ext.user_default.voxel_optics``)."""
     if cache_dir is None or not sys.executable:
         return []
     os.makedirs(kernel_folder(cache_dir), exist_ok=True)
+    todo = [s for s in storages if not ready(cache_dir, s) and not compiling(cache_dir, s)]
+    shipped = _shipped(todo) if todo and use_prebuilt else None
+    groups = [todo] if shipped else [[storage] for storage in todo]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, VOXEL_OPTICS_SYS_PATH=json.dumps([p for p in sys.path if p and os.path.isdir(p)]))
     workers = []
-    for storage in storages:
-        if ready(cache_dir, storage) or compiling(cache_dir, storage):
-            continue
-        with open(_lock(cache_dir, storage), "w") as handle:  # claimed now, refreshed by the worker
-            handle.write(json.dumps({"started": time.time()}))
-        args = ["--root", root, "--package", package, "--cache", cache_dir, "--storage", storage]
-        log = open(_log(cache_dir, storage), "w")
+    for group in groups:
+        for storage in group:  # claimed now, refreshed by the worker
+            with open(_lock(cache_dir, storage), "w") as handle:
+                handle.write(json.dumps({"started": time.time()}))
+        args = ["--root", root, "--package", package, "--cache", cache_dir]
+        args += [arg for storage in group for arg in ("--storage", storage)]
+        args += ["--prebuilt", shipped] if shipped else []
+        log = open(_log(cache_dir, group[0]), "w")
         try:
             workers.append(
                 subprocess.Popen(
@@ -154,7 +174,8 @@ def start(cache_dir, package, storages=STORAGE):
                 )
             )
         except OSError:
-            os.remove(_lock(cache_dir, storage))
+            for storage in group:
+                os.remove(_lock(cache_dir, storage))
         finally:
             log.close()
     _workers.extend(workers)
@@ -219,12 +240,44 @@ def _fix_numba_inliner():
     return True
 
 
-def _heartbeat(path, stop):
+def _heartbeat(paths, stop):
     while not stop.wait(1.0):
+        for path in list(paths):
+            try:
+                os.utime(path)
+            except OSError:
+                pass
+
+
+def _say(cache_dir, storage, line, first):
+    """``line`` on the console, which is the log of the worker's ``first`` storage type, and in ``storage``'s."""
+    print(line, flush=True)
+    if storage != first:
         try:
-            os.utime(path)
+            with open(_log(cache_dir, storage), "a") as handle:
+                handle.write(line + "\n")
         except OSError:
-            return
+            pass
+
+
+def _mark_ready(cache_dir, storage, record):
+    with open(_marker(cache_dir, storage) + ".part", "w") as handle:
+        json.dump(record, handle)
+    os.replace(_marker(cache_dir, storage) + ".part", _marker(cache_dir, storage))
+
+
+def _install_shipped(prebuilt, kernel, storages, path):
+    """Install the zip's kernel for ``storages`` (``prebuilt``: the engine.prebuilt module); returns the seconds it
+    took, or raises PrebuiltError saying why it cannot be used here."""
+    started = time.perf_counter()
+    missing = prebuilt.missing_features()
+    if missing:
+        raise prebuilt.PrebuiltError(f"this CPU lacks {', '.join(missing)} of {prebuilt.TARGET}")
+    jit = kernel._jit()
+    for storage in storages:
+        prebuilt.install(jit, path, storage)
+    kernel.warm_up(tuple(storages))  # loads what was installed: a cache miss would compile here
+    return time.perf_counter() - started
 
 
 def _package(root, package):
@@ -247,14 +300,15 @@ def main(argv):
     parser.add_argument("--root", required=True)
     parser.add_argument("--package", required=True)
     parser.add_argument("--cache", required=True)
-    parser.add_argument("--storage", required=True, choices=STORAGE)
+    parser.add_argument("--storage", required=True, choices=STORAGE, action="append")
+    parser.add_argument("--prebuilt", help="install the shipped kernel in this folder (engine/prebuilt.py)")
     args = parser.parse_args(argv)
     here = os.path.dirname(os.path.abspath(__file__))
     sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != here]  # engine/ is no top-level folder
     sys.path += [p for p in json.loads(os.environ.get("VOXEL_OPTICS_SYS_PATH", "[]")) if p not in sys.path]
-    lock = _lock(args.cache, args.storage)
+    locks = [_lock(args.cache, storage) for storage in args.storage]
     stop = threading.Event()
-    threading.Thread(target=_heartbeat, args=(lock, stop), daemon=True).start()
+    threading.Thread(target=_heartbeat, args=(locks, stop), daemon=True).start()
     try:
         started = time.perf_counter()
         fixed = _fix_numba_inliner()
@@ -263,17 +317,43 @@ def main(argv):
 
         kernel = importlib.import_module(f"{args.package}.engine.kernel")
         kernel.configure_cache_dir(args.cache)
-        kernel.warm_up((args.storage,))
-        with open(_marker(args.cache, args.storage) + ".part", "w") as handle:
-            json.dump({"seconds": round(time.perf_counter() - started, 1), "inliner_fix": fixed}, handle)
-        os.replace(_marker(args.cache, args.storage) + ".part", _marker(args.cache, args.storage))
-        print(f"compiled {args.storage} in {time.perf_counter() - started:.1f} s (inliner fix: {fixed})")
+        storages, first = list(args.storage), args.storage[0]
+        if args.prebuilt:  # this file runs as a script: the package's modules are reached through args.package
+            prebuilt = importlib.import_module(f"{args.package}.engine.prebuilt")
+            try:
+                seconds = _install_shipped(prebuilt, kernel, storages, args.prebuilt)
+            except Exception as error:  # numba's cache internals read for two versions only: compile on any surprise
+                import traceback
+
+                reason = str(error) if isinstance(error, prebuilt.PrebuiltError) else traceback.format_exc()
+                _say(args.cache, first, f"the shipped kernel is not used: {reason}; compiling", first)
+                for storage in storages[1:]:  # the others compile in parallel, in workers of their own
+                    os.remove(_lock(args.cache, storage))
+                    locks.remove(_lock(args.cache, storage))
+                start(args.cache, args.package, storages[1:], use_prebuilt=False)
+                storages = storages[:1]
+            else:
+                for storage in storages:
+                    _mark_ready(args.cache, storage, {"seconds": round(seconds, 1), "prebuilt": prebuilt.TARGET})
+                    _say(
+                        args.cache,
+                        storage,
+                        f"installed the shipped {storage} kernel ({prebuilt.TARGET}) in {seconds:.1f} s",
+                        first,
+                    )
+                return 0
+        for storage in storages:
+            kernel.warm_up((storage,))
+            seconds = time.perf_counter() - started
+            _mark_ready(args.cache, storage, {"seconds": round(seconds, 1), "inliner_fix": fixed, "prebuilt": None})
+            _say(args.cache, storage, f"compiled {storage} in {seconds:.1f} s (inliner fix: {fixed})", first)
     finally:
         stop.set()
-        try:
-            os.remove(lock)
-        except OSError:
-            pass
+        for lock in locks:
+            try:
+                os.remove(lock)
+            except OSError:
+                pass
     return 0
 
 

@@ -1,6 +1,7 @@
 """Fetches the manifest's wheels and builds (or validates) the extension zip with Blender's own extension tool.
 
-python tools/build.py build      → dist/voxel_optics-<version>.zip
+python tools/build.py build      → dist/voxel_optics-<version>-<platform>.zip, this platform's with the engine's
+                                   kernel compiled for it (tools/prebuilt_kernel.py)
 python tools/build.py validate   → validates that zip
 python tools/build.py repo [DIR] → a static extension repository of the built zips in DIR (default dist/repo):
                                    the zips and Blender's index.json (+ index.html), from `server-generate`
@@ -237,6 +238,11 @@ def build():
     missing = [p for p in zip_paths().values() if not os.path.exists(p)]
     if missing:
         sys.exit(f"the extension tool did not write {missing}; dist/ holds {os.listdir(os.path.join(ROOT, 'dist'))}")
+    import prebuilt_kernel  # the engine's kernel, compiled for the zip of this platform (engine/prebuilt.py)
+
+    zips = zip_paths()
+    if prebuilt_kernel.prebuilt.this_platform() in zips:
+        prebuilt_kernel.add_to_zip(zips[prebuilt_kernel.prebuilt.this_platform()], PYTHONS)
     print(zip_path())
 
 

@@ -1,4 +1,5 @@
-"""The first five minutes: install → first engine image, cold (compile workers, and without them) and warm."""
+"""The first five minutes: install → first engine image, cold (the zip's kernel; compiled by workers; compiled in
+Blender's process) and warm."""
 
 import os
 
@@ -9,8 +10,9 @@ ORDER = 2
 SUMMARY = False  # its table is summary.md's own section, not part of the speed-against-error headline
 
 RUNS = (
-    ("cold, no workers", "fresh", ["--no-workers"]),
-    ("cold", "fresh", []),
+    ("cold, compiled in Blender (no workers)", "fresh", ["--no-workers"]),
+    ("cold, compiled by workers (no shipped kernel)", "fresh", ["--no-prebuilt"]),
+    ("cold (the zip's kernel)", "fresh", []),
     ("warm", "again", []),
 )
 
@@ -33,7 +35,9 @@ def run(ctx):
     ctx.note(
         "one fresh bpy process per run (python -m bench.first_image_probe): install the zip into a new user folder, "
         "import the MRI head with the defaults, frame, engine EA, render 960×540; 'warm' reuses the cold run's "
-        "user folder; 'no workers' turns compiling ahead off (VOXEL_OPTICS_COMPILE_AHEAD=0)"
+        "user folder; 'no workers' turns compiling ahead off (VOXEL_OPTICS_COMPILE_AHEAD=0), 'no shipped kernel' "
+        "makes the workers compile rather than install the zip's (VOXEL_OPTICS_PREBUILT=0, as on a platform whose zip "
+        "carries none)"
     )
     return rows
 
@@ -49,8 +53,17 @@ def summary(rows):
             f"{r['render_seconds']:.1f} s",
             f"{r['install_to_image_seconds']:.1f} s",
             ", ".join(f"{k} {v:.1f} s" for k, v in sorted(r["kernel_seconds"].items())),
+            ", ".join(f"{k}: {v}" for k, v in sorted(r.get("kernel", {}).items())),
         ]
         for r in rows
     ]
-    header = ["run", "install + enable", "import + mode", "F12 → image", "install → image", "kernel wait/load"]
+    header = [
+        "run",
+        "install + enable",
+        "import + mode",
+        "F12 → image",
+        "install → image",
+        "kernel wait/load",
+        "kernel",
+    ]
     return markdown_table(header, table)

@@ -93,12 +93,35 @@ def test_the_kernel_is_compiled_by_workers_that_start_at_enable(clean_scene, ext
     render_to_array(clean_scene, tmp_path / "after_workers.exr")
     storage = json.loads(clean_scene["voxel_optics_last_render"])["jit_seconds_first_render"]
     assert set(storage) <= set(ahead.STORAGE) and storage, storage
+    shipped = importlib.import_module(extension + ".engine.prebuilt")
+    expected = shipped.TARGET if shipped.this_platform() == "linux-x64" and not shipped.missing_features() else None
     for name in storage:
         assert ahead.ready(cache, name)
         with open(ahead._marker(cache, name)) as handle:
-            assert json.load(handle)["seconds"] > 0
+            marker = json.load(handle)
+        assert marker["seconds"] > 0 and marker["prebuilt"] == expected, marker
         with open(ahead._log(cache, name)) as handle:
-            assert f"compiled {name}" in handle.read()
+            said = handle.read()
+        assert (f"installed the shipped {name} kernel" if expected else f"compiled {name}") in said, said
+
+
+def test_the_linux_zip_carries_the_kernel_compiled_for_each_python():
+    """tools/build.py compiles the kernel into the linux-x64 zip (engine/prebuilt.py): a manifest and numba's
+    cache files for each storage type, for this Python at least and 3.11 where the build found one."""
+    import platform
+    import zipfile
+
+    if (platform.system(), platform.machine()) != ("Linux", "x86_64"):
+        pytest.skip("only the linux-x64 zip is built with its kernel (tools/prebuilt_kernel.py)")
+
+    names = zipfile.ZipFile(built_zip()).namelist()
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}-"
+    manifests = [n for n in names if n.startswith("engine/prebuilt/") and n.endswith("/manifest.json")]
+    assert any(n.split("/")[2].startswith(tag) for n in manifests), manifests
+    for manifest in manifests:
+        folder = manifest.rsplit("/", 1)[0]
+        for storage in ("int16", "float32"):
+            assert any(n.startswith(f"{folder}/{storage}/trace.run-") and n.endswith(".nbi") for n in names), folder
 
 
 def test_saved_blend_renders_in_a_fresh_background_process(clean_scene, extension, tmp_path):

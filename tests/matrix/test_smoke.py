@@ -194,13 +194,16 @@ def test_eevee_renders_through_a_mesh_stand_in_only_where_it_must(extension, tmp
 
 def test_the_engine_kernel_was_compiled_ahead_on_this_python_and_numba(extension):
     """Enabling started the workers (engine/compile_ahead.py) on this Blender's Python and numba; the engine's
-    renders above loaded what they compiled (on 3.11 with numba 0.61.2 as on 3.13 with 0.68.1)."""
+    renders above loaded what they installed from the zip or compiled (on 3.11 with numba 0.61.2 as on 3.13 with
+    0.68.1)."""
     ahead = importlib.import_module(extension + ".engine.compile_ahead")
     kernel = importlib.import_module(extension + ".engine.kernel")
     cache = kernel.configure_cache_dir()
     assert ahead.wait(cache, "int16", interval=1.0), os.listdir(ahead.kernel_folder(cache))
-    with open(ahead._log(cache, "int16")) as handle:
-        assert "compiled int16" in handle.read()
+    shipped = importlib.import_module(extension + ".engine.prebuilt")
+    expected = shipped.this_platform() == "linux-x64" and not shipped.missing_features()
+    with open(ahead._log(cache, "int16")) as handle:  # the linux zip's kernel (compiled at build) was installed
+        assert ("installed the shipped int16 kernel" if expected else "compiled int16") in handle.read()
 
 
 def test_uninstall_leaves_nothing_registered(extension):
