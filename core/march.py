@@ -107,14 +107,27 @@ def central_difference_gradient(data, dtype=np.float64):
     return gradient
 
 
+def nearest_voxel(data, points):
+    """The value of the voxel nearest each index-space point of ``points`` (N, 3) in ``data`` (nx, ny, nz) or
+    (nx, ny, nz, C): float64 (N,) or (N, C), NaN where that voxel is not finite. Clamp-to-edge, and the trilinear
+    stencil's choice (lower corner, then the upper one from a fraction of ½ on), as the engine's Grid.nearest."""
+    shape = np.array(data.shape[:3])
+    points = np.clip(points, 0.0, shape - 1)
+    lower = np.minimum(np.floor(points).astype(np.intp), np.maximum(shape - 2, 0))
+    index = np.minimum(lower + (points - lower >= 0.5), shape - 1)
+    flat = data.reshape((-1,) + data.shape[3:])
+    return finite_or_nan(flat[index[:, 0] * shape[1] * shape[2] + index[:, 1] * shape[2] + index[:, 2]])
+
+
 class GridField:
     """A voxel grid as a continuous field: trilinear values and interpolated central-difference gradients.
 
     ``data`` is (nx, ny, nz), or (nx, ny, nz, C) for C channels sampled together (pre-classified
-    grids); ``shape`` is the spatial (nx, ny, nz). Gradients exist for scalar grids only.
+    grids); ``shape`` is the spatial (nx, ny, nz). Gradients exist for scalar grids only. ``nearest``: each
+    sample is the value of the voxel it lies nearest (label maps, core.labels), gradients likewise.
     """
 
-    def __init__(self, data):
+    def __init__(self, data, nearest=False):
         data = np.asarray(data)
         if data.ndim not in (3, 4):
             raise ValueError(f"a volume grid must be 3D (nx, ny, nz) or (nx, ny, nz, C), found shape {data.shape}")
@@ -123,10 +136,11 @@ class GridField:
         self.data = np.ascontiguousarray(data)
         self.shape = tuple(data.shape[:3])
         self._gradient = None
+        self._sample = nearest_voxel if nearest else trilinear
 
     def sample(self, points):
         """Values at index-space ``points`` (N, 3): float64 (N,) or (N, C), NaN where void."""
-        return trilinear(self.data, points)
+        return self._sample(self.data, points)
 
     def gradient(self, points):
         """Index-space gradient (value per index unit) at ``points`` (N, 3), (N, 3)."""
@@ -134,7 +148,7 @@ class GridField:
             raise ValueError("gradients exist for scalar grids only")
         if self._gradient is None:
             self._gradient = central_difference_gradient(self.data)
-        return trilinear(self._gradient, points)
+        return self._sample(self._gradient, points)
 
 
 class AnalyticField:

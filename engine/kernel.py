@@ -199,6 +199,7 @@ class KernelScene:
     grid_shape: tuple = None
     addresses: tuple = None
     value_offset: float = 0.0
+    nearest: bool = False
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
@@ -239,6 +240,7 @@ class KernelScene:
             grid_shape=self.grid_shape,
             addresses=self.addresses,
             value_offset=self.value_offset,
+            nearest=self.nearest,
         )
         scene.cell_empty = _empty_cells(scene)
         scene.cell_leap = leap_codes(scene.cell_empty)
@@ -489,6 +491,7 @@ def prepare(
     macrocell=None,
     lut_size=DEFAULT_LUT_SIZE,
     preintegration_table_size=256,
+    sampling="LINEAR",
 ):
     """A :class:`KernelScene` for ``volume_data`` (nx, ny, nz) seen through ``index_to_world`` with ``tf``.
 
@@ -501,7 +504,11 @@ def prepare(
                     DEFAULT_MACROCELL steps a side in scene units; :func:`macrocell_shape`).
     lut_size        texels of the transfer-function table (4096: table error ≪ 1e-4 for usual TFs).
     preintegration_table_size  n of the n × n full pre-integration table (core.reference's default 256).
+    sampling        "LINEAR" (trilinear) or "NEAREST" (the nearest voxel's value: label maps, core.labels; then
+                    classified per sample only, as pre-integration would pass through the labels between two).
     """
+    if sampling not in ("LINEAR", "NEAREST"):
+        raise ValueError(f"sampling must be 'LINEAR' or 'NEAREST', found {sampling!r}")
     stored, value_offset = store(volume_data)
     index_to_world = np.asarray(index_to_world, dtype=np.float64)
     if index_to_world.shape != (4, 4):
@@ -537,6 +544,7 @@ def prepare(
         grid_shape=stored.shape,
         addresses=address_tables(stored.shape),
         value_offset=value_offset,
+        nearest=sampling == "NEAREST",
     )
     scene.cell_empty = _empty_cells(scene)
     scene.cell_leap = leap_codes(scene.cell_empty)
@@ -628,7 +636,7 @@ def _shading(scene, shading=ShadingParams(), to_light=None, iso_value=None):
 
 def _grid(scene):
     jit = _jit()
-    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset))
+    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset), int(scene.nearest))
 
 
 _DUMMY = {}
@@ -817,6 +825,11 @@ def render(
     started = time.perf_counter()
     _jit()  # loads numba first: a clear ImportError when it is missing
     classification_used = _checked(mode, classification, camera, iso_value)
+    if scene.nearest and classification_used != "POST":
+        raise ValueError(
+            f"a grid sampled nearest (a label map) is classified per sample: classification 'POST', found "
+            f"{classification!r} (pre-integration would pass through the labels between two)"
+        )
     step_voxels = scene.step_voxels if step_voxels is None else float(step_voxels)
     if not step_voxels > 0:
         raise ValueError(f"step_voxels must be > 0, found {step_voxels}")

@@ -125,9 +125,10 @@ View = _record(
 )
 Grid = _record(
     "Grid",
-    ["values:a", "ax:a", "ay:a", "az:a", "offset"],
+    ["values:a", "ax:a", "ay:a", "az:a", "offset", "nearest:i"],
     "The stored grid in bricks (kernel.to_bricks) and its address tables (kernel.address_tables): voxel "
-    "(i, j, k) is values[ax[i + 1] + ay[j + 1] + az[k + 1]]; value = stored + offset.",
+    "(i, j, k) is values[ax[i + 1] + ay[j + 1] + az[k + 1]]; value = stored + offset; nearest 1: sampled at the "
+    "nearest voxel (label maps), else trilinearly.",
 )
 Cells = _record(
     "Cells",

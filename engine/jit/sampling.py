@@ -21,16 +21,21 @@ def _corner(x, n):
 @njit(inline="always", **_JIT)
 def _stencil(grid, x, y, z):
     """(ix, iy, iz, fx, fy, fz): the lower corner and fractions of index point (x, y, z), clamp-to-edge
-    (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps."""
+    (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps. A grid sampled
+    nearest (Grid.nearest: label maps) gets fractions of 0 or 1: the value, and the central-difference gradient,
+    of the nearest voxel (core.march.nearest_voxel)."""
     ax, ay, az = grid.ax, grid.ay, grid.az
     if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
         ix = int(x)
         iy = int(y)
         iz = int(z)
-        return ix, iy, iz, x - ix, y - iy, z - iz
-    ix, fx = _corner(x, ax.shape[0] - 3)
-    iy, fy = _corner(y, ay.shape[0] - 3)
-    iz, fz = _corner(z, az.shape[0] - 3)
+        fx, fy, fz = x - ix, y - iy, z - iz
+    else:
+        ix, fx = _corner(x, ax.shape[0] - 3)
+        iy, fy = _corner(y, ay.shape[0] - 3)
+        iz, fz = _corner(z, az.shape[0] - 3)
+    if grid.nearest:
+        return ix, iy, iz, 1.0 if fx >= 0.5 else 0.0, 1.0 if fy >= 0.5 else 0.0, 1.0 if fz >= 0.5 else 0.0
     return ix, iy, iz, fx, fy, fz
 
 

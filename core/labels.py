@@ -1,0 +1,263 @@
+"""Label maps (segmentations): an integer volume whose values name regions, each drawn in its own colour.
+
+A label map is not a scalar field: between a voxel of label 1 and one of label 3, trilinear interpolation gives 2,
+which is a third region's colour — a colour no voxel there has. So a label map is sampled *nearest* (the value of
+the voxel a sample lies in: core.march.GridField(nearest=True), the engine's Grid.nearest) and classified through
+a table of labels, not a ramp:
+
+- :class:`LabelTable` — per label value: name, colour (linear RGB), opacity, visible. Read from 3D Slicer colour
+  tables (``.ctbl``/``.txt``: ``value name R G B A``, 0–255 sRGB) and ITK-SNAP label descriptions (``IDX R G B A
+  VIS MSH "LABEL"``, A in 0–1); :func:`default_table` colours labels no table names (value 0, the background,
+  transparent).
+- :func:`indexed` — the labels of a volume renumbered 0, 1, 2 … in the table's order (0: no label), so that a
+  transfer function over the indices has a plateau a whole index wide per label whatever the label values are
+  (FreeSurfer's go to 14 175; the TF table has 4096 texels).
+- :func:`transfer_function` — a step transfer function over those indices: constant colour and opacity on
+  [i − ½, i + ½] for each label, clear for hidden ones and between.
+"""
+
+import colorsys
+import os
+import re
+import shlex
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .transfer import TransferFunction, srgb_to_linear
+
+MAX_LABELS = 1024
+"""Most labels one map may draw: the engine's 4096-texel table then gives each label's plateau 4 texels."""
+DEFAULT_OPACITY = 0.8
+"""Opacity per reference length (one voxel) of a label that its table gives none: the regions read as solid."""
+
+
+class LabelError(ValueError):
+    """A volume or file that is not a label map / label table (the message says what was expected and found)."""
+
+
+@dataclass(frozen=True)
+class Label:
+    value: int
+    name: str
+    colour: tuple  # linear RGB in [0, 1]
+    opacity: float = DEFAULT_OPACITY  # per reference length (the TF's α), in [0, 1]
+    visible: bool = True
+
+
+@dataclass
+class LabelTable:
+    """Labels by value, in the order a file lists them; ``source``: where they came from (a file, "default")."""
+
+    labels: dict = field(default_factory=dict)
+    source: str = "default"
+
+    def __getitem__(self, value):
+        return self.labels[int(value)]
+
+    def __contains__(self, value):
+        return int(value) in self.labels
+
+    def __len__(self):
+        return len(self.labels)
+
+    def values(self):
+        return sorted(self.labels)
+
+    def with_label(self, label):
+        return LabelTable({**self.labels, label.value: label}, self.source)
+
+    def to_json(self):
+        return {
+            "source": self.source,
+            "labels": [
+                [v.value, v.name, [round(c, 6) for c in v.colour], v.opacity, v.visible]
+                for v in (self.labels[k] for k in self.values())
+            ],
+        }
+
+    @classmethod
+    def from_json(cls, record):
+        labels = {
+            int(value): Label(int(value), str(name), tuple(float(c) for c in colour), float(opacity), bool(visible))
+            for value, name, colour, opacity, visible in record["labels"]
+        }
+        return cls(labels, record.get("source", "default"))
+
+
+# -- label volumes ---------------------------------------------------------------------------------------------
+
+
+def label_values(data):
+    """The label values present in ``data`` (sorted ints); LabelError unless every voxel is a whole number."""
+    data = np.asarray(data)
+    if data.dtype.kind not in "iub":
+        finite = np.isfinite(data)
+        if not finite.all():
+            raise LabelError(f"a label map holds whole numbers, found {int((~finite).sum())} NaN or infinite voxels")
+        if not np.array_equal(data, np.round(data)):
+            raise LabelError(
+                f"a label map holds whole numbers, found fractions ({data.dtype} values such as "
+                f"{float(data[data != np.round(data)].flat[0])!r})"
+            )
+    values = np.unique(data)
+    if len(values) > MAX_LABELS + 1:
+        raise LabelError(
+            f"a label map has at most {MAX_LABELS} labels besides 0, found {len(values) - 1} distinct values"
+            " (is this an intensity volume?)"
+        )
+    return [int(v) for v in values]
+
+
+def _colour(k):
+    """A distinct colour for the k-th label (golden-angle hues, two lightness levels), linear RGB."""
+    hue = (k * 0.618033988749895) % 1.0
+    value = 0.95 if k % 2 else 0.75
+    return tuple(float(c) for c in srgb_to_linear(np.array(colorsys.hsv_to_rgb(hue, 0.75, value))))
+
+
+def default_table(values, names=None):
+    """A table for label ``values``: 0 the clear background, the others in distinct colours."""
+    labels = {}
+    for k, value in enumerate(v for v in sorted(set(int(v) for v in values)) if v != 0):
+        labels[value] = Label(value, (names or {}).get(value, f"label {value}"), _colour(k))
+    labels[0] = Label(0, "background", (0.0, 0.0, 0.0), 0.0, False)
+    return LabelTable(labels, "default")
+
+
+def table_for(values, table=None):
+    """``table`` (default: none) completed for label ``values``: a value it does not name gets a default colour."""
+    if table is None:
+        return default_table(values)
+    missing = [v for v in values if v not in table]
+    if not missing:
+        return table
+    extra = default_table(missing)
+    labels = dict(table.labels)
+    for value in missing:
+        labels[value] = extra[value]
+    return LabelTable(labels, table.source)
+
+
+def indexed(data, table):
+    """(indices float32 (nx, ny, nz), order): each voxel's label renumbered 1 … n in ``table``'s value order
+    (order[i − 1] is the value of index i), 0 where its value is not in the table."""
+    order = table.values()
+    data = np.asarray(data)
+    lookup = np.asarray(order, dtype=np.float64)
+    position = np.searchsorted(lookup, data.astype(np.float64))
+    found = (position < len(lookup)) & (lookup[np.minimum(position, len(lookup) - 1)] == data)
+    indices = np.where(found, position + 1, 0).astype(np.float32)
+    return indices, order
+
+
+def transfer_function(table, unit_distance_voxels=1.0, name="labels"):
+    """The step transfer function over the indices of :func:`indexed`: on [i − ½, i + ½] label i's colour and
+    (visible) opacity, clear elsewhere."""
+    colours, opacities = [[-0.5, 0.0, 0.0, 0.0]], [[-0.5, 0.0]]
+    for i, value in enumerate(table.values(), start=1):
+        label = table[value]
+        alpha = float(label.opacity) if label.visible else 0.0
+        colours += [[i - 0.5, *label.colour], [i + 0.5, *label.colour]]
+        opacities += [[i - 0.5, alpha], [i + 0.5, alpha]]
+    colours.append([len(table) + 0.5, 0.0, 0.0, 0.0])
+    opacities.append([len(table) + 0.5, 0.0])
+    return TransferFunction(
+        name,
+        np.array(colours),
+        np.array(opacities),
+        unit_distance_voxels=unit_distance_voxels,
+        metadata={"labels": table.to_json(), "rule": f"label map: {len(table)} labels ({table.source})"},
+    )
+
+
+# -- label tables ----------------------------------------------------------------------------------------------
+
+
+def _lines(path):
+    try:
+        with open(path, encoding="utf-8", errors="replace") as handle:
+            return [line.strip() for line in handle]
+    except OSError as error:
+        raise LabelError(f"{os.path.basename(path)}: cannot be read ({error.strerror or error})") from error
+
+
+def _byte(text, what, where):
+    try:
+        number = float(text)
+    except ValueError:
+        raise LabelError(f"{where}: expected {what} as a number, found {text!r}") from None
+    if not 0 <= number <= 255:
+        raise LabelError(f"{where}: expected {what} in 0–255, found {text}")
+    return number / 255.0
+
+
+def read_slicer(path):
+    """A 3D Slicer colour table (``.ctbl``, or the ``.txt`` Slicer writes): ``value name R G B A`` per line,
+    R, G, B, A in 0–255 (sRGB); ``#`` starts a comment."""
+    labels = {}
+    name = os.path.basename(path)
+    for number, line in enumerate(_lines(path), start=1):
+        if not line or line.startswith("#"):
+            continue
+        fields = line.split()
+        where = f"{name}, line {number}"
+        if len(fields) < 5 or not re.fullmatch(r"-?\d+", fields[0]):
+            raise LabelError(f"{where}: expected 'value name R G B [A]' (a 3D Slicer colour table), found {line!r}")
+        value = int(fields[0])
+        rgb = [_byte(t, c, where) for t, c in zip(fields[-4:-1] if len(fields) >= 6 else fields[-3:], "RGB")]
+        alpha = _byte(fields[-1], "A", where) if len(fields) >= 6 else 1.0
+        label_name = " ".join(fields[1:-4] if len(fields) >= 6 else fields[1:-3]) or f"label {value}"
+        colour = tuple(float(c) for c in srgb_to_linear(np.array(rgb)))
+        labels[value] = Label(value, label_name, colour, DEFAULT_OPACITY * alpha, alpha > 0 and value != 0)
+    if not labels:
+        raise LabelError(f"{name}: expected lines 'value name R G B A' (a 3D Slicer colour table), found none")
+    return LabelTable(labels, name)
+
+
+def read_itksnap(path):
+    """An ITK-SNAP label description: ``IDX R G B A VIS MSH "LABEL"`` per line, R, G, B in 0–255 (sRGB), A (the
+    label's opacity) in 0–1, VIS 0/1; ``#`` starts a comment."""
+    labels = {}
+    name = os.path.basename(path)
+    for number, line in enumerate(_lines(path), start=1):
+        if not line or line.startswith("#"):
+            continue
+        where = f"{name}, line {number}"
+        try:
+            fields = shlex.split(line)
+        except ValueError as error:
+            raise LabelError(f"{where}: {error} in {line!r}") from None
+        if len(fields) != 8 or not re.fullmatch(r"-?\d+", fields[0]):
+            raise LabelError(f'{where}: expected IDX R G B A VIS MSH "LABEL" (an ITK-SNAP label file), found {line!r}')
+        value = int(fields[0])
+        rgb = [_byte(t, c, where) for t, c in zip(fields[1:4], "RGB")]
+        try:
+            alpha, visible = float(fields[4]), int(fields[5])
+        except ValueError:
+            raise LabelError(f"{where}: expected A (0–1) and VIS (0 or 1) as numbers, found {fields[4:6]}") from None
+        if not 0 <= alpha <= 1:
+            raise LabelError(f"{where}: expected A in 0–1, found {fields[4]}")
+        colour = tuple(float(c) for c in srgb_to_linear(np.array(rgb)))
+        labels[value] = Label(value, fields[7], colour, DEFAULT_OPACITY * alpha, bool(visible) and value != 0)
+    if not labels:
+        raise LabelError(f'{name}: expected lines IDX R G B A VIS MSH "LABEL" (an ITK-SNAP label file), found none')
+    return LabelTable(labels, name)
+
+
+def read_table(path):
+    """A label table from a 3D Slicer colour table or an ITK-SNAP label description (told apart by their lines)."""
+    for line in _lines(path):
+        if line and not line.startswith("#"):
+            return read_itksnap(path) if '"' in line else read_slicer(path)
+    raise LabelError(
+        f"{os.path.basename(path)}: expected a 3D Slicer colour table or an ITK-SNAP label file, "
+        "found no line of labels"
+    )
+
+
+def hidden(table, values):
+    """``table`` with the labels ``values`` not drawn."""
+    return LabelTable(
+        {v: replace(lab, visible=lab.visible and v not in values) for v, lab in table.labels.items()}, table.source
+    )
