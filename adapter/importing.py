@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core import cancel
 from ..core import io as core_io
+from ..core import labels as core_labels
 from ..core.io._common import crop_and_downsample
 from ..core.spec import SAMPLE_PREFIX, UNIT_SCALE, automatic_scale, float32_decimal
 from ..sample_data import synthetic
@@ -29,7 +30,7 @@ UNIT_ITEMS = [
     ("ANGSTROM", "Ångström to mm", "1 Å of the scan = 1 mm in the scene (molecules, maps)"),
     ("CUSTOM", "Custom", "Scene units per millimetre of the scan"),
 ]
-IMPORT_ERRORS = (core_io.VolumeReadError, ValueError, TypeError, OSError, RuntimeError)
+IMPORT_ERRORS = (core_io.VolumeReadError, ValueError, TypeError, OSError, RuntimeError)  # LabelError: a ValueError
 """What a bad file or bad options raise while importing."""
 
 
@@ -56,6 +57,8 @@ class ImportOptions:
     raw_spacing: tuple = (1.0, 1.0, 1.0)
     series_uid: str = ""
     prune_tolerance: float = 0.0
+    labels: str = "AUTO"
+    label_table: str = ""
 
     @classmethod
     def of_operator(cls, operator):
@@ -99,6 +102,8 @@ class ImportOptions:
             "crop": None,
             "raw": None,
             "series_uid": self.series_uid,
+            "labels": self.labels,
+            "label_table": os.path.abspath(self.label_table) if self.label_table else "",
         }
         if self.use_crop:
             options["crop"] = [[int(lo), int(hi)] for lo, hi in zip(self.crop_min, self.crop_max)]
@@ -123,7 +128,7 @@ class ImportOptions:
             factor = max(factor, int(np.ceil((voxels / self.max_voxels) ** (1.0 / 3.0) - 1e-9)))
         if crop is None and factor == 1:
             return volume
-        return crop_and_downsample(volume, crop, factor)
+        return crop_and_downsample(volume, crop, factor, labels=volume.modality == "LABELS")
 
     def scene_scale(self, volume):
         """Scene units per millimetre of the scan."""
@@ -186,8 +191,10 @@ def recorded_options(obj):
 
 
 def read_source(path, options):
-    """The volume a file gives with ``options`` (ImportOptions): read, then cropped and downsampled."""
-    return options.level_of_detail(core_io.read(path, **options.reader_options(path)))
+    """The volume a file gives with ``options`` (ImportOptions): read, taken as a label map or not (core.labels:
+    the options' labels and label_table), then cropped and downsampled (a label map by picking voxels)."""
+    volume = core_io.read(path, **options.reader_options(path))
+    return options.level_of_detail(core_labels.as_label_map(volume, options.labels, options.label_table))
 
 
 def sample_volume(kind, resolution=64, size_mm=200.0):

@@ -128,7 +128,9 @@ def _import(context, spec):
     try:
         if sample is not None:
             return importing.add_sample(context, *sample)
-        obj, _, volume = importing.import_file(context, spec.input_path(), importing.ImportOptions.of_spec(spec.input))
+        options = importing.ImportOptions.of_spec(spec.input)
+        options.label_table = spec.resolve(options.label_table) if options.label_table else ""
+        obj, _, volume = importing.import_file(context, spec.input_path(), options)
         for warning in volume.metadata.get("warnings", []):
             _say(f"warning: {spec.input.path}: {warning}")
         return obj

@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from ..core import _deps, cancel
+from ..core import labels as core_labels
 from ..core import overlay as core_overlay
 from ..core import prepare as core_prepare
 from ..core import transfer as core_transfer
@@ -156,20 +157,31 @@ def create_volume_object(
         index_to_scene = np.diag([scene_units_per_mm] * 3 + [1.0]) @ volume.affine
         settings.affine_json = json.dumps(index_to_scene.tolist())
         settings.grid_shape = tuple(int(n) for n in volume.data.shape[:3])
-        automatic = tf is None
-        if automatic:
+        label_table = volume.metadata.get("label_table")  # a label map (core.labels): its table, not a preset
+        automatic = tf is None and label_table is None
+        if label_table is not None:
+            settings.label_table_json = json.dumps(label_table)
+            tf = core_labels.transfer_function(core_labels.LabelTable.from_json(label_table), on="VALUE")
+        elif automatic:
             tf = core_transfer.default_for(volume.modality, volume.value_range, volume.data)
         settings.transfer_function_json = json.dumps(tf.to_dict())
         classify = data.voxel_optics_classify  # the Classify menu names the function in use
         if automatic:
             classify.preset, classify.automatic_choice = "AUTOMATIC", describe_transfer_function(tf)
             classify.automatic_rule = tf.metadata.get("rule", "")
+        elif label_table is not None:
+            classify.preset = "CUSTOM"
+            classify.automatic_choice = f"Label map: {len(label_table['labels'])} labels ({label_table['source']})"
         if tf.value_range[1] > tf.value_range[0]:  # Min/Max read in the data's units (they read 0…1 for a CT in HU)
             classify.window_min, classify.window_max = tf.value_range
         else:
             classify.preset = tf.name if tf.name in core_transfer.PRESETS else "CUSTOM"
         obj = bpy.data.objects.new(volume.name, data)
         store_histogram(obj, volume.data)  # the Classify panel draws it
+        if label_table is not None:
+            from . import labels as label_rows
+
+            label_rows.sync_rows(obj)  # the Classify panel's label rows
         context.collection.objects.link(obj)
         for other in context.view_layer.objects.selected:
             if other is not None:  # (an object removed since the view layer's last update)

@@ -165,9 +165,46 @@ def _icon_scale(context, low=6.0, high=12.0):
     return float(min(high, max(low, (width - 50) / (20.0 * ui_scale))))
 
 
+class VOXEL_OPTICS_UL_labels(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "visible", text="", icon="HIDE_OFF" if item.visible else "HIDE_ON", emboss=False)
+        sub = row.row(align=True)
+        sub.ui_units_x = 1.5
+        sub.prop(item, "colour", text="")
+        row.label(text=str(item.value))
+        row.prop(item, "name", text="", emboss=False)
+        sub = row.row(align=True)
+        sub.ui_units_x = 3.5
+        sub.prop(item, "opacity", text="", slider=True)
+
+
+def draw_labels(layout, context, obj):
+    """A label map's Classify panel: one row per label (visible, colour, value, name, opacity), the table file."""
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    layout.label(text=classify.automatic_choice or "Label map", icon="GROUP_VCOL")
+    rows = min(max(3, len(classify.labels)), 12)
+    layout.template_list("VOXEL_OPTICS_UL_labels", "", classify, "labels", classify, "active_label", rows=rows)
+    row = layout.row(align=True)
+    row.operator("voxel_optics.show_all_labels", icon="HIDE_OFF")
+    row.operator("voxel_optics.load_label_table", icon="IMPORT")
+    box = layout.box()
+    box.operator("voxel_optics.apply_labels", icon="CHECKMARK")
+    note = (
+        "Edits show at once in the Voxel Optics viewport; Apply Labels for the other renderers"
+        if settings.engine in LIVE_ENGINES
+        else "Apply Labels to see edits; the Voxel Optics engine draws labels without blending neighbours"
+    )
+    for n, line in enumerate(wrapped(note, context)):
+        box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+    layout.prop(settings, "opacity_scale")
+
+
 def draw_classify(layout, context):
     obj = active_volume(context)
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    if settings.label_table_json:  # a label map: its labels, not a transfer function over values
+        return draw_labels(layout, context, obj)
     row = layout.row(align=True)
     row.prop(classify, "preset", text="")
     row.operator("voxel_optics.apply_preset", text="Apply")  # (it applies the panel's settings)
@@ -455,6 +492,7 @@ STEP_PANELS = tuple(_step_panel(VIEW3D_PT_voxel_optics, *step) for step in STEPS
 _CLASSES = (
     VOXEL_OPTICS_UL_color_stops,
     VOXEL_OPTICS_UL_opacity_stops,
+    VOXEL_OPTICS_UL_labels,
     VIEW3D_PT_voxel_optics,
     DATA_PT_voxel_optics,
     *STEP_PANELS,

@@ -77,6 +77,10 @@ class VolumeSettings(bpy.types.PropertyGroup):
     transfer_function_json: StringProperty(
         name="Transfer Function", description="core.transfer.TransferFunction as JSON"
     )
+    label_table_json: StringProperty(
+        name="Label Table",
+        description="A label map's labels (core.labels.LabelTable as JSON); empty for an intensity volume",
+    )
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="EMISSION_ABSORPTION")
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
@@ -191,6 +195,30 @@ class OpacityStop(bpy.types.PropertyGroup):
     alpha: FloatProperty(name="Opacity", min=0.0, max=1.0, default=0.5, update=_stop_edited)
 
 
+def _label_edited(self, context):
+    """A label row changed: the volume's table follows (adapter.labels.store_rows), and the engine's viewport."""
+    from ..adapter import labels
+
+    volume = self.id_data
+    obj = next((o for o in context.scene.objects if o.data == volume), None) if context.scene else None
+    if obj is not None:
+        labels.store_rows(obj)
+
+
+class LabelRow(bpy.types.PropertyGroup):
+    """One label of a label map (core.labels.Label): its name, colour, opacity and visibility."""
+
+    value: IntProperty(name="Value", description="The label's value in the volume")
+    name: StringProperty(name="Name", update=_label_edited)
+    colour: FloatVectorProperty(
+        name="Colour", subtype="COLOR", size=3, min=0.0, max=1.0, default=(1.0, 1.0, 1.0), update=_label_edited
+    )
+    opacity: FloatProperty(
+        name="Opacity", description="α per reference length", min=0.0, max=1.0, default=0.8, update=_label_edited
+    )
+    visible: BoolProperty(name="Visible", default=True, update=_label_edited)
+
+
 class ClassifySettings(bpy.types.PropertyGroup):
     """Editing state of a volume's transfer function: preset and window, editable stops, histogram, LIT phase."""
 
@@ -222,6 +250,8 @@ class ClassifySettings(bpy.types.PropertyGroup):
     histogram_json: StringProperty(name="Histogram", description="core.overlay.histogram() as JSON")
     phase: EnumProperty(name="Phase Function", items=PHASE_ITEMS, default="HENYEY_GREENSTEIN")
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
+    labels: CollectionProperty(type=LabelRow)
+    active_label: IntProperty(name="Active Label", default=0)
 
 
 def _is_cutting_plane(self, obj):
@@ -283,7 +313,7 @@ class SceneSettings(bpy.types.PropertyGroup):
     spec_path: StringProperty(name="Spec", subtype="FILE_PATH", description="The last spec loaded or saved")
 
 
-_CLASSES = (VolumeSettings, PlaneSettings, ColorStop, OpacityStop, ClassifySettings, SceneSettings)
+_CLASSES = (VolumeSettings, PlaneSettings, ColorStop, OpacityStop, LabelRow, ClassifySettings, SceneSettings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
 
 

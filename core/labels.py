@@ -151,17 +151,22 @@ def indexed(data, table):
     return indices, order
 
 
-def transfer_function(table, unit_distance_voxels=1.0, name="labels"):
-    """The step transfer function over the indices of :func:`indexed`: on [i − ½, i + ½] label i's colour and
-    (visible) opacity, clear elsewhere."""
-    colours, opacities = [[-0.5, 0.0, 0.0, 0.0]], [[-0.5, 0.0]]
+def transfer_function(table, unit_distance_voxels=1.0, name="labels", on="INDEX"):
+    """The step transfer function over the indices of :func:`indexed` (``on`` "INDEX", what the engine renders) or
+    over the label values themselves ("VALUE", for renderers that read the grid as stored): on [x − ½, x + ½] the
+    label's colour and (visible) opacity, clear between labels."""
+    colours, opacities = [], []
     for i, value in enumerate(table.values(), start=1):
         label = table[value]
+        x = i if on == "INDEX" else value
         alpha = float(label.opacity) if label.visible else 0.0
-        colours += [[i - 0.5, *label.colour], [i + 0.5, *label.colour]]
-        opacities += [[i - 0.5, alpha], [i + 0.5, alpha]]
-    colours.append([len(table) + 0.5, 0.0, 0.0, 0.0])
-    opacities.append([len(table) + 0.5, 0.0])
+        if not colours or colours[-1][0] < x - 0.5:  # a gap before this label (or the start): clear
+            colours.append([x - 0.5, 0.0, 0.0, 0.0])
+            opacities.append([x - 0.5, 0.0])
+        colours += [[x - 0.5, *label.colour], [x + 0.5, *label.colour]]
+        opacities += [[x - 0.5, alpha], [x + 0.5, alpha]]
+    colours.append([colours[-1][0], 0.0, 0.0, 0.0])
+    opacities.append([opacities[-1][0], 0.0])
     return TransferFunction(
         name,
         np.array(colours),
@@ -169,6 +174,38 @@ def transfer_function(table, unit_distance_voxels=1.0, name="labels"):
         unit_distance_voxels=unit_distance_voxels,
         metadata={"labels": table.to_json(), "rule": f"label map: {len(table)} labels ({table.source})"},
     )
+
+
+LABEL_NAME = re.compile(r"(^|[^a-z])(labels?|seg|segmentation|segments?|mask|parcellation|aseg|aparc)([^a-z]|$)")
+"""A file name that says label map (``nuclei_labels.tif``, ``brain.seg.nrrd``, ``aseg.mgz``, ``mask.nii``)."""
+
+
+def looks_like_labels(volume):
+    """True for a volume that says it is a label map: a reader's modality "LABELS" (a NIfTI of intent
+    NIFTI_INTENT_LABEL, a 3D Slicer .seg.nrrd), or integer values in a file named like one with at most
+    MAX_LABELS distinct values. An integer CT or MR volume is not one (its name says nothing of labels)."""
+    if volume.modality == "LABELS":
+        return True
+    name = os.path.basename(str(volume.metadata.get("path", volume.name))).lower()
+    if np.asarray(volume.data).dtype.kind not in "iub" or not LABEL_NAME.search(name):
+        return False
+    return len(np.unique(volume.data)) <= MAX_LABELS + 1
+
+
+def as_label_map(volume, choice="AUTO", table_path=""):
+    """``volume`` as the import makes it (``choice``: AUTO, LABELS or INTENSITY; ``table_path``: a label table
+    file or ""): a label map gets modality "LABELS" and its table in ``metadata["label_table"]``; LabelError when
+    LABELS is asked of a volume that is not one, or the table cannot be read."""
+    if choice == "INTENSITY" or (choice == "AUTO" and not looks_like_labels(volume)):
+        return volume
+    if choice not in ("AUTO", "LABELS"):
+        raise LabelError(f"labels: expected AUTO, LABELS or INTENSITY, found {choice!r}")
+    values = label_values(volume.data)
+    table = table_for(values, read_table(table_path) if table_path else None)
+    volume.modality = "LABELS"
+    volume.units = ""
+    volume.metadata["label_table"] = table.to_json()
+    return volume
 
 
 # -- label tables ----------------------------------------------------------------------------------------------

@@ -124,7 +124,8 @@ class GridField:
 
     ``data`` is (nx, ny, nz), or (nx, ny, nz, C) for C channels sampled together (pre-classified
     grids); ``shape`` is the spatial (nx, ny, nz). Gradients exist for scalar grids only. ``nearest``: each
-    sample is the value of the voxel it lies nearest (label maps, core.labels), gradients likewise.
+    sample is the value of the voxel it lies nearest (label maps, core.labels); gradients stay trilinear, so that
+    a label's surface shades smoothly (as the engine's Grid.nearest).
     """
 
     def __init__(self, data, nearest=False):
@@ -148,7 +149,7 @@ class GridField:
             raise ValueError("gradients exist for scalar grids only")
         if self._gradient is None:
             self._gradient = central_difference_gradient(self.data)
-        return self._sample(self._gradient, points)
+        return trilinear(self._gradient, points)
 
 
 class AnalyticField:

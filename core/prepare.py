@@ -298,7 +298,8 @@ def prepare(
     shadows, gradient  ask for the light / gradient grid in other optical modes (see :func:`grids_for`).
     light_direction direction the light travels (scene space) for the light grid; None: the camera's view axis.
     iso_value       ISOSURFACE's value (enables its sparsity test).
-    use_lod, use_sparsity  switch the level choice / the TF sparsity off (cutting planes still drop voxels).
+    use_lod, use_sparsity  switch the level choice / the TF sparsity off (cutting planes still drop voxels); a
+                    label map (modality "LABELS", core.labels) stays at level 0: a low-pass pyramid blends labels.
     background      the inactive value (None: the scan's outside value when the TF is zero there and on the
                     band that frees the most voxels, else core.sparsity.choose_background's). It is also
                     the value offset the grids are written relative to (core.vdb.write_prepared), so an
@@ -311,6 +312,7 @@ def prepare(
                     more small reference render).
     cache           a dict kept per volume: reuses the pyramid and cell ranges across calls (TF edits).
     """
+    use_lod = use_lod and volume.modality != "LABELS"
     started = time.perf_counter()
     mode, classification = _mode(mode), _classification(classification)
     if volume.data.ndim != 3:

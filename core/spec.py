@@ -48,6 +48,7 @@ MODES = tuple(dict.fromkeys(m for modes in ENGINE_MODES.values() for m in modes)
 QUALITIES = ("DRAFT", "STANDARD", "FINAL")  # nodes.modes.QUALITY's keys (a Blender test checks they agree)
 PHASE_FUNCTIONS = registry.PHASES  # every renderer's (core/modes.py): Blender's Volume Scatter's, the engine's
 UNIT_SCALES = ("AUTO", "MM", "UM", "ANGSTROM", "CUSTOM")  # the Import operator's unit_scale items
+LABEL_CHOICES = ("AUTO", "LABELS", "INTENSITY")  # the Import operator's labels items (core.labels)
 UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 1.0e4}
 """Scene units per millimetre of the scan for each fixed unit scale (1 mm, 1 µm or 1 Å of the scan → 1 mm)."""
 SMALLEST_VOXEL = 1e-4
@@ -260,6 +261,10 @@ class InputSpec:
     raw                 None or {"shape": [nx, ny, nz], "dtype": "uint8", "byte_order": "LITTLE",
                         "offset": 0, "spacing": [1, 1, 1]} for headerless .raw files.
     series_uid          DICOM series to read ("" the largest).
+    labels              AUTO (a label map when the file says so, or an integer volume named *label*/*seg*/*mask*
+                        with few values), LABELS or INTENSITY (core.labels; the Import operator's Label Map).
+    label_table         a 3D Slicer colour table or ITK-SNAP label file for a label map ("" default colours),
+                        relative to the spec's folder.
     """
 
     path: str
@@ -270,6 +275,8 @@ class InputSpec:
     crop: Optional[tuple] = None
     raw: Optional[dict] = None
     series_uid: str = ""
+    labels: str = "AUTO"
+    label_table: str = ""
 
     @property
     def sample(self):
@@ -307,6 +314,10 @@ class InputSpec:
             )
         if self.series_uid:
             options["series_uid"] = self.series_uid
+        if self.labels != "AUTO":
+            options["labels"] = self.labels
+        if self.label_table:
+            options["label_table"] = self.label_table
         return options
 
     @classmethod
@@ -365,8 +376,12 @@ class InputSpec:
                 raise raw_fields.error("spacing", "3 numbers > 0 (mm)", raw["spacing"])
             raw_fields.done()
         series_uid = f.string("series_uid", "")
+        labels = f.choice("labels", LABEL_CHOICES, "AUTO")
+        label_table = f.string("label_table", "")
         f.done()
-        return cls(path, unit_scale, scene_units_per_mm, max_voxels, downsample, crop, raw, series_uid)
+        return cls(
+            path, unit_scale, scene_units_per_mm, max_voxels, downsample, crop, raw, series_uid, labels, label_table
+        )
 
     def to_dict(self):
         d = {"path": self.path, "unit_scale": self.unit_scale}
@@ -382,6 +397,10 @@ class InputSpec:
             d["raw"] = copy.deepcopy(self.raw)
         if self.series_uid:
             d["series_uid"] = self.series_uid
+        if self.labels != "AUTO":
+            d["labels"] = self.labels
+        if self.label_table:
+            d["label_table"] = self.label_table
         return d
 
 
@@ -1087,6 +1106,7 @@ class RenderSpec:
             return _relative(self.resolve(path), base_dir)
 
         spec.input.path = move(self.input.path)
+        spec.input.label_table = move(self.input.label_table) if self.input.label_table else ""
         spec.transfer_function.file = move(self.transfer_function.file)
         spec.output = move(self.output)
         spec.overlays.font = move(self.overlays.font)

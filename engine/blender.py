@@ -16,10 +16,12 @@ import bpy
 import numpy as np
 
 from ..adapter import grid_files
+from ..adapter import labels as label_rows
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
 from ..core import cancel, composite
+from ..core import labels as core_labels
 from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
@@ -75,10 +77,21 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
     it raises KernelCompiling (the viewport's choice: Blender's UI must not freeze)."""
     settings = obj.data.voxel_optics
     path = bpy.path.abspath(settings.values_path or obj.data.filepath)
-    grid = (path, settings.value_offset, settings.affine_json, settings.voxel_size)
-    key = (grid, settings.transfer_function_json, settings.opacity_scale)
+    found_labels = label_rows.table(obj)  # a label map: renumbered labels, sampled nearest (adapter.labels)
+    grid = (
+        path,
+        settings.value_offset,
+        settings.affine_json,
+        settings.voxel_size,
+        tuple(found_labels.values()) if found_labels else None,
+    )
+    key = (grid, settings.label_table_json or settings.transfer_function_json, settings.opacity_scale)
     if key not in _prepared:
-        tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json)).scaled(settings.opacity_scale)
+        if found_labels is None:
+            tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+        else:
+            tf = core_labels.transfer_function(found_labels)
+        tf = tf.scaled(settings.opacity_scale)
         same_grid = next((scene for (g, _, _), scene in _prepared.items() if g == grid), None)
         if same_grid is not None:  # a new transfer function (a stop edited): new tables, the grid as it was
             scene = kernel.with_transfer_function(same_grid, tf)
@@ -87,7 +100,10 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
                 raise EngineError(grid_files.describe(obj))
             data = core_vdb.read_vdb(path, grid_name="density").data  # the data's own values (offset added back)
             index_to_scene = np.array(json.loads(settings.affine_json), dtype=np.float64)
-            scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size)
+            sampling = "LINEAR"
+            if found_labels is not None:
+                data, sampling = core_labels.indexed(data, found_labels)[0], "NEAREST"
+            scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size, sampling=sampling)
         for old in [k for k in _prepared if k[0] == grid] + list(_prepared)[: max(0, len(_prepared) - 3)]:
             _prepared.pop(old, None)  # this grid's older tables, and all but the newest three other volumes'
         _prepared[key] = scene  # (a scene of several volumes keeps each prepared: at most four, memory bounded)
@@ -192,6 +208,12 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
             f"the Voxel Optics engine scatters with {', '.join(RENDERER_BY_NAME['VOXEL_OPTICS'].phases)}; "
             f"the {classify.phase} phase function needs Cycles"
         )
+    classification = CLASSIFICATION.get(settings.classification, "POST")
+    if label_rows.is_label_map(obj) and classification != "POST":
+        raise EngineError(
+            f"{obj.name} is a label map: it is classified per sample (Post-classification); "
+            f"{settings.classification.title()} would pass through the labels between two"
+        )
     prepared = prepared_scene(obj, status, cancelled, wait)
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
@@ -217,7 +239,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         jitter=settings.jitter,
         early_termination=0.99,
         empty_space_skipping=True,
-        classification=CLASSIFICATION.get(settings.classification, "POST"),
+        classification=classification,
         iso_value=iso,
         light_direction=light_direction,
         threads=scene.render.threads if scene.render.threads_mode == "FIXED" else None,

@@ -71,6 +71,26 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         min=0.0,
         description="Voxels within this of the outside value become inactive (data units)",
     )
+    labels: EnumProperty(
+        name="Label Map",
+        items=[
+            (
+                "AUTO",
+                "Automatic",
+                "A label map when the file says so (NIfTI intent, Slicer segmentation), or an "
+                "integer volume named *label*, *seg* or *mask* with few distinct values",
+            ),
+            ("LABELS", "Label Map", "A segmentation: each whole-number value a region, drawn in its own colour"),
+            ("INTENSITY", "Intensity", "Values of a measurement, classified by a transfer function"),
+        ],
+        default="AUTO",
+    )
+    label_table: StringProperty(
+        name="Label Colours",
+        subtype="FILE_PATH",
+        description="A 3D Slicer colour table (.ctbl, .txt) or an ITK-SNAP label file naming and colouring the labels "
+        "(empty: distinct colours)",
+    )
 
     def draw(self, context):
         """Only the options that apply: raw layout for raw files, the series for DICOM, the custom scale when Custom
@@ -99,6 +119,10 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         if kind == "dicom":
             layout.prop(self, "series_uid", text="Series UID")
         layout.prop(self, "prune_tolerance")
+        col = layout.column(heading="Labels")
+        col.prop(self, "labels", text="Kind")
+        if self.labels != "INTENSITY":
+            col.prop(self, "label_table", text="Colours")
 
     def invoke(self, context, event):
         """From the window: the file browser (unless a file is given: drag and drop, a script's INVOKE_DEFAULT),
@@ -108,9 +132,15 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
             return self.execute(context)
         return ImportHelper.invoke(self, context, event)
 
+    def import_options(self):
+        """The operator's settings, its file paths made absolute (Blender's // paths)."""
+        options = ImportOptions.of_operator(self)
+        options.label_table = bpy.path.abspath(self.label_table) if self.label_table else ""
+        return options
+
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
-        options = ImportOptions.of_operator(self)
+        options = self.import_options()
         if self.in_background and self.in_window(context):
             cache = cache_dir(context)
             work = functools.partial(read_and_convert, path, options, cache)
@@ -130,7 +160,7 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         """The main thread's part: the Volume object from what was read and written, framed; the reports."""
         path = bpy.path.abspath(self.filepath)
         try:
-            obj, report, volume = import_file(context, path, ImportOptions.of_operator(self), converted)
+            obj, report, volume = import_file(context, path, self.import_options(), converted)
             if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed
                 frame_camera(context.scene, obj)
             _frame_view(context)

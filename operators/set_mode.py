@@ -8,6 +8,7 @@ import bpy
 from bpy.app.handlers import persistent
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
+from ..adapter import labels as label_rows
 from ..adapter.backends import ModeRequest, apply_mode, prepare_inputs
 from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
@@ -61,6 +62,11 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
         unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "jitter"))
         unset_from(self, obj.data.voxel_optics_classify, ("phase", "anisotropy"))
         get_backend(self.engine).check(ModeRequest(self.mode, self.quality, self.classification))
+        if label_rows.is_label_map(obj) and self.classification != "POST":
+            raise modes.ModeError(
+                f"{obj.name} is a label map: classification must be Post (per sample), found "
+                f"{self.classification.title()}, which would pass through the labels between two"
+            )
         work = prepare_inputs(context, obj, self.mode, self.engine, self.quality, self.classification)
         if work is not None and self.in_background and self.in_window(context):
             self._volume_name = obj.name
@@ -101,6 +107,14 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
             self.report({"WARNING"}, report["device_note"])
         if "eevee_note" in report:
             self.report({"WARNING"}, report["eevee_note"])
+        if label_rows.is_label_map(obj) and self.engine != "VOXEL_OPTICS":
+            engine = bpy.types.UILayout.enum_item_name(self, "engine", self.engine)
+            report["labels_note"] = (
+                f"{obj.name} is a label map: {engine} interpolates between voxels, so where two labels meet it can "
+                "show the colour of a label whose value lies between theirs; the Voxel Optics engine samples the "
+                "nearest voxel and never does"
+            )
+            self.report({"WARNING"}, report["labels_note"])
         context.scene["voxel_optics_mode_report"] = json.dumps(report, default=str)  # every detail, for scripts
         print("Voxel Optics: set_mode", json.dumps(report, default=str))  # and the console
         self.report({"INFO"}, self.summary(report))

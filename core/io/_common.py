@@ -312,7 +312,7 @@ def looks_like_ct(data, low_high):
     return data.dtype.kind in "if" and -3024.0 <= low <= -1000.0 and high > 0.0
 
 
-def crop_and_downsample(volume, crop=None, downsample=1):
+def crop_and_downsample(volume, crop=None, downsample=1, labels=False):
     """The volume cropped to an index box and block-mean downsampled, with its affine adjusted.
 
     crop: ((i0, i1), (j0, j1), (k0, k1)) half-open index ranges like Python slices (None for a whole axis).
@@ -320,6 +320,9 @@ def crop_and_downsample(volume, crop=None, downsample=1):
     edge of an axis whose length is not a multiple of f averages the voxels it has, so the extent grows
     by less than one output voxel. Integer data is rounded back to its dtype; float data keeps its dtype.
     Voxel centres of the output map to the centres of their blocks, so the physical position stays true.
+    ``labels``: a label map (core.labels) is not averaged (the mean of labels 1 and 3 is label 2): each output voxel
+    is the block's voxel at offset ⌊(f − 1)/2⌋ along each axis (the last one of a shorter edge block), and the
+    affine maps it where that voxel is.
     """
     path = volume.metadata.get("path", volume.name)
     data, affine = volume.data, volume.affine.copy()
@@ -339,8 +342,13 @@ def crop_and_downsample(volume, crop=None, downsample=1):
     if factor != downsample or factor < 1:
         raise VolumeReadError(path, "downsample as an integer factor ≥ 1", repr(downsample))
     if factor > 1:
-        data = _block_mean(data, factor)
-        offset = (factor - 1) / 2.0
+        if labels:
+            offset = (factor - 1) // 2
+            picks = [np.minimum(np.arange(-(-n // factor)) * factor + offset, n - 1) for n in data.shape[:3]]
+            data = np.ascontiguousarray(data[np.ix_(*picks)])
+        else:
+            data = _block_mean(data, factor)
+            offset = (factor - 1) / 2.0
         affine[:3, 3] = affine[:3, :3] @ np.full(3, offset) + affine[:3, 3]
         affine[:3, :3] *= factor
         volume.metadata["downsample"] = factor

@@ -29,6 +29,7 @@ from ._common import (
 
 NIFTI1_MAGICS = (b"n+1\0", b"ni1\0")
 NIFTI2_MAGICS = (b"n+2\0", b"ni2\0")
+NIFTI_INTENT_LABEL = 1002  # the header's intent_code of a label map (core.labels)
 
 
 def is_nifti(head):
@@ -113,6 +114,8 @@ def read(path):
         metadata["frame_count"] = int(data.shape[3])
         metadata["frame_interval"] = [float(header["pixdim"][4]), time_unit]
     units, modality = ("HU", "CT") if is_ct else ("a.u.", "MR")
+    if int(header["intent_code"]) == NIFTI_INTENT_LABEL:  # the header says label map (core.labels)
+        units, modality, metadata["modality_source"] = "", "LABELS", "the header's intent code NIFTI_INTENT_LABEL"
     return Volume(data, affine, stem(path), units, modality, metadata)
 
 

@@ -111,12 +111,15 @@ def read(path):
         metadata["modality_source"] = "guessed from the value range"
     if data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
+    modality = "CT" if is_ct else ""
+    if any(str(key).startswith("Segment") and str(key).endswith("_LabelValue") for key in header):
+        modality, is_ct, metadata["modality_source"] = "LABELS", False, "3D Slicer segmentation fields"
     return Volume(
         data=data,
         affine=affine,
         name=stem(path),
         units=sample_units or ("HU" if is_ct else ""),
-        modality="CT" if is_ct else "",
+        modality=modality,
         metadata=metadata,
     )
 

@@ -21,9 +21,7 @@ def _corner(x, n):
 @njit(inline="always", **_JIT)
 def _stencil(grid, x, y, z):
     """(ix, iy, iz, fx, fy, fz): the lower corner and fractions of index point (x, y, z), clamp-to-edge
-    (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps. A grid sampled
-    nearest (Grid.nearest: label maps) gets fractions of 0 or 1: the value, and the central-difference gradient,
-    of the nearest voxel (core.march.nearest_voxel)."""
+    (core.march.trilinear's stencil); interior points (the vast majority) skip the clamps."""
     ax, ay, az = grid.ax, grid.ay, grid.az
     if x >= 0.0 and y >= 0.0 and z >= 0.0 and x < ax.shape[0] - 4.0 and y < ay.shape[0] - 4.0 and z < az.shape[0] - 4.0:
         ix = int(x)
@@ -34,8 +32,6 @@ def _stencil(grid, x, y, z):
         ix, fx = _corner(x, ax.shape[0] - 3)
         iy, fy = _corner(y, ay.shape[0] - 3)
         iz, fz = _corner(z, az.shape[0] - 3)
-    if grid.nearest:
-        return ix, iy, iz, 1.0 if fx >= 0.5 else 0.0, 1.0 if fy >= 0.5 else 0.0, 1.0 if fz >= 0.5 else 0.0
     return ix, iy, iz, fx, fy, fz
 
 
@@ -76,14 +72,19 @@ def _interpolate(flat, grid, st):
 
 @njit(inline="always", **_JIT)
 def _value_at(grid, st):
-    """The grid's value on stencil ``st``: the offset plus the stored trilinear value."""
+    """The grid's value on stencil ``st``: the offset plus the stored trilinear value; for a grid sampled nearest
+    (Grid.nearest: label maps) the value of the nearest voxel (core.march.nearest_voxel), its stencil's fractions
+    rounded. Gradients stay trilinear (:func:`_gradient_at`): a label's surface shades smoothly."""
+    if grid.nearest:
+        ix, iy, iz, fx, fy, fz = st
+        st = (ix, iy, iz, 1.0 if fx >= 0.5 else 0.0, 1.0 if fy >= 0.5 else 0.0, 1.0 if fz >= 0.5 else 0.0)
     return grid.offset + _interpolate(grid.values, grid, st)
 
 
 @njit(inline="always", **_JIT)
 def _value(grid, x, y, z):
     """The grid's trilinear value at index point (x, y, z), clamp-to-edge (core.march.trilinear)."""
-    return grid.offset + _interpolate(grid.values, grid, _stencil(grid, x, y, z))
+    return _value_at(grid, _stencil(grid, x, y, z))
 
 
 @njit(inline="always", **_JIT)

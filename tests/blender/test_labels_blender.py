@@ -1,0 +1,126 @@
+"""Label maps in Blender (core.labels, adapter.labels): the shared nuclei segmentation imports as one, shows a row
+per label, renders in the Voxel Optics engine as the reference does, and bad input changes nothing."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from blender_env import ROOT, bpy, render_to_array
+from voxel_optics.core import labels, march, reference
+from voxel_optics.core.camera import Camera
+
+VOLUMES = os.path.join(os.path.dirname(ROOT), "shared", "data", "volumes")
+NUCLEI_LABELS = os.path.join(VOLUMES, "microscopy_nuclei_labels.tif")
+POTENTIAL = os.path.join(VOLUMES, "protein_potential_mache.dx.gz")
+
+
+def _scene_state(cache):
+    return (
+        sorted(o.name for o in bpy.data.objects),
+        len(bpy.data.volumes),
+        len(bpy.data.materials),
+        sorted(os.listdir(cache)) if os.path.isdir(cache) else [],
+    )
+
+
+def _import_labels(**options):
+    assert bpy.ops.voxel_optics.import_volume(filepath=NUCLEI_LABELS, **options) == {"FINISHED"}
+    return bpy.context.active_object
+
+
+def _small_render(scene, size=(64, 48)):
+    scene.render.resolution_x, scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+
+
+def test_the_nuclei_segmentation_imports_as_a_label_map_with_a_row_per_label(clean_scene, extension):
+    obj = _import_labels()
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    assert settings.modality == "LABELS"
+    table = labels.LabelTable.from_json(json.loads(settings.label_table_json))
+    assert table.values() == list(range(21))  # 20 nuclei and the background (../shared/data/README.md)
+    assert [row.value for row in classify.labels] == list(range(21))
+    assert not classify.labels[0].visible and all(row.visible for row in classify.labels[1:])
+    assert len({tuple(row.colour) for row in classify.labels[1:]}) == 20  # each nucleus its own colour
+    assert classify.automatic_choice.startswith("Label map: 21 labels")
+
+
+def test_the_engine_renders_the_labels_as_the_reference_does_and_follows_a_hidden_label(
+    clean_scene, extension, tmp_path
+):
+    obj = _import_labels()
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS") == {"FINISHED"}
+    scene = bpy.context.scene
+    _small_render(scene)
+    image = render_to_array(scene, tmp_path / "labels.exr")[..., :3]
+    assert image.max() > 0.2
+    # the reference: the grid Blender loaded, renumbered, sampled nearest, through the same camera
+    from voxel_optics.core import vdb as core_vdb
+
+    settings = obj.data.voxel_optics
+    data = core_vdb.read_vdb(bpy.path.abspath(settings.values_path), grid_name="density").data
+    table = labels.LabelTable.from_json(json.loads(settings.label_table_json))
+    indices, _ = labels.indexed(data, table)
+    index_to_scene = np.array(json.loads(settings.affine_json))
+    import importlib
+
+    camera = Camera.from_dict(importlib.import_module(extension + ".adapter.scene_camera").core_camera(scene).to_dict())
+    want = reference.render(
+        march.GridField(indices, nearest=True),
+        index_to_scene,
+        labels.transfer_function(table),
+        camera,
+        "EMISSION_ABSORPTION",
+        step_voxels=0.5,
+        voxel_size=settings.voxel_size,
+    ).image
+    assert float(np.sqrt(np.mean((image - want) ** 2))) < 0.02
+    brightest = tuple(int(v) for v in np.unravel_index(np.argmax(image.sum(axis=2)), image.shape[:2]))
+    classify = obj.data.voxel_optics_classify
+    for row in classify.labels[1:]:
+        row.visible = False  # every nucleus hidden, one row at a time, as a user clicks the eyes
+    assert not any(
+        lab.visible for lab in labels.LabelTable.from_json(json.loads(settings.label_table_json)).labels.values()
+    )
+    hidden = render_to_array(scene, tmp_path / "hidden.exr")[..., :3]
+    assert hidden.max() < 1e-6, hidden[brightest]  # the engine rendered the edited table
+
+
+def test_cycles_warns_that_it_blends_labels_and_pre_integration_is_refused(clean_scene, extension):
+    _import_labels()
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="DRAFT") == {"FINISHED"}
+    report = json.loads(bpy.context.scene["voxel_optics_mode_report"])
+    assert "label map" in report["labels_note"]
+    before = bpy.context.active_object.data.voxel_optics.classification
+    with pytest.raises(RuntimeError, match="label map: classification must be Post"):
+        bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS", classification="PREINTEGRATED")
+    assert bpy.context.active_object.data.voxel_optics.classification == before
+
+
+def test_a_label_table_file_names_the_labels(clean_scene, extension, tmp_path):
+    table = tmp_path / "nuclei.txt"
+    table.write_text('0 0 0 0 0 0 0 "Clear Label"\n3 255 0 0 1 1 1 "third nucleus"\n7 0 0 255 0.5 0 1 "seventh"\n')
+    obj = _import_labels(label_table=str(table))
+    rows = {row.value: row for row in obj.data.voxel_optics_classify.labels}
+    assert rows[3].name == "third nucleus" and tuple(rows[3].colour) == pytest.approx((1.0, 0.0, 0.0))
+    assert rows[7].name == "seventh" and not rows[7].visible
+    assert rows[5].name == "label 5" and rows[5].visible  # not in the file: a default colour
+
+
+@pytest.mark.parametrize(
+    "options, said",
+    [
+        ({"filepath": POTENTIAL, "labels": "LABELS"}, "a label map holds whole numbers, found fractions"),
+        ({"filepath": NUCLEI_LABELS, "label_table": "/nonexistent/colours.ctbl"}, "colours.ctbl: cannot be read"),
+    ],
+)
+def test_bad_label_input_is_refused_and_changes_nothing(clean_scene, extension, options, said):
+    import importlib
+
+    cache = importlib.import_module(extension + ".adapter.paths").cache_dir(bpy.context)
+    before = _scene_state(cache)
+    with pytest.raises(RuntimeError, match=said):
+        bpy.ops.voxel_optics.import_volume(**options)
+    assert _scene_state(cache) == before
