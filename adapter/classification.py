@@ -90,8 +90,12 @@ def follow_stops(obj):
 
 
 def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
-    """Make ``tf`` the volume's transfer function: stored JSON, stops and (``rebuild``) its material."""
+    """Make ``tf`` the volume's transfer function: stored JSON, stops and (``rebuild``) its material. A label map
+    given a transfer function (a preset, a file, stops) is read as an intensity volume from then on."""
     settings = obj.data.voxel_optics
+    if settings.label_table_json:
+        settings.label_table_json = ""
+        obj.data.voxel_optics_classify.labels.clear()
     settings.transfer_function_json = json.dumps(tf.to_dict())
     if opacity_scale is not None:
         settings.opacity_scale = opacity_scale

@@ -47,6 +47,7 @@ TARGETS = {
     "slicer_vp": ("preset.vp", "transfer"),
     "paraview_json": ("colormaps.json", "transfer"),
     "lut": ("map.lut", "transfer"),
+    "label_table": ("labels.txt", "labels"),  # 3D Slicer colour tables and ITK-SNAP label files (core.labels)
 }
 FORMAT_OF = {"nifti_gz": "nifti", "npy": "numpy", "npz": "numpy"}
 RAW_OPTIONS = {"raw_shape": (4, 4, 4), "raw_dtype": "uint16", "raw_byte_order": "little", "raw_offset": 0}
@@ -86,6 +87,16 @@ def _transfer(target, path):
         tf.lut(16)  # what the Classify panel and the renderers sample next
 
 
+def _labels(target, path):
+    import numpy as np
+
+    from voxel_optics.core import labels
+
+    table = labels.read_table(path)
+    labels.transfer_function(labels.table_for(table.values() + [0], table))  # what the import does next
+    labels.indexed(np.array(table.values()), table)
+
+
 def _blosc(target, path):
     from voxel_optics.core import vdbfile
 
@@ -101,6 +112,10 @@ def _documented(kind):
         from voxel_optics.core.spec import SpecError
 
         return (SpecError,)
+    if kind == "labels":
+        from voxel_optics.core.labels import LabelError
+
+        return (LabelError,)
     return (ValueError,)
 
 
@@ -117,6 +132,7 @@ def fuzz_one(target, corpus, runs, seconds, rss_limit_mb, crash_dir, strict=Fals
     with atheris.instrument_imports():
         source_package.install()
         import voxel_optics.core.io  # noqa: F401  the readers, instrumented for coverage
+        import voxel_optics.core.labels  # noqa: F401
         import voxel_optics.core.spec  # noqa: F401
         import voxel_optics.core.transfer_import  # noqa: F401
         import voxel_optics.core.vdbfile  # noqa: F401
@@ -128,7 +144,7 @@ def fuzz_one(target, corpus, runs, seconds, rss_limit_mb, crash_dir, strict=Fals
     work = os.path.join("/dev/shm" if os.path.isdir("/dev/shm") else crash_dir, f"voxel-optics-fuzz-{os.getpid()}")
     os.makedirs(work, exist_ok=True)
     path = os.path.join(work, name)
-    read = {"reader": _reader, "spec": _spec, "transfer": _transfer, "blosc": _blosc}[kind]
+    read = {"reader": _reader, "spec": _spec, "transfer": _transfer, "blosc": _blosc, "labels": _labels}[kind]
     allowed = _documented(kind)
 
     import hashlib
@@ -241,6 +257,14 @@ def write_seeds(target, folder):
         grid.copyFromArray(volume.astype(np.float32))
         grid.name = "density"
         openvdb.write(path + ".vdb", grids=[grid])
+    elif target == "label_table":  # a 3D Slicer colour table and an ITK-SNAP label file, as each documents it
+        with open(os.path.join(folder, "colors.ctbl"), "w") as handle:
+            handle.write("# Color table file\n0 Background 0 0 0 0\n1 liver 221 130 101 255\n7 kidney 185 102 83 128\n")
+        with open(os.path.join(folder, "labels.txt"), "w") as handle:
+            handle.write(
+                '# ITK-SnAP Label Description File\n    0  0  0  0  0  0  0  "Clear Label"\n'
+                '    1 255 0  0  1  1  1  "Label 1"\n    2  0 255 0 0.5 0  1  "Left hippocampus"\n'
+            )
     elif target == "spec":
         for spec in sorted(os.listdir(os.path.join(ROOT, "sample_data", "specs"))):
             shutil.copy(os.path.join(ROOT, "sample_data", "specs", spec), os.path.join(folder, spec))

@@ -8,7 +8,8 @@ The steps are those of the sidebar, top to bottom, each through the operator its
 panel's own properties set first as a user would set them:
 
     import    voxel_optics.import_volume (the MRI head), the view turned to the face, then the Import panel
-    classify  the Classify panel's preset set, voxel_optics.apply_preset, voxel_optics.compute_histogram
+    classify  the Classify panel's preset set, voxel_optics.apply_preset, voxel_optics.compute_histogram (a label
+              map: voxel_optics.show_all_labels, its rows)
     mode      the Mode panel's mode and engine (the Voxel Optics engine), voxel_optics.set_mode ("Apply Mode"),
               then the 3D View's shading set to RENDERED: the engine's viewport preview (view_draw)
     cut       voxel_optics.add_cutting_plane (a plane through the middle, turned to keep -X; the preview redraws cut)
@@ -467,6 +468,10 @@ def look_from(azimuth, elevation):
 
 
 def do_classify():
+    if volume_object().data.voxel_optics.label_table_json:  # a label map: its rows, every label shown
+        result = call("voxel_optics.show_all_labels")
+        yield SETTLE
+        return {"operator": "voxel_optics.show_all_labels", "result": result}
     classify = volume_object().data.voxel_optics_classify
     classify.preset = ARGS.preset  # the panel's preset menu, then its Apply button
     result = call("voxel_optics.apply_preset")  # (as the button: the panel's settings)

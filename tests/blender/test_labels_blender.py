@@ -124,3 +124,11 @@ def test_bad_label_input_is_refused_and_changes_nothing(clean_scene, extension, 
     with pytest.raises(RuntimeError, match=said):
         bpy.ops.voxel_optics.import_volume(**options)
     assert _scene_state(cache) == before
+
+
+def test_a_preset_applied_to_a_label_map_makes_it_an_intensity_volume(clean_scene, extension):
+    obj = _import_labels()
+    obj.data.voxel_optics_classify.preset = "grey_ramp"
+    assert bpy.ops.voxel_optics.apply_preset() == {"FINISHED"}
+    assert obj.data.voxel_optics.label_table_json == "" and len(obj.data.voxel_optics_classify.labels) == 0
+    assert bpy.ops.voxel_optics.show_all_labels.poll() is False  # no label rows to act on

@@ -561,7 +561,11 @@ def test_render_in_an_unsaved_file_goes_to_blenders_temp_folder(volume, tmp_path
 @pytest.mark.parametrize(
     ("name", "shows", "hides"),
     [
-        ("volumes/mri_head_colin27.nii.gz", set(), {"raw_shape", "raw_dtype", "series_uid", "scene_units_per_mm"}),
+        (
+            "volumes/mri_head_colin27.nii.gz",
+            {"labels", "label_table"},
+            {"raw_shape", "raw_dtype", "series_uid", "scene_units_per_mm"},
+        ),
         ("raw", {"raw_shape", "raw_dtype", "raw_byte_order", "raw_offset", "raw_spacing"}, {"series_uid"}),
     ],
 )
@@ -581,6 +585,7 @@ def test_the_import_dialog_shows_only_the_options_that_apply(vo_scene, tmp_path,
         filepath=str(path),
         unit_scale="AUTO",
         use_crop=False,
+        labels="AUTO",
         layout=FakeLayout(log),
     )
     operator.draw(props, bpy.context)

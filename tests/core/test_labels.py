@@ -1,6 +1,8 @@
 """Label maps (core/labels.py): tables read from 3D Slicer and ITK-SNAP files, the step transfer function over
 renumbered labels, and renders in which no pixel takes a colour no label there has."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,32 @@ def test_the_engine_draws_label_maps_as_the_reference_does_and_refuses_pre_integ
     assert kernel.render(linear, _camera(), "EMISSION_ABSORPTION", step_voxels=0.25)[0][..., 1].max() > 0.05
     with pytest.raises(ValueError, match="classified per sample"):
         kernel.render(scene, _camera(), "EMISSION_ABSORPTION", classification="PREINTEGRATED")
+
+
+def test_a_spec_carries_the_label_choice_and_table_and_refuses_an_unknown_choice(tmp_path):
+    from voxel_optics.core import spec as core_spec
+
+    record = {"path": "seg.nii.gz", "labels": "LABELS", "label_table": "colours/seg.ctbl"}
+    full = {"input": record, "transfer_function": {"preset": "grey_ramp"}, "output": {"path": "out.png"}}
+    loaded = core_spec.RenderSpec.from_dict(full, str(tmp_path))
+    assert loaded.input.labels == "LABELS" and loaded.input.label_table == "colours/seg.ctbl"
+    assert loaded.input.import_options()["labels"] == "LABELS"
+    assert loaded.to_dict()["input"]["label_table"] == "colours/seg.ctbl"
+    moved = loaded.rebased(tmp_path / "elsewhere")
+    assert moved.input.label_table == os.path.join("..", "colours", "seg.ctbl")
+    with pytest.raises(core_spec.SpecError, match="labels"):
+        core_spec.RenderSpec.from_dict({**full, "input": {**record, "labels": "SEGMENTS"}}, str(tmp_path))
+
+
+def test_downsampling_a_label_map_picks_voxels_and_never_averages_labels():
+    from voxel_optics.core.io._common import crop_and_downsample
+    from voxel_optics.core.volume import Volume
+
+    data = np.zeros((5, 4, 4), dtype=np.uint16)
+    data[:3], data[3:] = 1, 3
+    volume = Volume(data, np.eye(4), "seg", "", "LABELS", {})
+    picked = crop_and_downsample(volume, None, 2, labels=True)
+    assert set(np.unique(picked.data)) <= {1, 3} and picked.data.shape == (3, 2, 2)
+    assert picked.affine[0, 0] == 2.0 and picked.affine[0, 3] == 0.0  # voxel (0, 0, 0) is where it was
+    averaged = crop_and_downsample(Volume(data, np.eye(4), "seg", "", "", {}), None, 2)
+    assert 2 in np.unique(averaged.data)  # block means of 1 and 3: the label between them
