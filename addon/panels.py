@@ -165,6 +165,10 @@ def _icon_scale(context, low=6.0, high=12.0):
     return float(min(high, max(low, (width - 50) / (20.0 * ui_scale))))
 
 
+MAX_LABEL_ROWS = 32
+"""A label map shows every row up to this many labels; more scroll in the list."""
+
+
 class VOXEL_OPTICS_UL_labels(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         row = layout.row(align=True)
@@ -183,11 +187,13 @@ def draw_labels(layout, context, obj):
     """A label map's Classify panel: one row per label (visible, colour, value, name, opacity), the table file."""
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
     layout.label(text=classify.automatic_choice or "Label map", icon="GROUP_VCOL")
-    rows = min(max(3, len(classify.labels)), 12)
-    layout.template_list("VOXEL_OPTICS_UL_labels", "", classify, "labels", classify, "active_label", rows=rows)
+    rows = min(max(3, len(classify.labels)), MAX_LABEL_ROWS)  # all shown up to that: a list that scrolls takes
+    layout.template_list(  # the mouse wheel from the panel
+        "VOXEL_OPTICS_UL_labels", "", classify, "labels", classify, "active_label", rows=rows, maxrows=rows
+    )
     row = layout.row(align=True)
     row.operator("voxel_optics.show_all_labels", icon="HIDE_OFF")
-    row.operator("voxel_optics.load_label_table", icon="IMPORT")
+    row.operator("voxel_optics.load_label_table", text="Colours File", icon="IMPORT")
     box = layout.box()
     box.operator("voxel_optics.apply_labels", icon="CHECKMARK")
     note = (

@@ -391,6 +391,8 @@ def stop_edit_probe():
     obj = volume_object()
     classify = obj.data.voxel_optics_classify
     engine = sys.modules[EXTENSION + ".engine.blender"]
+    if obj.data.voxel_optics.label_table_json:  # a label map: one label's row edited instead
+        return (yield from label_edit_probe(obj, engine))
     stop = classify.opacity_stops[len(classify.opacity_stops) // 2]
     old, function_before = stop.alpha, obj.data.voxel_optics.transfer_function_json
     since = len(LOG["viewport"]["renders"])
@@ -418,6 +420,32 @@ def stop_edit_probe():
                 for a, b in zip(p, q)
             )
             < 1e-6,
+        }
+    }
+
+
+def label_edit_probe(obj, engine):
+    """A label map's row edited (label 1 hidden, as its eye icon does): how soon the viewport drew without it."""
+    row = obj.data.voxel_optics_classify.labels[1]
+    table_before = obj.data.voxel_optics.label_table_json
+    since = len(LOG["viewport"]["renders"])
+    edited = time.monotonic()
+    row.visible = False
+    drawn = yield from wait_for_viewport(since, 60)
+    seconds = time.monotonic() - edited
+    changed = obj.data.voxel_optics.label_table_json != table_before
+    row.visible = True
+    since = len(LOG["viewport"]["renders"])
+    yield from wait_for_viewport(since, 60)
+    before, after = (json.loads(t)["labels"] for t in (table_before, obj.data.voxel_optics.label_table_json))
+    restored = [v[4] for v in before] == [v[4] for v in after]  # every label's visibility as it was
+    return {
+        "label_edit": {
+            "table_changed": changed,
+            "seconds_to_redraw": round(seconds, 3),
+            "viewport_render": drawn,
+            "frame_rate": engine.viewport_frame_rate(),
+            "restored": restored,
         }
     }
 
