@@ -13,6 +13,7 @@ import os
 import bpy
 
 from ..core import vdb as core_vdb
+from ..core.sequence import sequence_frame
 from ..core.spec import SAMPLE_PREFIX
 from .volume_object import name_digest
 
@@ -27,6 +28,21 @@ def values_paths(obj):
         return [first]
     base = first[: -len("_0001.vdb")] if first.endswith("_0001.vdb") else first[:-4]
     return [f"{base}_{t + 1:04d}.vdb" for t in range(obj.data.frame_duration)]
+
+
+def frame_values_path(obj, scene_frame):
+    """The values file the volume shows at ``scene_frame``: its only one, or the time series' frame by Blender's
+    rule (core.sequence: Start, Frames, Offset, Mode); None where the series shows nothing (Clip)."""
+    paths = values_paths(obj)
+    if not obj.data.is_sequence:
+        return paths[0]
+    volume = obj.data
+    number = sequence_frame(
+        scene_frame, volume.frame_start, volume.frame_duration, volume.frame_offset, volume.sequence_mode
+    )
+    if number is None or not 1 <= number <= len(paths):
+        return None  # (an offset past the files: Blender finds no file either, and draws nothing)
+    return paths[number - 1]
 
 
 def file_problem(path):

@@ -9,6 +9,7 @@ before they finish waits for them (F12 and batch renders say so in the status li
 
 import collections
 import json
+import os
 import sys
 import time
 
@@ -68,7 +69,7 @@ class KernelCompiling(RuntimeError):
     """The kernel for this grid type is being compiled by a worker (engine.compile_ahead): draw a note, not wait."""
 
 
-def prepared_scene(obj, status=None, cancelled=None, wait=True):
+def prepared_scene(obj, status=None, cancelled=None, wait=True, frame=None):
     """The kernel's prepared grid and tables for `obj` (cached while its file, TF, offset and Opacity Scale stay).
 
     The first time after an install the kernel for this grid's type is compiled by a worker process
@@ -76,7 +77,9 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True):
     ``status`` (a callable taking a line of text) how long, and stops when ``cancelled()`` says so; without,
     it raises KernelCompiling (the viewport's choice: Blender's UI must not freeze)."""
     settings = obj.data.voxel_optics
-    path = bpy.path.abspath(settings.values_path or obj.data.filepath)
+    path = grid_files.frame_values_path(obj, bpy.context.scene.frame_current if frame is None else frame)
+    if path is None:
+        return None  # a time series that shows nothing at this frame (Sequence Mode Clip)
     found_labels = label_rows.table(obj)  # a label map: renumbered labels, sampled nearest (adapter.labels)
     grid = (
         path,
@@ -214,7 +217,14 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
             f"{obj.name} is a label map: it is classified per sample (Post-classification); "
             f"{settings.classification.title()} would pass through the labels between two"
         )
-    prepared = prepared_scene(obj, status, cancelled, wait)
+    prepared = prepared_scene(obj, status, cancelled, wait, frame=scene.frame_current)
+    if prepared is None:  # a time series with nothing at this frame (Clip), as Cycles and EEVEE show it
+        empty = _world_background(scene, settings.mode) if background is None else background
+        image = np.empty((camera.resolution_y, camera.resolution_x, 3), dtype=np.float32)
+        image[...] = empty
+        alpha = np.zeros(image.shape[:2], dtype=np.float32)
+        report = {"engine": "VOXEL_OPTICS", "mode": settings.mode, "volume": obj.name, "cancelled": False}
+        return image, alpha, dict(report, frame=scene.frame_current, empty=True, samples=0, seconds=0.0)
     matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(matrix, np.eye(4)):  # the object was moved: bring the camera into its frame instead
         inverse = np.linalg.inv(matrix)
@@ -260,7 +270,10 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         "jit_seconds_first_render": dict(_jit_seconds),
         "cancelled": bool(stats.get("cancelled")),
         "volume": obj.name,
+        "frame": scene.frame_current,
     }
+    if obj.data.is_sequence:  # which file of the time series this frame showed
+        report["series_file"] = os.path.basename(grid_files.frame_values_path(obj, scene.frame_current))
     if settings.mode in ("LIT", "SHADOWS"):
         report["light"] = "headlight (no Sun in the scene)" if light_direction is None else "the scene's first Sun"
     if settings.mode == "LIT":

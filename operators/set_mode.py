@@ -107,6 +107,12 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
             self.report({"WARNING"}, report["device_note"])
         if "eevee_note" in report:
             self.report({"WARNING"}, report["eevee_note"])
+        if obj.data.is_sequence and self.engine == "OSL":
+            report["series_note"] = (
+                f"{obj.name} is a time series: the OSL ray-marcher renders its first frame at every frame (its "
+                "atlases are made once); Cycles, EEVEE and the Voxel Optics engine follow the animation"
+            )
+            self.report({"WARNING"}, report["series_note"])
         if label_rows.is_label_map(obj) and self.engine != "VOXEL_OPTICS":
             engine = bpy.types.UILayout.enum_item_name(self, "engine", self.engine)
             report["labels_note"] = (
