@@ -85,10 +85,13 @@ def test_a_cancelled_engine_render_returns_early_without_a_result(clean_scene, c
     scene = bpy.context.scene
     scene.render.resolution_x = scene.render.resolution_y = 64
     bpy.ops.render.render()  # the kernel compiled and loaded: the renders below are renders only
-    scene.render.resolution_x = scene.render.resolution_y = 2000
-    started = time.perf_counter()
-    bpy.ops.render.render()
-    whole = time.perf_counter() - started
+    size, whole = 1000, 0.0
+    while whole < 1.5 and size <= 8000:  # big enough to take over a second on this machine, however fast it is
+        size *= 2
+        scene.render.resolution_x = scene.render.resolution_y = size
+        started = time.perf_counter()
+        bpy.ops.render.render()
+        whole = time.perf_counter() - started
     del scene["voxel_optics_last_render"]
     token, timer = _cancel_after(cancel, 0.2)
     started = time.perf_counter()
