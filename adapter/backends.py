@@ -17,6 +17,7 @@ from ..engine import kernel
 from ..nodes import eevee_proxy, osl_material
 from ..nodes import modes as native
 from ..nodes.modes import ModeError
+from . import labels as label_rows
 from . import staging
 from .paths import cache_dir
 from .scene_camera import core_camera
@@ -147,16 +148,21 @@ class OSLBackend(Backend):
     def apply(self, context, obj, request):
         scene, mode, quality = context.scene, request.mode, request.quality
         eevee_proxy.remove_proxy(obj)
+        tf, values = optical_tf(obj), values_volume(obj).data  # (the Opacity Scale applied, as the materials do)
+        if label_rows.is_label_map(obj):  # renumbered labels sampled nearest, as the engine draws them
+            values, index_tf = label_rows.engine_inputs(obj, values)
+            tf = index_tf.scaled(obj.data.voxel_optics.opacity_scale)
         osl_material.build_osl_material(
             obj,
-            optical_tf(obj),  # (the Opacity Scale applied, as the native materials apply it)
+            tf,
             mode,
             cutting_planes(scene),
             step_voxels=OSL_STEP_VOXELS[quality],
             classification=request.classification,
             jitter=request.jitter,
             cache_dir=cache_dir(context),
-            volume_data=values_volume(obj).data,
+            volume_data=values,
+            nearest=label_rows.is_label_map(obj),
         )
         report = native.apply_render_settings(scene, obj, "XRAY" if mode == "XRAY" else "EMISSION", "CYCLES", quality)
         report.update(osl_material.apply_osl_render_settings(scene))

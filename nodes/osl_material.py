@@ -274,12 +274,14 @@ def shader_parameters(
     iso_value=None,
     shading=ShadingParams(),
     light_direction=None,
+    nearest=False,
 ):
     """{Script-node input name: value} for the shader (see nodes/osl/voxel_optics_march.osl).
 
     ``tables`` comes from :func:`write_tables`; ``planes`` are scene-space (point, unit normal)
     pairs (:func:`scene_planes`); ``voxel_size`` is in scene units; ``light_direction`` is the
-    direction the light travels (None: a headlight).
+    direction the light travels (None: a headlight); ``nearest``: sample the nearest voxel (a label map's indices,
+    core.labels), classified per sample only.
     """
     if mode not in MODES:
         raise OSLBuildError(f"the OSL ray-marcher renders {', '.join(MODES)}; found {mode!r}")
@@ -287,6 +289,10 @@ def shader_parameters(
         raise OSLBuildError(f"classification must be one of {', '.join(CLASSIFICATIONS)}, found {classification!r}")
     if mode == "EMISSION" and classification == "PREINTEGRATED":
         raise OSLBuildError("EMISSION has no pre-integrated form: use classification='POST' or 'PARTIAL'")
+    if nearest and classification != "POST":
+        raise OSLBuildError(
+            f"a grid sampled nearest (a label map) is classified per sample: 'POST', found {classification!r}"
+        )
     if not step_voxels > 0:
         raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
     values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
@@ -305,6 +311,7 @@ def shader_parameters(
         "ValueOffset": values.value_offset,
         "ValueScale": values.value_scale,
         "ValueVoidBelow": values.void_below,
+        "ValueNearest": int(bool(nearest)),
         "TransferLUT": lut.path,
         "LUTSize": lut.size,
         "LUTLow": lut.low,

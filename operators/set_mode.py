@@ -113,12 +113,12 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
                 "atlases are made once); Cycles, EEVEE and the Voxel Optics engine follow the animation"
             )
             self.report({"WARNING"}, report["series_note"])
-        if label_rows.is_label_map(obj) and self.engine != "VOXEL_OPTICS":
+        if label_rows.is_label_map(obj) and self.engine in ("CYCLES", "EEVEE"):
             engine = bpy.types.UILayout.enum_item_name(self, "engine", self.engine)
             report["labels_note"] = (
                 f"{obj.name} is a label map: {engine} interpolates between voxels, so where two labels meet it can "
-                "show the colour of a label whose value lies between theirs; the Voxel Optics engine samples the "
-                "nearest voxel and never does"
+                "show the colour of a label whose value lies between theirs; the Voxel Optics engine and the OSL "
+                "ray-marcher sample the nearest voxel and never do"
             )
             self.report({"WARNING"}, report["labels_note"])
         context.scene["voxel_optics_mode_report"] = json.dumps(report, default=str)  # every detail, for scripts

@@ -132,3 +132,33 @@ def test_a_preset_applied_to_a_label_map_makes_it_an_intensity_volume(clean_scen
     assert bpy.ops.voxel_optics.apply_preset() == {"FINISHED"}
     assert obj.data.voxel_optics.label_table_json == "" and len(obj.data.voxel_optics_classify.labels) == 0
     assert bpy.ops.voxel_optics.show_all_labels.poll() is False  # no label rows to act on
+
+
+@pytest.fixture
+def red_against_blue(clean_scene, extension, tmp_path):
+    """A NIfTI of intent NIFTI_INTENT_LABEL: label 1 (red) against label 3 (blue), green label 2 only in the table."""
+    import nibabel
+
+    data = np.zeros((20, 16, 16), dtype=np.int16)
+    data[2:10, 2:14, 2:14], data[10:18, 2:14, 2:14] = 1, 3
+    image = nibabel.Nifti1Image(data, np.eye(4))
+    image.header.set_intent("label")
+    path = tmp_path / "two.nii.gz"
+    nibabel.save(image, str(path))
+    table = tmp_path / "rgb.txt"
+    table.write_text('0 0 0 0 0 0 0 "Clear"\n1 255 0 0 1 1 1 "red"\n2 0 255 0 1 1 1 "green"\n3 0 0 255 1 1 1 "blue"\n')
+    assert bpy.ops.voxel_optics.import_volume(filepath=str(path), label_table=str(table)) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert obj.data.voxel_optics.modality == "LABELS"  # told by the header (Automatic)
+    scene = bpy.context.scene
+    assert bpy.ops.voxel_optics.frame_camera(azimuth=20.0, elevation=25.0) == {"FINISHED"}
+    _small_render(scene, (48, 32))
+    return obj
+
+
+@pytest.mark.parametrize("engine", ["VOXEL_OPTICS", "OSL"])
+def test_between_red_and_blue_labels_no_renderer_that_samples_nearest_shows_green(red_against_blue, engine, tmp_path):
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, jitter=False) == {"FINISHED"}
+    image = render_to_array(bpy.context.scene, tmp_path / f"{engine}.exr")[..., :3]
+    assert image[..., 0].max() > 0.2 and image[..., 2].max() > 0.2  # both labels seen
+    assert image[..., 1].max() < 1e-4, image[..., 1].max()  # and no green between them
