@@ -257,7 +257,10 @@ def load_paraview_colormaps(path, opacity=((0.0, 0.0), (1.0, 1.0)), srgb=True):
             "srgb_decoded": bool(srgb),
         }
         if "NanColor" in entry:
-            metadata["nan_color"] = [float(c) for c in entry["NanColor"]]
+            nan_color = entry["NanColor"]
+            if not isinstance(nan_color, list) or len(nan_color) not in (3, 4):
+                raise ValueError(f"{where}: NanColor must be 3 numbers (r, g, b), found {nan_color!r}")
+            metadata["nan_color"] = _numbers(nan_color, where, "NanColor").tolist()
         key, repeat = name, 2
         while key in maps:
             key, repeat = f"{name} ({repeat})", repeat + 1

@@ -251,8 +251,41 @@ CASES = [
         lambda d: _transfer(d, "c.json", b"[{", "load_paraview_colormaps"),
         "not valid JSON",
     ),
+    (
+        "a ParaView colour map whose NaN colour is not a colour",
+        lambda d: _transfer(
+            d, "n.json", b'[{"Name": "m", "RGBPoints": [0, 0, 0, 0], "NanColor": true}]', "load_paraview_colormaps"
+        ),
+        "NanColor must be 3 numbers",
+    ),
     ("a LUT of the wrong size", lambda d: _transfer(d, "x.lut", bytes(100), "load_lut"), "x.lut"),
+    (
+        "a label colour table with a line that is not a label",
+        lambda d: _labels(d, "colours.ctbl", b"1 liver 300 0 0 255\n"),
+        "expected R in 0–255, found 300",
+    ),
+    (
+        "a label map that is not whole numbers",
+        lambda d: _label_volume(d),
+        "a label map holds whole numbers, found fractions",
+    ),
 ]
+
+
+def _labels(folder, name, content):
+    path = _file(folder, name, content)
+    from voxel_optics.core import labels
+
+    return lambda: labels.read_table(path)
+
+
+def _label_volume(folder):
+    import numpy as np
+
+    from voxel_optics.core import labels
+    from voxel_optics.core.volume import Volume
+
+    return lambda: labels.as_label_map(Volume(np.array([[[0.0, 1.5]]]), np.eye(4), "f", "", "", {}), "LABELS")
 
 
 def _link(folder):
