@@ -28,6 +28,8 @@ from .transfer import TransferFunction, srgb_to_linear
 
 MAX_LABELS = 1024
 """Most labels one map may draw: the engine's 4096-texel table then gives each label's plateau 4 texels."""
+SLAB_VOXELS = 1 << 22
+"""Voxels renumbered at a time by :func:`indexed` (its temporaries: about 100 MB)."""
 DEFAULT_OPACITY = 0.8
 """Opacity per reference length (one voxel) of a label that its table gives none: the regions read as solid."""
 
@@ -145,9 +147,13 @@ def indexed(data, table):
     order = table.values()
     data = np.asarray(data)
     lookup = np.asarray(order, dtype=np.float64)
-    position = np.searchsorted(lookup, data.astype(np.float64))
-    found = (position < len(lookup)) & (lookup[np.minimum(position, len(lookup) - 1)] == data)
-    indices = np.where(found, position + 1, 0).astype(np.float32)
+    indices = np.empty(data.shape, dtype=np.float32)
+    flat_in, flat_out = data.reshape(-1), indices.reshape(-1)
+    for start in range(0, flat_in.size, SLAB_VOXELS):  # bounded temporaries (float64 and intp per voxel)
+        part = flat_in[start : start + SLAB_VOXELS].astype(np.float64)
+        position = np.searchsorted(lookup, part)
+        found = (position < len(lookup)) & (lookup[np.minimum(position, len(lookup) - 1)] == part)
+        flat_out[start : start + SLAB_VOXELS] = np.where(found, position + 1, 0)
     return indices, order
 
 
