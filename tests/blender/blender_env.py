@@ -48,3 +48,13 @@ def render_to_array(scene, path):
     scene.render.filepath = str(path)
     bpy.ops.render.render(write_still=True)
     return read_image(path)
+
+
+def scene_state(cache):
+    """What a refused operation must leave as it was: the objects, volumes, materials and the cache folder's files."""
+    return (
+        sorted(o.name for o in bpy.data.objects),
+        len(bpy.data.volumes),
+        len(bpy.data.materials),
+        sorted(os.listdir(cache)) if os.path.isdir(cache) else [],
+    )

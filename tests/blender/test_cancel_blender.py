@@ -13,21 +13,12 @@ import time
 import numpy as np
 import pytest
 
-from blender_env import bpy
+from blender_env import bpy, scene_state
 
 
 @pytest.fixture(scope="module")
 def cancel(extension):
     return importlib.import_module(f"{extension}.core.cancel")
-
-
-def _state(cache):
-    return (
-        sorted(o.name for o in bpy.data.objects),
-        len(bpy.data.volumes),
-        len(bpy.data.materials),
-        sorted(os.listdir(cache)) if os.path.isdir(cache) else [],
-    )
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +47,7 @@ def test_an_import_cancelled_through_the_api_stops_within_a_second_and_changes_n
     {'CANCELLED'} within a second of the cancel, with no object, datablock or cache file left."""
     cache = bpy.path.abspath(bpy.context.preferences.addons[extension].preferences.cache_dir)
     os.makedirs(cache, exist_ok=True)
-    before = _state(cache)
+    before = scene_state(cache)
     token, timer = _cancel_after(cancel, after)
     started = time.perf_counter()
     with cancel.scope(token):
@@ -65,7 +56,7 @@ def test_an_import_cancelled_through_the_api_stops_within_a_second_and_changes_n
     timer.cancel()
     assert result == {"CANCELLED"}, f"the import finished in {took:.2f} s before the cancel at {after} s"
     assert took < after + 1.0, took
-    assert _state(cache) == before
+    assert scene_state(cache) == before
     assert "Import of noise.nii.gz cancelled while" in capfd.readouterr().out  # the operator's WARNING
 
 
@@ -114,7 +105,7 @@ def test_apply_mode_cancelled_through_the_api_changes_nothing(clean_scene, exten
 
     def look():
         settings = obj.data.voxel_optics
-        return (_state(cache), obj.data.filepath, obj.active_material.name, settings.engine, settings.applied)
+        return (scene_state(cache), obj.data.filepath, obj.active_material.name, settings.engine, settings.applied)
 
     before = look()
     token, timer = _cancel_after(cancel, 0.3)

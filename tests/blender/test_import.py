@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from blender_env import ROOT, bpy
+from blender_env import ROOT, bpy, scene_state
 from voxel_optics.core import _deps
 from voxel_optics.core import io as core_io
 
@@ -42,15 +42,6 @@ def _read_grid(obj, shape):
     array = np.zeros(shape, dtype=np.float32)
     grid.copyToArray(array, ijk=(0, 0, 0))
     return array
-
-
-def _scene_state(cache):
-    return (
-        sorted(o.name for o in bpy.data.objects),
-        len(bpy.data.volumes),
-        len(bpy.data.materials),
-        sorted(os.listdir(cache)) if os.path.isdir(cache) else [],
-    )
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
@@ -201,13 +192,13 @@ def test_bad_input_gives_clear_error_and_leaves_scene_and_cache_unchanged(clean_
     path, options, must_mention = _bad_inputs(tmp_path)[case]
     cache = bpy.path.abspath(bpy.context.preferences.addons[extension].preferences.cache_dir)
     bpy.ops.voxel_optics.add_sample_volume(resolution=8)  # something in the scene and in the cache to keep
-    before = _scene_state(cache)
+    before = scene_state(cache)
     with pytest.raises(RuntimeError) as error:
         bpy.ops.voxel_optics.import_volume(filepath=path, **options)
     message = str(error.value)
     assert os.path.basename(path.rstrip("/")) in message or path in message, message
     assert must_mention.lower() in message.lower() or case == "truncated file", message
-    assert _scene_state(cache) == before
+    assert scene_state(cache) == before
 
 
 def test_importing_the_chest_ct_holds_about_three_copies_at_peak(clean_scene):

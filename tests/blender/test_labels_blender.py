@@ -7,22 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from blender_env import ROOT, bpy, render_to_array
+from blender_env import ROOT, bpy, render_to_array, scene_state
 from voxel_optics.core import labels, march, reference
 from voxel_optics.core.camera import Camera
 
 VOLUMES = os.path.join(os.path.dirname(ROOT), "shared", "data", "volumes")
 NUCLEI_LABELS = os.path.join(VOLUMES, "microscopy_nuclei_labels.tif")
 POTENTIAL = os.path.join(VOLUMES, "protein_potential_mache.dx.gz")
-
-
-def _scene_state(cache):
-    return (
-        sorted(o.name for o in bpy.data.objects),
-        len(bpy.data.volumes),
-        len(bpy.data.materials),
-        sorted(os.listdir(cache)) if os.path.isdir(cache) else [],
-    )
 
 
 def _import_labels(**options):
@@ -120,10 +111,10 @@ def test_bad_label_input_is_refused_and_changes_nothing(clean_scene, extension, 
     import importlib
 
     cache = importlib.import_module(extension + ".adapter.paths").cache_dir(bpy.context)
-    before = _scene_state(cache)
+    before = scene_state(cache)
     with pytest.raises(RuntimeError, match=said):
         bpy.ops.voxel_optics.import_volume(**options)
-    assert _scene_state(cache) == before
+    assert scene_state(cache) == before
 
 
 def test_a_preset_applied_to_a_label_map_makes_it_an_intensity_volume(clean_scene, extension):
