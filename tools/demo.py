@@ -209,6 +209,12 @@ def main():
     written.append(render("ct_chest_mip_osl", "MIP", "OSL"))
     written.append(render("ct_chest_mip_engine", "MIP", "VOXEL_OPTICS"))
 
+    reset_scene()  # a segmentation: imported as a label map (its name says so), a colour per nucleus
+    bpy.ops.voxel_optics.import_volume(filepath=os.path.join(SHARED, "microscopy_nuclei_labels.tif"))
+    bpy.ops.voxel_optics.frame_camera(azimuth=35.0, elevation=30.0)
+    written.append(render("nuclei_labels_engine_shaded", "SHADED", "VOXEL_OPTICS"))
+    written.append(render("nuclei_labels_osl", "EMISSION_ABSORPTION", "OSL"))
+
     print("\nWrote:")
     for path in written:
         print("  " + path)
