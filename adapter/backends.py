@@ -11,14 +11,17 @@ renderer registers here with its Renderer record in core/modes.py. Each refuses 
 import functools
 from dataclasses import dataclass
 
+import bpy
+
 from .. import compat
 from ..core import modes as registry
+from ..core import vdb as core_vdb
 from ..engine import kernel
 from ..nodes import eevee_proxy, osl_material
 from ..nodes import modes as native
 from ..nodes.modes import ModeError
+from . import grid_files, staging
 from . import labels as label_rows
-from . import staging
 from .paths import cache_dir
 from .scene_camera import core_camera
 from .volume_object import (
@@ -30,7 +33,7 @@ from .volume_object import (
     transfer_function,
     use_prepared,
     use_values_only,
-    values_volume,
+    voxel_optics_volumes,
 )
 
 OSL_STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
@@ -148,10 +151,8 @@ class OSLBackend(Backend):
     def apply(self, context, obj, request):
         scene, mode, quality = context.scene, request.mode, request.quality
         eevee_proxy.remove_proxy(obj)
-        tf, values = optical_tf(obj), values_volume(obj).data  # (the Opacity Scale applied, as the materials do)
-        if label_rows.is_label_map(obj):  # renumbered labels sampled nearest, as the engine draws them
-            values, index_tf = label_rows.engine_inputs(obj, values)
-            tf = index_tf.scaled(obj.data.voxel_optics.opacity_scale)
+        path = grid_files.frame_values_path(obj, scene.frame_current)  # (a time series: this frame's file)
+        values, tf = osl_inputs(obj, path or grid_files.values_paths(obj)[0])
         osl_material.build_osl_material(
             obj,
             tf,
@@ -164,6 +165,8 @@ class OSLBackend(Backend):
             volume_data=values,
             nearest=label_rows.is_label_map(obj),
         )
+        bpy.data.materials[osl_material.material_name(obj.name)]["voxel_optics_osl_file"] = path or ""
+        bpy.data.objects[osl_material.box_name(obj.name)].hide_render = path is None  # Clip: nothing this frame
         report = native.apply_render_settings(scene, obj, "XRAY" if mode == "XRAY" else "EMISSION", "CYCLES", quality)
         report.update(osl_material.apply_osl_render_settings(scene))
         report.update(
@@ -171,6 +174,33 @@ class OSLBackend(Backend):
         )
         report["device_note"] = osl_material.osl_supported(scene)[1]
         return report
+
+
+def osl_inputs(obj, path):
+    """(values, transfer function) OSL marches for ``obj`` from the values file ``path``: the values with the
+    Opacity Scale applied to the TF, as the native materials apply it; a label map renumbered (adapter.labels)."""
+    values, tf = core_vdb.read_vdb(path, grid_name="density").data, optical_tf(obj)
+    if label_rows.is_label_map(obj):  # renumbered labels sampled nearest, as the engine draws them
+        values, index_tf = label_rows.engine_inputs(obj, values)
+        tf = index_tf.scaled(obj.data.voxel_optics.opacity_scale)
+    return values, tf
+
+
+def follow_series_osl(scene):
+    """A new frame: each time series rendered by OSL gets the atlases of the file this frame shows (Blender's
+    sequence rule, core.sequence), its box hidden where the series shows nothing; the shader is not rebuilt."""
+    for obj in voxel_optics_volumes(scene):
+        material = bpy.data.materials.get(osl_material.material_name(obj.name))
+        box = bpy.data.objects.get(osl_material.box_name(obj.name))
+        if not obj.data.is_sequence or material is None or box is None:
+            continue
+        path = grid_files.frame_values_path(obj, scene.frame_current)
+        box.hide_render = path is None
+        if path is None or material.get("voxel_optics_osl_file") == path:
+            continue
+        values, tf = osl_inputs(obj, path)
+        osl_material.update_osl_values(obj.name, values, tf, obj.data.voxel_optics.voxel_size)
+        material["voxel_optics_osl_file"] = path
 
 
 class EngineBackend(Backend):

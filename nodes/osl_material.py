@@ -260,6 +260,55 @@ def termination_depth(early_termination, mode=None):
     return 1e30 if depth is None else depth
 
 
+def table_parameters(tables):
+    """The shader inputs that name the images :func:`write_tables` wrote (and their sizes): what a new frame of a
+    time series changes (:func:`update_osl_values`)."""
+    values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
+    params = {
+        "ValueAtlas": values.path,
+        "GridX": values.nx,
+        "GridY": values.ny,
+        "GridZ": values.nz,
+        "AtlasTilesX": values.tiles_x,
+        "AtlasBorder": values.border,
+        "AtlasWidth": float(values.width),
+        "AtlasHeight": float(values.height),
+        "ValueOffset": values.value_offset,
+        "ValueScale": values.value_scale,
+        "ValueVoidBelow": values.void_below,
+        "TransferLUT": lut.path,
+        "LUTSize": lut.size,
+        "LUTLow": lut.low,
+        "LUTHigh": lut.high,
+        "MacrocellAtlas": cells.path,
+        "MacrocellSize": tables["macrocell_size"],
+        "MacrocellsX": cells.nx,
+        "MacrocellsY": cells.ny,
+        "MacrocellsZ": cells.nz,
+        "MacrocellTilesX": cells.tiles_x,
+        "MacrocellAtlasWidth": float(cells.width),
+        "MacrocellAtlasHeight": float(cells.height),
+        "EmptinessTable": emptiness.path,
+        "EmptinessLow": emptiness.low,
+        "EmptinessHigh": emptiness.high,
+        "EmptinessBins": emptiness.size,
+    }
+    if "full" in tables:
+        full = tables["full"]
+        params.update(
+            {
+                "FullTable": full.path,
+                "FullTableSize": full.size,
+                "TableLow": full.low,
+                "TableHigh": full.high,
+                "PreintegrationNodes": tables["nodes"].path,
+            }
+        )
+    if "psi" in tables:
+        params.update({"PsiTable": tables["psi"].path, "PsiTableSize": tables["psi"].size})
+    return params
+
+
 def shader_parameters(
     tables,
     tf,
@@ -295,45 +344,17 @@ def shader_parameters(
         )
     if not step_voxels > 0:
         raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
-    values, cells, lut, emptiness = tables["values"], tables["macrocells"], tables["lut"], tables["emptiness"]
     lo_value, hi_value = tf.value_range
     params = {
         "Mode": MODES[mode],
         "Classification": CLASSIFICATIONS[classification],
-        "ValueAtlas": values.path,
-        "GridX": values.nx,
-        "GridY": values.ny,
-        "GridZ": values.nz,
-        "AtlasTilesX": values.tiles_x,
-        "AtlasBorder": values.border,
-        "AtlasWidth": float(values.width),
-        "AtlasHeight": float(values.height),
-        "ValueOffset": values.value_offset,
-        "ValueScale": values.value_scale,
-        "ValueVoidBelow": values.void_below,
         "ValueNearest": int(bool(nearest)),
-        "TransferLUT": lut.path,
-        "LUTSize": lut.size,
-        "LUTLow": lut.low,
-        "LUTHigh": lut.high,
         "ReferenceLength": tf.reference_length(voxel_size),
         "BoxMarginVoxels": BOX_MARGIN_VOXELS,
         "Step": float(step_voxels) * float(voxel_size),
         "TerminationDepth": termination_depth(early_termination if modes.mode(mode).terminates_early else None, mode),
         "Jitter": int(bool(jitter)),
         "EmptySpaceSkipping": int(bool(empty_space_skipping)),
-        "MacrocellAtlas": cells.path,
-        "MacrocellSize": tables["macrocell_size"],
-        "MacrocellsX": cells.nx,
-        "MacrocellsY": cells.ny,
-        "MacrocellsZ": cells.nz,
-        "MacrocellTilesX": cells.tiles_x,
-        "MacrocellAtlasWidth": float(cells.width),
-        "MacrocellAtlasHeight": float(cells.height),
-        "EmptinessTable": emptiness.path,
-        "EmptinessLow": emptiness.low,
-        "EmptinessHigh": emptiness.high,
-        "EmptinessBins": emptiness.size,
         "IsoValue": float(0.5 * (lo_value + hi_value) if iso_value is None else iso_value),
         "Ambient": shading.ambient,
         "Diffuse": shading.diffuse,
@@ -344,20 +365,8 @@ def shader_parameters(
         if light_direction is None
         else tuple(geometry.unit_vector(light_direction, "light_direction")),
         "PlaneCount": len(planes),
+        **table_parameters(tables),
     }
-    if "full" in tables:
-        full = tables["full"]
-        params.update(
-            {
-                "FullTable": full.path,
-                "FullTableSize": full.size,
-                "TableLow": full.low,
-                "TableHigh": full.high,
-                "PreintegrationNodes": tables["nodes"].path,
-            }
-        )
-    if "psi" in tables:
-        params.update({"PsiTable": tables["psi"].path, "PsiTableSize": tables["psi"].size})
     for index, (point, normal) in enumerate(planes):
         params[f"Plane{index}Point"] = tuple(float(x) for x in point)
         params[f"Plane{index}Normal"] = tuple(float(x) for x in normal)
@@ -505,7 +514,15 @@ def build_osl_box(
     params = shader_parameters(tables, tf, mode, voxel_size, planes=scene_planes(planes), **shader_options)
     material = _material(name, params)
     material["voxel_optics_osl"] = json.dumps(
-        {"mode": mode, "classification": classification, "step_voxels": float(step_voxels), "parameters": params}
+        {
+            "mode": mode,
+            "classification": classification,
+            "step_voxels": float(step_voxels),
+            "macrocell": int(macrocell),
+            "half": bool(half),
+            "cache_dir": cache_dir,
+            "parameters": params,
+        }
     )
     box = _box_object(
         name,
@@ -558,6 +575,25 @@ def build_osl_material(obj, tf, mode, planes=(), cache_dir=None, volume_data=Non
     _, material = build_osl_box(*box_of, parent=obj, planes=planes, **options)
     obj.hide_render = True
     return material
+
+
+def update_osl_values(name, volume_data, tf, voxel_size):
+    """Point the OSL material of the volume ``name`` at the atlases of other values of the same shape (a time
+    series' next frame), written or found in the cache as :func:`build_osl_box` does; the shader is not rebuilt."""
+    material = bpy.data.materials.get(material_name(name))
+    if material is None:
+        raise OSLBuildError(f"{name} has no OSL material: call build_osl_material first")
+    record = json.loads(material["voxel_optics_osl"])
+    step = record["step_voxels"] * float(voxel_size)
+    macrocell, half = record.get("macrocell", DEFAULT_MACROCELL_VOXELS), record.get("half", False)
+    tables = write_tables(
+        volume_data, tf, voxel_size, step, record["cache_dir"], _safe(name), record["classification"], macrocell, half
+    )
+    script = next(node for node in material.node_tree.nodes if node.bl_idname == "ShaderNodeScript")
+    changed = table_parameters(tables)
+    set_shader_inputs(script, changed)
+    record["parameters"].update(changed)
+    material["voxel_optics_osl"] = json.dumps(record)
 
 
 def update_osl_planes(name, planes):

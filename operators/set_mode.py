@@ -9,7 +9,7 @@ from bpy.app.handlers import persistent
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ..adapter import labels as label_rows
-from ..adapter.backends import ModeRequest, apply_mode, prepare_inputs
+from ..adapter.backends import ModeRequest, apply_mode, follow_series_osl, prepare_inputs
 from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
@@ -107,12 +107,6 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
             self.report({"WARNING"}, report["device_note"])
         if "eevee_note" in report:
             self.report({"WARNING"}, report["eevee_note"])
-        if obj.data.is_sequence and self.engine == "OSL":
-            report["series_note"] = (
-                f"{obj.name} is a time series: the OSL ray-marcher renders its first frame at every frame (its "
-                "atlases are made once); Cycles, EEVEE and the Voxel Optics engine follow the animation"
-            )
-            self.report({"WARNING"}, report["series_note"])
         if label_rows.is_label_map(obj) and self.engine in ("CYCLES", "EEVEE"):
             engine = bpy.types.UILayout.enum_item_name(self, "engine", self.engine)
             report["labels_note"] = (
@@ -157,6 +151,12 @@ def follow_cutting_planes(scene, depsgraph=None):
             osl_material.update_osl_planes(obj.name, planes)
 
 
+@persistent
+def follow_series(scene, depsgraph=None):
+    """OSL's time series follow the frame (adapter.backends.follow_series_osl); before the frame renders."""
+    follow_series_osl(scene)
+
+
 _register, _unregister = bpy.utils.register_classes_factory((VOXEL_OPTICS_OT_set_mode,))
 
 
@@ -164,9 +164,11 @@ def register():
     _register()
     bpy.app.handlers.depsgraph_update_post.append(follow_cutting_planes)
     bpy.app.handlers.frame_change_post.append(follow_cutting_planes)
+    bpy.app.handlers.frame_change_pre.append(follow_series)
 
 
 def unregister():
+    bpy.app.handlers.frame_change_pre.remove(follow_series)
     bpy.app.handlers.frame_change_post.remove(follow_cutting_planes)
     bpy.app.handlers.depsgraph_update_post.remove(follow_cutting_planes)
     _unregister()

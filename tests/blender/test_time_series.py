@@ -54,3 +54,18 @@ def test_the_engine_follows_the_sequences_start_offset_and_mode(series, tmp_path
     volume.sequence_mode = "EXTEND"
     brightest, report = _brightest(scene, tmp_path, 9)
     assert report["series_file"].endswith("_0003.vdb") and brightest > 0.5
+
+
+def test_the_osl_ray_marcher_follows_the_series_too(series, tmp_path):
+    """OSL's atlases are the frame's (adapter.backends.follow_series_osl on frame change), not the first frame's."""
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="OSL", quality="DRAFT", jitter=False) == {"FINISHED"}
+    scene = bpy.context.scene
+    scene.cycles.samples = 1
+    brightest = {}
+    for frame in (1, 3, 2):
+        scene.frame_set(frame)
+        brightest[frame] = float(render_to_array(scene, tmp_path / f"osl_{frame}.exr")[..., :3].max())
+    assert [round(brightest[f] / brightest[1], 2) for f in (1, 2, 3)] == [1.0, 2.0, 3.0], brightest
+    series.data.sequence_mode = "CLIP"
+    scene.frame_set(9)  # past the series: the box is hidden, as Cycles shows nothing of a clipped series
+    assert float(render_to_array(scene, tmp_path / "osl_9.exr")[..., :3].max()) == 0.0
