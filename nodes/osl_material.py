@@ -586,8 +586,9 @@ def update_osl_values(name, volume_data, tf, voxel_size):
     record = json.loads(material["voxel_optics_osl"])
     step = record["step_voxels"] * float(voxel_size)
     macrocell, half = record.get("macrocell", DEFAULT_MACROCELL_VOXELS), record.get("half", False)
+    cache_dir = record.get("cache_dir") or os.path.dirname(record["parameters"]["ValueAtlas"])  # (older materials)
     tables = write_tables(
-        volume_data, tf, voxel_size, step, record["cache_dir"], _safe(name), record["classification"], macrocell, half
+        volume_data, tf, voxel_size, step, cache_dir, _safe(name), record["classification"], macrocell, half
     )
     script = next(node for node in material.node_tree.nodes if node.bl_idname == "ShaderNodeScript")
     changed = table_parameters(tables)
