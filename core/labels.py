@@ -128,17 +128,13 @@ def default_table(values, names=None):
 
 
 def table_for(values, table=None):
-    """``table`` (default: none) completed for label ``values``: a value it does not name gets a default colour."""
+    """The labels of ``values`` (those a volume holds) as ``table`` (default: none) names and colours them, a value
+    it does not name in a default colour; a table's labels the volume does not hold are left out (a 3D Slicer or
+    FreeSurfer table names hundreds or thousands)."""
     if table is None:
         return default_table(values)
-    missing = [v for v in values if v not in table]
-    if not missing:
-        return table
-    extra = default_table(missing)
-    labels = dict(table.labels)
-    for value in missing:
-        labels[value] = extra[value]
-    return LabelTable(labels, table.source)
+    extra = default_table([v for v in values if v not in table])
+    return LabelTable({int(v): table[v] if v in table else extra[v] for v in values}, table.source)
 
 
 def indexed(data, table):

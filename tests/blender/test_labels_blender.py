@@ -127,11 +127,14 @@ def test_a_preset_applied_to_a_label_map_makes_it_an_intensity_volume(clean_scen
 
 @pytest.fixture
 def red_against_blue(clean_scene, extension, tmp_path):
-    """A NIfTI of intent NIFTI_INTENT_LABEL: label 1 (red) against label 3 (blue), green label 2 only in the table."""
+    """A NIfTI of intent NIFTI_INTENT_LABEL: label 1 (red) against label 3 (blue), green label 2 deep inside the
+    blue block (8 voxels of opacity 0.8 in front of it: < 1e-5 of its green reaches a pixel), so that the renumbered
+    labels are red 2, green 3, blue 4 and a sample interpolated between red and blue would be green."""
     import nibabel
 
-    data = np.zeros((20, 16, 16), dtype=np.int16)
-    data[2:10, 2:14, 2:14], data[10:18, 2:14, 2:14] = 1, 3
+    data = np.zeros((40, 24, 24), dtype=np.int16)
+    data[2:20, 2:22, 2:22], data[20:38, 2:22, 2:22] = 1, 3
+    data[28:30, 11:13, 11:13] = 2
     image = nibabel.Nifti1Image(data, np.eye(4))
     image.header.set_intent("label")
     path = tmp_path / "two.nii.gz"

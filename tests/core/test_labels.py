@@ -97,7 +97,8 @@ def test_a_volume_of_fractions_or_too_many_values_is_not_a_label_map():
 
 def test_labels_are_renumbered_and_each_gets_its_own_plateau_of_the_transfer_function():
     data = np.array([0, 14175, 3, 3, 99], dtype=np.int32)  # 99: not in the table
-    table = labels.table_for([0, 3, 14175], _table().with_label(labels.Label(14175, "big", (0.2, 0.4, 0.6))))
+    table = _table().with_label(labels.Label(14175, "big", (0.2, 0.4, 0.6)))
+    assert labels.table_for([0, 3, 14175], table).values() == [0, 3, 14175]  # the table's others left out
     indices, order = labels.indexed(data, table)
     assert order == [0, 1, 2, 3, 14175]
     assert indices.tolist() == [1, 5, 4, 4, 0]
