@@ -159,9 +159,9 @@ def create_volume_object(
         settings.grid_shape = tuple(int(n) for n in volume.data.shape[:3])
         label_table = volume.metadata.get("label_table")  # a label map (core.labels): its table, not a preset
         automatic = tf is None and label_table is None
-        if label_table is not None:
-            settings.label_table_json = json.dumps(label_table)
-            tf = core_labels.transfer_function(core_labels.LabelTable.from_json(label_table), on="VALUE")
+        if label_table is not None:  # (stored with its rows by adapter.labels once the object exists)
+            label_table = core_labels.LabelTable.from_json(label_table)
+            tf = core_labels.transfer_function(label_table, on="VALUE")
         elif automatic:
             tf = core_transfer.default_for(volume.modality, volume.value_range, volume.data)
         settings.transfer_function_json = json.dumps(tf.to_dict())
@@ -169,9 +169,6 @@ def create_volume_object(
         if automatic:
             classify.preset, classify.automatic_choice = "AUTOMATIC", describe_transfer_function(tf)
             classify.automatic_rule = tf.metadata.get("rule", "")
-        elif label_table is not None:
-            classify.preset = "CUSTOM"
-            classify.automatic_choice = f"Label map: {len(label_table['labels'])} labels ({label_table['source']})"
         if tf.value_range[1] > tf.value_range[0]:  # Min/Max read in the data's units (they read 0…1 for a CT in HU)
             classify.window_min, classify.window_max = tf.value_range
         else:
@@ -181,7 +178,7 @@ def create_volume_object(
         if label_table is not None:
             from . import labels as label_rows
 
-            label_rows.sync_rows(obj)  # the Classify panel's label rows
+            label_rows.store_table(obj, label_table)  # its JSON, the Classify menu's line, the panel's rows
         context.collection.objects.link(obj)
         for other in context.view_layer.objects.selected:
             if other is not None:  # (an object removed since the view layer's last update)

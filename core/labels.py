@@ -20,7 +20,7 @@ import colorsys
 import os
 import re
 import shlex
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -182,27 +182,31 @@ LABEL_NAME = re.compile(r"(^|[^a-z])(labels?|seg|segmentation|segments?|mask|par
 """A file name that says label map (``nuclei_labels.tif``, ``brain.seg.nrrd``, ``aseg.mgz``, ``mask.nii``)."""
 
 
-def looks_like_labels(volume):
-    """True for a volume that says it is a label map: a reader's modality "LABELS" (a NIfTI of intent
-    NIFTI_INTENT_LABEL, a 3D Slicer .seg.nrrd), or integer values in a file named like one with at most
-    MAX_LABELS distinct values. An integer CT or MR volume is not one (its name says nothing of labels)."""
-    if volume.modality == "LABELS":
-        return True
+def _named_like_labels(volume):
+    """An integer volume in a file named like a label map (its values still to be counted)."""
     name = os.path.basename(str(volume.metadata.get("path", volume.name))).lower()
-    if np.asarray(volume.data).dtype.kind not in "iub" or not LABEL_NAME.search(name):
-        return False
-    return len(np.unique(volume.data)) <= MAX_LABELS + 1
+    return np.asarray(volume.data).dtype.kind in "iub" and bool(LABEL_NAME.search(name))
 
 
 def as_label_map(volume, choice="AUTO", table_path=""):
     """``volume`` as the import makes it (``choice``: AUTO, LABELS or INTENSITY; ``table_path``: a label table
     file or ""): a label map gets modality "LABELS" and its table in ``metadata["label_table"]``; LabelError when
-    LABELS is asked of a volume that is not one, or the table cannot be read."""
-    if choice == "INTENSITY" or (choice == "AUTO" and not looks_like_labels(volume)):
-        return volume
-    if choice not in ("AUTO", "LABELS"):
+    LABELS is asked of a volume that is not one, or the table cannot be read.
+
+    AUTO takes a volume that says it is a label map: a reader's modality "LABELS" (a NIfTI of intent
+    NIFTI_INTENT_LABEL, a 3D Slicer .seg.nrrd), or integer values in a file named like one with at most
+    MAX_LABELS distinct values. An integer CT or MR volume is not one (its name says nothing of labels)."""
+    if choice not in ("AUTO", "LABELS", "INTENSITY"):
         raise LabelError(f"labels: expected AUTO, LABELS or INTENSITY, found {choice!r}")
-    values = label_values(volume.data)
+    told = choice == "LABELS" or volume.modality == "LABELS"
+    if choice == "INTENSITY" or not (told or _named_like_labels(volume)):
+        return volume
+    try:
+        values = label_values(volume.data)  # (counted once)
+    except LabelError:
+        if told:
+            raise
+        return volume  # named like one, but more values than a label map has: an intensity volume
     table = table_for(values, read_table(table_path) if table_path else None)
     volume.modality = "LABELS"
     volume.units = ""
@@ -292,11 +296,4 @@ def read_table(path):
     raise LabelError(
         f"{os.path.basename(path)}: expected a 3D Slicer colour table or an ITK-SNAP label file, "
         "found no line of labels"
-    )
-
-
-def hidden(table, values):
-    """``table`` with the labels ``values`` not drawn."""
-    return LabelTable(
-        {v: replace(lab, visible=lab.visible and v not in values) for v, lab in table.labels.items()}, table.source
     )

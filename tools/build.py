@@ -240,9 +240,7 @@ def build():
         sys.exit(f"the extension tool did not write {missing}; dist/ holds {os.listdir(os.path.join(ROOT, 'dist'))}")
     import prebuilt_kernel  # the engine's kernel, compiled for the zip of this platform (engine/prebuilt.py)
 
-    zips = zip_paths()
-    if prebuilt_kernel.prebuilt.this_platform() in zips:
-        prebuilt_kernel.add_to_zip(zips[prebuilt_kernel.prebuilt.this_platform()], PYTHONS)
+    prebuilt_kernel.add_to_zip(zip_path(), PYTHONS)
     print(zip_path())
 
 
