@@ -178,6 +178,25 @@ def cycles_volume_offset(obj):
     return obj.matrix_world.to_3x3() @ Vector([value / 0xFFFFFFFF * 0.001 for value in h])
 
 
+def cycles_volume_reach():
+    """(low, high): how many voxels past the first and last voxel centres Cycles' volume reaches on every axis, for
+    core.reference.render(outside=…, reach=…); None where no such box describes it (before 5.1).
+
+    Cycles renders a volume inside a mesh it builds around the grid's active voxels, dilated by one voxel, in
+    index space with OpenVDB's voxel centres as the mesh's corners (intern/cycles/scene/volume.cpp,
+    VolumeMeshBuilder); past the blend toward the background it reads the background. 5.1+ builds the mesh
+    voxel by voxel: index −1 … n + 1 (core.reference.CYCLES_REACH). 4.2–5.0 built it from whole 8³ leaf nodes,
+    and what it covers is no box around the grid: under a constant-opacity TF a 16 × 16 × 12 grid was 24 voxels
+    deep over part of its footprint and 16 over the rest, and the footprint ran past the camera's 24 voxels
+    (tests/blender/test_modes_analytic.py, 4.2.23 and 5.0.1). There the background shows wherever it has
+    opacity, and the boundary-rule comparisons hold from 5.1 on."""
+    if VERSION >= (5, 1, 0):
+        from .core.reference import CYCLES_REACH
+
+        return CYCLES_REACH
+    return None
+
+
 def _lookup3(kx, ky=None):
     """Cycles' hash_uint(kx) or hash_uint2(kx, ky) (Bob Jenkins' lookup3 ``final``), as an unsigned 32-bit int."""
     mask = 0xFFFFFFFF

@@ -139,19 +139,26 @@ def speed_vs_error(ctx, obj, mode="EMISSION_ABSORPTION", secondary=False, render
     blender_truth, _ = ctx.reference(
         inputs, camera, mode, step_voxels=info["step_voxels"], outside=inputs.value_offset, empty_space_skipping=True
     )
-    # Cycles 5.1+ also moves every volume object by up to 0.001 object units (compat.cycles_volume_offset): its
-    # rows are measured where Cycles puts our object's grid (the baseline's object is named otherwise)
-    shift = np.array(ctx.vo("compat").cycles_volume_offset(obj), dtype=np.float64)
+    # Cycles 5.1+ also moves every volume object by up to 0.001 object units (compat.cycles_volume_offset) and its
+    # volume reaches one voxel of background further on each axis's high side (compat.cycles_volume_reach): its
+    # rows are measured against the reference where Cycles puts our object's grid and where its volume ends (the
+    # baseline's object is named otherwise)
+    compat = ctx.vo("compat")
+    shift = np.array(compat.cycles_volume_offset(obj), dtype=np.float64)
+    reach = compat.cycles_volume_reach()
     cycles_truth = blender_truth
-    if np.any(shift):
+    if np.any(shift) or reach is not None:
         moved = np.array(inputs.index_to_world, dtype=np.float64)
         moved[:3, 3] += shift
         cycles_inputs = type(inputs)(inputs.data, moved, inputs.tf, inputs.voxel_size, inputs.value_offset)
         cycles_truth, _ = ctx.reference(
             cycles_inputs, camera, mode, step_voxels=info["step_voxels"], outside=inputs.value_offset,
-            empty_space_skipping=True,
+            empty_space_skipping=True, reach=reach or ctx.vo("core.reference").BLEND_REACH,
         )  # fmt: skip
-        ctx.note(f"{mode}: Cycles' rows against the reference moved by Cycles' volume offset {shift.round(6).tolist()}")
+        ctx.note(
+            f"{mode}: Cycles' rows against the reference moved by Cycles' volume offset {shift.round(6).tolist()}, "
+            f"ending {reach} voxels past the first and last voxel centres"
+        )
     truths = {"reference": truth, "cycles": cycles_truth, "cycles-unbiased": cycles_truth}
     ctx.note(
         f"{mode}: Cycles and EEVEE rows against the reference under Blender's boundary rule (outside = "

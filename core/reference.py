@@ -601,6 +601,21 @@ def light_volume(
     return renderer.light_volume.data
 
 
+BLEND_REACH = (1, 1)
+"""(low, high) voxels past the first and last voxel centres where a Blender volume ends under the boundary rule's
+first form: where the blend toward the background does (what EEVEE is compared under)."""
+
+CYCLES_REACH = (1, 2)
+"""Where Cycles' volume ends: one voxel before the first voxel centre, *two* past the last, on every axis.
+Cycles renders a volume inside a mesh it builds from the grid's active voxels (VolumeMeshBuilder): each voxel
+a box from its index to index + 1 (OpenVDB's voxel centres taken as the boxes' corners), the boxes dilated by
+one voxel, so the mesh spans index −1 … n + 1 for n voxels: past the high side's blend (n − 1 … n) it reads
+one more voxel of background. Measured (5.3, tests/blender/test_modes_analytic.py): under a constant-opacity TF the
+emission of a 12-voxel-deep grid is 14 voxels' worth, not 13, and its footprint reaches index 17 on a
+16-voxel axis. It shows only where the background itself has opacity (a Gaussian blob whose outside value is
+not empty: the largest pixel error against the reference fell from 9× to 0.9× Cycles' noise floor)."""
+
+
 def render(
     volume_data,
     index_to_world,
@@ -625,6 +640,7 @@ def render(
     anisotropy=0.0,
     light_irradiance=1.0,
     outside=None,
+    reach=BLEND_REACH,
 ):
     """Render ``volume_data`` as ``camera`` sees it in ``mode``; returns a :class:`RenderResult`.
 
@@ -653,6 +669,8 @@ def render(
                     shader's): values clamp to the edge voxels within the box of cells; or a value v, Blender's
                     (Cycles', EEVEE's): past the last voxel centres the values blend toward v, the grid's
                     background (the import's value offset), over one voxel (:func:`blended_boundary`).
+    reach           with ``outside``: (low, high) voxels past the first and last voxel centres where the
+                    volume ends; :data:`CYCLES_REACH` for Cycles, :data:`BLEND_REACH` (the default) for EEVEE.
 
     stats: samples (field evaluations of the view pass, bisections included), light_samples
     (SHADOWS' light pass), rays (rays that reach the volume), rays_total, seconds, step (scene
@@ -660,7 +678,7 @@ def render(
     """
     if outside is not None:
         voxel_size = voxel_size_of(index_to_world) if voxel_size is None else voxel_size
-        volume_data, index_to_world, box = blended_boundary(volume_data, index_to_world, outside)
+        volume_data, index_to_world, box = blended_boundary(volume_data, index_to_world, outside, reach)
         cutting_planes = list(cutting_planes) + box
     if mode == "LIT":
         check_lit(phase, anisotropy, light_irradiance)
@@ -723,21 +741,26 @@ def render(
 LIT_ONLY = ("mode", "background", "phase", "anisotropy", "light_irradiance", "outside")
 
 
-def blended_boundary(volume_data, index_to_world, outside):
-    """(data, index→scene, planes) of Blender's boundary rule in the marchers' terms: the grid with one layer of
-    ``outside`` around it and the matrix moved by one voxel, so that trilinear interpolation blends the edge
-    voxels toward ``outside`` over one voxel, as OpenVDB's sampler does with the grid's background value; and
-    the six planes (point, normal) through that layer's voxel centres, where Blender's volume ends (measured:
-    Cycles shows nothing beyond them, even where ``outside`` itself has opacity)."""
+def blended_boundary(volume_data, index_to_world, outside, reach=BLEND_REACH):
+    """(data, index→scene, planes) of Blender's boundary rule in the marchers' terms: the grid with layers of
+    ``outside`` around it and the matrix moved to match, so that trilinear interpolation blends the edge voxels
+    toward ``outside`` over one voxel, as OpenVDB's sampler does with the grid's background value; and the six
+    planes (point, normal) ``reach`` = (low, high) voxels past the first and last voxel centres, where Blender's
+    volume ends (:data:`BLEND_REACH`, :data:`CYCLES_REACH`, compat.cycles_volume_reach); low and high are each
+    a whole number of voxels ≥ 1, or three of them (x, y, z)."""
     if not isinstance(volume_data, np.ndarray):
         raise TypeError("outside= needs a voxel grid (an array), not a field")
+    low_reach, high_reach = (np.broadcast_to(np.asarray(r), (3,)).astype(int) for r in reach)
+    if np.any(low_reach < 1) or np.any(high_reach < 1):
+        raise ValueError(f"reach must be at least one voxel on each side (the blend), found {reach!r}")
     data = np.asarray(volume_data, dtype=np.float64)
-    padded = np.pad(data, 1, constant_values=float(outside))
+    padded = np.pad(data, list(zip(low_reach, high_reach)), constant_values=float(outside))
     matrix = np.asarray(index_to_world, dtype=np.float64)
     shift = np.eye(4)
-    shift[:3, 3] = -1.0
+    shift[:3, 3] = -low_reach
     to_normal = np.linalg.inv(matrix[:3, :3]).T
-    low, high = matrix[:3, :3] @ np.full(3, -1.0) + matrix[:3, 3], matrix[:3, :3] @ np.array(data.shape) + matrix[:3, 3]
+    low = matrix[:3, :3] @ -low_reach.astype(np.float64) + matrix[:3, 3]
+    high = matrix[:3, :3] @ (np.array(data.shape, dtype=np.float64) - 1.0 + high_reach) + matrix[:3, 3]
     planes = [(low, to_normal[:, a]) for a in range(3)] + [(high, -to_normal[:, a]) for a in range(3)]
     return padded, matrix @ shift, planes
 

@@ -7,8 +7,9 @@ seeds 0 and 1, then again at a quarter-voxel step (volume step rate ¼) to show 
 step. The noise floor is the largest pixel difference between the two seeds; the error is the largest pixel
 difference between seed 0 and core.reference at ⅛ voxel under Blender's boundary rule (values blend toward the
 grid's background past the last voxel centres, ``outside = value_offset``), moved by Cycles 5.1+'s volume
-offset. The issue's bar: error ≤ 2 × noise floor; where a case does not meet it, the table says by how much, and
-the largest error off the grid box's silhouette (the pixels within 1 px of the edge of the reference's
+offset and ending where Cycles' volume does (compat.cycles_volume_reach: a voxel of background further on each
+axis's high side). The issue's bar: error ≤ 2 × noise floor; where a case does not meet it, the table says by how
+much, and the largest error off the grid box's silhouette (the pixels within 1 px of the edge of the reference's
 footprint, where Cycles' volume reaches a fraction of a voxel further than the reference's boundary rule).
 """
 
@@ -32,10 +33,26 @@ REAL = [
 ]
 
 
+ANALYTIC = (
+    "box touching the grid's faces",
+    "linear sphere",
+    "Gaussian blob",
+    "random field, 1 mm voxels",
+    "random field, 1 × 1 × 8 mm voxels",
+)
+
+
 def _analytic(ctx, name):
-    """(data, TF) of the analytic cases: a box touching the grid's x faces, a linear sphere, a Gaussian blob,
-    under a smooth TF (linear opacity), where the boundary rule shows."""
+    """(data, TF, voxel spacing in mm) of the analytic cases: a box touching the grid's x faces, a linear sphere, a
+    Gaussian blob, under a smooth TF (linear opacity), where the boundary rule shows; and a field of random values
+    (a border of 0s) on cubic and on 1 × 1 × 8 mm voxels, which shows what anisotropic voxels do."""
     TransferFunction = ctx.vo("core.transfer").TransferFunction
+    tf = TransferFunction("smooth", [[0.0, 0.2, 0.5, 1.0], [1.0, 1.0, 0.9, 0.6]], [[0.0, 0.0], [1.0, 0.25]])
+    if name.startswith("random field"):
+        data = np.random.default_rng(3).random((16, 16, 16)).astype(np.float32)
+        for axis in range(3):
+            np.moveaxis(data, axis, 0)[[0, -1]] = 0.0
+        return data, tf, (1.0, 1.0, 8.0) if "8 mm" in name else (1.0, 1.0, 1.0)
     n = 24
     c = np.arange(n) - (n - 1) / 2
     x, y, z = np.meshgrid(c, c, c, indexing="ij")
@@ -46,8 +63,7 @@ def _analytic(ctx, name):
         data = np.clip(1.0 - np.sqrt(x * x + y * y + z * z) / 9.0, 0.0, None).astype(np.float32)
     else:
         data = np.exp(-(x * x + y * y + z * z) / (2 * 4.0**2)).astype(np.float32)
-    tf = TransferFunction("smooth", [[0.0, 0.2, 0.5, 1.0], [1.0, 1.0, 0.9, 0.6]], [[0.0, 0.0], [1.0, 0.25]])
-    return data, tf
+    return data, tf, (1.0, 1.0, 1.0)
 
 
 def _seeds(ctx, step_rate):
@@ -85,9 +101,10 @@ def _measure(ctx, obj, name):
     moved = np.array(inputs.index_to_world, dtype=np.float64)
     moved[:3, 3] += np.array(ctx.vo("compat").cycles_volume_offset(obj), dtype=np.float64)
     shifted = type(inputs)(inputs.data, moved, inputs.tf, inputs.voxel_size, inputs.value_offset)
+    reach = ctx.vo("compat").cycles_volume_reach() or ctx.vo("core.reference").BLEND_REACH
     truth, _ = ctx.reference(
         shifted, ctx.core_camera(), "EMISSION_ABSORPTION", step_voxels=0.125, outside=inputs.value_offset,
-        empty_space_skipping=True,
+        empty_space_skipping=True, reach=reach,
     )  # fmt: skip
     truth = np.clip(truth, 0.0, 1.0)
     row = {"renderer": "cycles", "setting": f"samples={SAMPLES} {name}", "scene": name}
@@ -116,12 +133,12 @@ def _measure(ctx, obj, name):
 
 def run(ctx):
     rows = []
-    for name in ("box touching the grid's faces", "linear sphere", "Gaussian blob"):
+    for name in ANALYTIC:
         ctx.clean_scene()
-        data, tf = _analytic(ctx, name)
-        affine = np.eye(4)
-        affine[:3, 3] = -(np.array(data.shape) - 1) / 2.0
-        obj = ctx.import_array(name.split()[0].lower(), data, affine)
+        data, tf, spacing = _analytic(ctx, name)
+        affine = np.diag([*spacing, 1.0])
+        affine[:3, 3] = -(np.array(data.shape) - 1) / 2.0 * np.array(spacing)
+        obj = ctx.import_array(name.split()[0].lower().strip(","), data, affine)
         ctx.set_transfer_function(obj, tf)
         rows.append(_measure(ctx, obj, name))
     max_voxels = MAX_VOXELS["quick" if ctx.quick else "full"]

@@ -36,6 +36,10 @@ TOLERANCE = {"CYCLES": (0.02, 0.004), "EEVEE": (0.08, 0.01), "OSL": (0.01, 0.004
 N, LO, HI = 24, 4, 20  # the box: voxels LO..HI-1 of an N³ grid of 1 mm voxels
 MM = 0.001  # scene units per mm
 RES = 24
+NO_REACH = pytest.mark.skipif(
+    compat.cycles_volume_reach() is None,
+    reason="before 5.1 Cycles' volume covers whole leaf nodes, no box around the grid (compat.cycles_volume_reach)",
+)
 ALPHA = 0.08  # opacity per voxel inside
 
 
@@ -462,7 +466,8 @@ def test_cycles_reads_a_cubes_depth_in_proportion(clean_scene, tmp_path):
             image = render(clean_scene, tmp_path, mode, "CYCLES", obj).mean()
             got[n, mode] = -math.log(image) if mode == "XRAY" else image
             camera = scene_camera(clean_scene, 0.004, 4)
-            options = dict(step_voxels=0.1, voxel_size=MM, outside=0.0)
+            reach = compat.cycles_volume_reach() or reference.BLEND_REACH  # (transparent outside: either does)
+            options = dict(step_voxels=0.1, voxel_size=MM, outside=0.0, reach=reach)
             ref = reference.render(data, affine, tf.scaled(0.1), camera, mode, **options).image.mean()
             want[n, mode] = -math.log(ref) if mode == "XRAY" else ref
     for mode in ("XRAY", "EMISSION"):
@@ -487,10 +492,12 @@ def _boundary_scene(name):
     return data, tf
 
 
+@NO_REACH
 @pytest.mark.parametrize("name", ["edge box", "sphere", "blob"])
 def test_cycles_matches_the_reference_under_blenders_boundary_rule(clean_scene, tmp_path, name):
     """Cycles (64 samples, emission–absorption) against core.reference with Blender's boundary rule (values blend
-    toward the grid's background past the last voxel centres, reference.render(outside=...)): the largest pixel
+    toward the grid's background past the last voxel centres, reference.render(outside=...), where Cycles' volume
+    ends: compat.cycles_volume_reach): the largest pixel
     error stays within twice Cycles' own noise floor (the largest difference between two seeds). Under the
     marchers' clamp-to-edge rule the box touching the grid's faces is off by far more at those faces. Measured
     (5.3): max error 0.0084, 0.0014, 0.0007 against noise floors 0.0093, 0.0014, 0.0008; under the clamp rule
@@ -510,7 +517,9 @@ def test_cycles_matches_the_reference_under_blenders_boundary_rule(clean_scene, 
     camera = scene_camera(clean_scene)
     outside = float(obj.data.voxel_optics.value_offset)
     options = dict(step_voxels=0.05, voxel_size=MM)
-    blended = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", outside=outside, **options).image
+    reach = compat.cycles_volume_reach()
+    blended = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", outside=outside, reach=reach, **options)
+    blended = blended.image
     clamped = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", **options).image
     floor = float(np.max(np.abs(images[0] - images[1])))
     error = float(np.max(np.abs(images[0] - blended)))
@@ -520,6 +529,46 @@ def test_cycles_matches_the_reference_under_blenders_boundary_rule(clean_scene, 
     assert error <= 2.0 * floor, f"{name}: max error {error:.4f} > 2 × noise floor {floor:.4f}"
     if name == "edge box":
         assert clamp_error > 2.0 * floor  # the rule is what the faces show
+
+
+@NO_REACH
+def test_where_cycles_volume_ends(clean_scene, tmp_path):
+    """Where Cycles' volume ends (compat.cycles_volume_reach): a 16 × 16 × 12 grid under a constant-opacity TF, so
+    that the emission-only image is σ times the length of each ray inside the volume whatever the values. In 5.1+,
+    looking down the z axis, Cycles shows 14 voxels' worth (index −1 … 13: two voxels past the last centre, 11)
+    where the blend alone ends at 12 (13 voxels), and its footprint reaches index 17 along x, not 16. The
+    reference with that reach matches it within 1 % of the peak at all but a pixel or two (centres within a tenth
+    of a voxel of a face); with the blend's reach (BLEND_REACH) every ray is short and a band of pixels is
+    missing. (4.2–5.0 cover no box: compat.cycles_volume_reach.)"""
+    shape = (16, 16, 12)
+    c = [np.arange(k) - (k - 1) / 2 for k in shape]
+    x, y, z = np.meshgrid(*c, indexing="ij")
+    data = np.exp(-(x * x + y * y + z * z) / (2 * 4.0**2)).astype(np.float32)  # values that vary; opacity doesn't
+    tf = TransferFunction("constant", [[0.0, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]], [[0.0, 0.2], [1.0, 0.2]])
+    obj = import_array(tmp_path, data, "reach", tf=tf)
+    scale, res = 0.024, 48
+    ortho_camera(clean_scene, scale=scale, res=res)
+    image = render(clean_scene, tmp_path, "EMISSION", "CYCLES", obj, quality="FINAL")[..., 0].astype(np.float64)
+    affine = np.diag([MM, MM, MM, 1.0])
+    affine[:3, 3] = -(np.array(shape) - 1) / 2 * MM + cycles_shift(obj)
+    camera = scene_camera(clean_scene, scale, res)
+    options = dict(step_voxels=0.05, voxel_size=MM, outside=float(obj.data.voxel_optics.value_offset))
+    low, high = (np.broadcast_to(r, (3,)) for r in compat.cycles_volume_reach())
+    cycles_rule = reference.render(data, affine, tf, camera, "EMISSION", reach=(low, high), **options)
+    blend_rule = reference.render(data, affine, tf, camera, "EMISSION", reach=reference.BLEND_REACH, **options)
+    sigma_voxel = -math.log(0.8)
+    depth = low[2] + shape[2] - 1 + high[2]
+    print(f"deepest ray: Cycles {image.max() / sigma_voxel:.3f} voxels, reach {low} … {high}: {depth}")
+    assert image.max() == pytest.approx(depth * sigma_voxel, rel=2e-3)
+    error = float(np.abs(image - cycles_rule.image[..., 0]).max())
+    blend_error = float(np.abs(image - blend_rule.image[..., 0]).max())
+    print(f"max error: CYCLES_REACH {error:.4f}, BLEND_REACH {blend_error:.4f} (peak {image.max():.3f})")
+    off = int(np.sum(np.abs(image - cycles_rule.image[..., 0]) > 0.01 * image.max()))
+    blend_off = int(np.sum(np.abs(image - blend_rule.image[..., 0]) > 0.01 * image.max()))
+    print(f"pixels off by > 1 % of the peak: CYCLES_REACH {off}, BLEND_REACH {blend_off} of {res * res}")
+    assert off <= 2  # a pixel centre within a tenth of a voxel of a face can fall either side of it
+    assert blend_off > res  # every ray is a voxel short, and a band of pixels along x = 16…17 is missing
+    assert blend_error > 0.05 * image.max()
 
 
 @pytest.mark.parametrize("classification", ["POST", "PRE"])

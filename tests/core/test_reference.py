@@ -441,3 +441,31 @@ def test_errors_say_what_was_expected():
         reference.render(data, affine, tf, camera, "ISOSURFACE")
     with pytest.raises(ValueError, match="classification"):
         reference.render(data, affine, tf, camera, "XRAY", classification="post-hoc")
+
+
+@pytest.mark.parametrize(
+    "reach, depth", [(reference.BLEND_REACH, 13), (reference.CYCLES_REACH, 14), ((1, (2, 2, 3)), 15)]
+)
+def test_blenders_boundary_rule_ends_where_its_reach_says(reach, depth):
+    """Under a constant-opacity TF the emission-only image is σ times each ray's length inside the volume: looking
+    down z through a 6 × 6 × 12 grid of 1 mm voxels, the volume runs from index −low to 11 + high (13 voxels with
+    the blend's reach, 14 with Cycles', 15 with 3 voxels on z's high side), and its footprint along x likewise."""
+    shape = (6, 6, 12)
+    data = np.random.default_rng(1).random(shape).astype(np.float32)  # values that vary; opacity doesn't
+    tf = grey_tf([[0.0, 0.2], [1.0, 0.2]])
+    camera = Camera.look_at((2.5, 2.5, 100.0), (2.5, 2.5, 0.0), up=(0.0, 1.0, 0.0), type="ORTHO", ortho_scale=12.0,
+                            resolution_x=48, resolution_y=4, clip_start=1.0, clip_end=1e3)  # fmt: skip
+    rendered = reference.render(data, np.eye(4), tf, camera, "EMISSION", step_voxels=0.05, outside=0.5, reach=reach)
+    image = rendered.image[..., 0]
+    sigma = -np.log(0.8)
+    assert image.max() == pytest.approx(depth * sigma, rel=1e-6)
+    low, high = (np.broadcast_to(r, (3,)) for r in reach)
+    x = 2.5 + ((np.arange(48) + 0.5) / 48 - 0.5) * 12.0  # index x of each pixel column
+    inside = (x > -low[0]) & (x < 5 + high[0])
+    assert np.all(image[2, inside] > 0.99 * depth * sigma) and np.all(image[2, ~inside] == 0.0)
+
+
+def test_a_reach_shorter_than_the_blend_is_refused():
+    data, affine, tf, camera = blob_scene()
+    with pytest.raises(ValueError, match="at least one voxel"):
+        reference.render(data, affine, tf, camera, "XRAY", outside=0.0, reach=(0, 1))
