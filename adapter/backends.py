@@ -106,6 +106,7 @@ class NativeBackend(Backend):
         if mode == "LIT" and scene.camera is not None and not any(ob.type == "LIGHT" for ob in scene.objects):
             staging.build_light_rig(scene, obj, "THREE_POINT")  # key, fill and back, placed from the camera's view
         camera = core_camera(scene) if scene.camera is not None else None
+        drawn = label_rows.indicator_labels(obj)  # a label map: its labels from indicator grids
         prepared = use_prepared(
             obj,
             tf,
@@ -115,6 +116,7 @@ class NativeBackend(Backend):
             quality=request.quality,
             classification=request.classification,
             computed=request.prepared,
+            labels=drawn,
         )
         material = native.build_material(
             obj,
@@ -125,6 +127,7 @@ class NativeBackend(Backend):
             phase=request.phase,
             anisotropy=request.anisotropy,
             preclassified=request.classification == "PRE",
+            labels=None if drawn is None else label_rows.indicator_material(obj, prepared),
         )
         if self.name == "EEVEE" and compat.eevee_needs_mesh_proxy():
             eevee_proxy.show_proxy(obj, material)  # 4.3's EEVEE mis-draws Volume objects, not their grids on a mesh
@@ -256,7 +259,7 @@ def prepare_inputs(context, obj, mode, engine, quality, classification):
     camera = core_camera(context.scene) if context.scene.camera is not None else None
     settings = obj.data.voxel_optics
     arguments = (grid_path(obj), transfer_function(obj), mode, cache_dir(context), settings.voxel_size, camera)
-    return functools.partial(prepare_grids, *arguments, quality, classification)
+    return functools.partial(prepare_grids, *arguments, quality, classification, label_rows.indicator_labels(obj))
 
 
 def applied_key(mode, engine, quality, classification):

@@ -1,10 +1,11 @@
 """A label map's table on its Volume (core.labels): stored as JSON, edited as the Classify panel's label rows.
 
 ``settings.label_table_json`` holds the table (empty: not a label map). The volume's stored transfer function is
-the table's step function over the label *values* (what Cycles, EEVEE and OSL read from the grid); the Voxel
-Optics engine renumbers the labels and samples the nearest voxel (:func:`engine_inputs`), so that it never draws
-a colour no label there has. The panel's rows (``voxel_optics_classify.labels``) are a copy of the table: an edit
-of a row writes the table back (:func:`store_rows`), which the engine's viewport follows at once.
+the table's step function over the label *values*; the Voxel Optics engine and OSL renumber the labels and sample
+the nearest voxel (:func:`engine_inputs`), Cycles and EEVEE draw each label from its own indicator grid
+(:func:`indicator_labels`), so that none of them draws a colour no label there has. The panel's rows
+(``voxel_optics_classify.labels``) are a copy of the table: an edit of a row writes the table back
+(:func:`store_rows`), which the engine's viewport follows at once.
 """
 
 import json
@@ -75,3 +76,21 @@ def engine_inputs(obj, data):
     found = table(obj)
     indices, _ = core_labels.indexed(data, found)
     return indices, core_labels.transfer_function(found)
+
+
+def indicator_labels(obj):
+    """(value, index) of each label Cycles and EEVEE draw from indicator grids (core.labels.drawn_indices), or None
+    when ``obj`` is not a label map or draws more than core.labels.MAX_INDICATOR_LABELS labels (then they read the
+    values through the table's step function)."""
+    found = table(obj)
+    if found is None:
+        return None
+    drawn = core_labels.drawn_indices(found)
+    return drawn if len(drawn) <= core_labels.MAX_INDICATOR_LABELS else None
+
+
+def indicator_material(obj, prepared_report):
+    """(TF over the indices, number of indicator groups) that nodes.modes.build_material draws a label map with,
+    the groups read from the prepared grids' report."""
+    groups = sum(1 for name in prepared_report.get("grids", ()) if name.startswith("vo_labels_"))
+    return core_labels.transfer_function(table(obj), on="INDEX"), groups

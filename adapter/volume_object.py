@@ -259,11 +259,14 @@ def values_volume(obj):
 _PREPARE_CACHES = {}  # values file → core.prepare cache (pyramid, cell ranges): reused across TF edits
 
 
-def prepare_grids(source, tf, mode, cache_dir, voxel_size, camera=None, quality="STANDARD", classification="POST"):
+def prepare_grids(
+    source, tf, mode, cache_dir, voxel_size, camera=None, quality="STANDARD", classification="POST", labels=None
+):
     """The bpy-free part of :func:`use_prepared` (a worker thread may run it: adapter.jobs): the grids ``mode``
     needs under ``tf`` from the values file ``source`` (core.prepare: TF-aware sparsity, level of detail from
-    ``camera``, gradient/light/pre-classified grids only on demand), written into ``cache_dir`` unless a whole
-    copy is there; (PreparedGrids, its file, whether this call wrote it). Stops at a checkpoint when cancelled."""
+    ``camera``, gradient/light/pre-classified grids only on demand, a label map's indicator grids for ``labels``),
+    written into ``cache_dir`` unless a whole copy is there; (PreparedGrids, its file, whether this call wrote it).
+    Stops at a checkpoint when cancelled."""
     volume = core_vdb.read_vdb(source, grid_name="density")  # read_vdb adds the stamped offset back
     scale = voxel_size / volume.mean_spacing
     if len(_PREPARE_CACHES) > 4:
@@ -277,6 +280,7 @@ def prepare_grids(source, tf, mode, cache_dir, voxel_size, camera=None, quality=
         classification=classification,
         scene_units_per_mm=scale,
         cache=_PREPARE_CACHES.setdefault(source, {}),
+        labels=labels,
     )
     stem = os.path.splitext(os.path.basename(source))[0]
     path = os.path.join(cache_dir, f"{stem}-prepared-{core_vdb.prepared_content_hash(prepared)[:16]}.vdb")
@@ -289,7 +293,9 @@ def prepare_grids(source, tf, mode, cache_dir, voxel_size, camera=None, quality=
     return prepared, path, wrote
 
 
-def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="POST", computed=None):
+def use_prepared(
+    obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="POST", computed=None, labels=None
+):
     """Point `obj` at the grids `mode` needs under `tf` (:func:`prepare_grids`, or ``computed``: what it returned
     in a worker thread); returns prepare's report.
 
@@ -300,7 +306,7 @@ def use_prepared(obj, tf, mode, cache_dir, camera=None, quality="STANDARD", clas
         use_values_only(obj)
         return {"prepared": False, "why": "a 4D sequence renders its imported frames"}
     prepared, path, _ = computed or prepare_grids(
-        grid_path(obj), tf, mode, cache_dir, settings.voxel_size, camera, quality, classification
+        grid_path(obj), tf, mode, cache_dir, settings.voxel_size, camera, quality, classification, labels
     )
     if bpy.path.abspath(obj.data.filepath) != path:
         obj.data.filepath = path

@@ -199,7 +199,7 @@ def draw_labels(layout, context, obj):
     note = (
         "Edits show at once in the Voxel Optics viewport; Apply Labels for the other renderers"
         if settings.engine in LIVE_ENGINES
-        else "Apply Labels to see edits; the Voxel Optics engine and OSL draw labels without blending neighbours"
+        else "Apply Labels to see edits"
     )
     for n, line in enumerate(wrapped(note, context)):
         box.label(text=line, icon="INFO" if n == 0 else "BLANK1")

@@ -14,6 +14,10 @@ a table of labels, not a ramp:
   (FreeSurfer's go to 14 175; the TF table has 4096 texels).
 - :func:`transfer_function` — a step transfer function over those indices: constant colour and opacity on
   [i − ½, i + ½] for each label, clear for hidden ones and between.
+- :func:`indicator_grids` — for Cycles and EEVEE, which interpolate every grid trilinearly: one grid per drawn
+  label, 1 on its voxels and 0 elsewhere. A label is drawn where its own indicator exceeds ½ (the smooth boundary
+  of its region); the indicators of disjoint labels sum to at most 1, so no two labels ever share a point and no
+  third label's colour appears between two others.
 """
 
 import colorsys
@@ -32,6 +36,9 @@ SLAB_VOXELS = 1 << 22
 """Voxels renumbered at a time by :func:`indexed` (its temporaries: about 100 MB)."""
 DEFAULT_OPACITY = 0.8
 """Opacity per reference length (one voxel) of a label that its table gives none: the regions read as solid."""
+MAX_INDICATOR_LABELS = 64
+"""Most labels Cycles and EEVEE draw from indicator grids (:func:`indicator_grids`): each costs a grid and a few
+shader nodes; beyond it they read the label values through a step transfer function (and may blend labels)."""
 
 
 class LabelError(ValueError):
@@ -297,3 +304,116 @@ def read_table(path):
         f"{os.path.basename(path)}: expected a 3D Slicer colour table or an ITK-SNAP label file, "
         "found no line of labels"
     )
+
+
+# -- indicator grids (Cycles, EEVEE) ---------------------------------------------------------------------------
+
+GROUP_REACH = 2
+"""Labels of one group lie more than this many voxels apart (Chebyshev), so that a trilinear stencil never holds
+voxels of two of them, nor of one and the other's ring (:func:`indicator_grids`)."""
+
+
+def indicator_name(group):
+    """The grid name of indicator group ``group`` (the material's Attribute node reads it)."""
+    return f"vo_labels_{int(group)}"
+
+
+def drawn_labels(table):
+    """The labels a renderer draws: the visible ones with an opacity, in value order."""
+    return [table[v] for v in table.values() if table[v].visible and table[v].opacity > 0.0]
+
+
+def drawn_indices(table):
+    """(value, index) of each drawn label, the index its place in ``table`` (as :func:`indexed` numbers them)."""
+    order = {value: i for i, value in enumerate(table.values(), start=1)}
+    return [(label.value, order[label.value]) for label in drawn_labels(table)]
+
+
+def _spans(member):
+    """The [low, high) index range of ``member``'s True voxels on each axis, or None when there are none."""
+    spans = [np.flatnonzero(member.any(axis=tuple(a for a in range(3) if a != axis))) for axis in range(3)]
+    if any(span.size == 0 for span in spans):
+        return None
+    return np.array([span[0] for span in spans]), np.array([span[-1] + 1 for span in spans])
+
+
+def _dilated(mask, reach):
+    """``mask`` grown by ``reach`` voxels along every axis (a (2·reach + 1)³ box), within its own shape."""
+    grown = mask.copy()
+    for axis in range(3):
+        moved = np.moveaxis(grown, axis, 0)
+        out = moved.copy()
+        for step in range(1, reach + 1):
+            out[step:] |= moved[:-step]
+            out[:-step] |= moved[step:]
+        grown = np.moveaxis(out, 0, axis)
+    return grown
+
+
+def label_groups(data, values, reach=GROUP_REACH):
+    """``values`` (labels present in ``data``) split into groups whose labels lie more than ``reach`` voxels apart,
+    greedily, the labels with most neighbours first: a list of lists of values. Labels that touch are never in one
+    group; labels far apart share one (a segmentation of separate cells needs one or two groups)."""
+    data = np.asarray(data)
+    shape = np.array(data.shape[:3])
+    boxes = {}
+    for value in values:
+        spans = _spans(data == value)
+        if spans is not None:
+            boxes[int(value)] = spans
+    near = {value: set() for value in boxes}
+    ordered = sorted(boxes)
+    for i, a in enumerate(ordered):
+        low_a, high_a = boxes[a]
+        grown_low, grown_high = np.maximum(low_a - reach, 0), np.minimum(high_a + reach, shape)
+        for b in ordered[i + 1 :]:
+            low_b, high_b = boxes[b]
+            low, high = np.maximum(grown_low, low_b), np.minimum(grown_high, high_b)
+            if np.any(low >= high):
+                continue  # their boxes, grown, do not meet
+            box = tuple(slice(int(lo), int(hi)) for lo, hi in zip(grown_low, grown_high))
+            around_a = _dilated(data[box] == a, reach)
+            inner = tuple(slice(int(lo - g), int(hi - g)) for lo, hi, g in zip(low, high, grown_low))
+            overlap = tuple(slice(int(lo), int(hi)) for lo, hi in zip(low, high))
+            if np.any(around_a[inner] & (data[overlap] == b)):
+                near[a].add(b)
+                near[b].add(a)
+    groups, group_of = [], {}
+    for value in sorted(boxes, key=lambda v: (-len(near[v]), v)):
+        taken = {group_of[other] for other in near[value] if other in group_of}
+        group = next(g for g in range(len(groups) + 1) if g not in taken)
+        if group == len(groups):
+            groups.append([])
+        groups[group].append(value)
+        group_of[value] = group
+    return [sorted(group) for group in groups]
+
+
+def indicator_grids(data, labels, active_mask=None):
+    """{:func:`indicator_name` (g): float32 (nx, ny, nz, 3)} for Cycles and EEVEE, which interpolate every grid
+    trilinearly: ``labels`` is (value, index) of the labels to draw (:func:`drawn_indices`), put in groups of labels
+    far apart (:func:`label_groups`). In a group's grid, x is 1 on the voxels of its labels (and ``active_mask``,
+    where given: a crop) and 0 elsewhere; y is each label's index on its voxels and the ring of voxels around them.
+
+    Where x exceeds ½ a sample is inside one of the group's labels, and every voxel of its stencil holds that
+    label's index in y, so y reads it exactly: the colour of no other label appears. Between labels of two groups
+    x₁ + x₂ ≤ 1, so at most one group claims a point. z is unused (0)."""
+    data = np.asarray(data)
+    index_of = dict((int(v), int(i)) for v, i in labels)
+    grids = {}
+    for group, members in enumerate(label_groups(data, list(index_of))):
+        grid = np.zeros(data.shape[:3] + (3,), dtype=np.float32)
+        for value in members:
+            member = data == value
+            if active_mask is not None:
+                member &= active_mask
+            spans = _spans(member)
+            if spans is None:
+                continue
+            low, high = np.maximum(spans[0] - 1, 0), np.minimum(spans[1] + 1, data.shape[:3])
+            box = tuple(slice(int(a), int(b)) for a, b in zip(low, high))
+            grid[..., 0][member] = 1.0
+            ring = _dilated(member[box], 1)
+            grid[box + (1,)][ring] = float(index_of[value])
+        grids[indicator_name(group)] = grid
+    return grids

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import cancel, lod, march, modes, reference, sparsity
+from . import labels as core_labels
 from .camera import Camera
 from .transfer import classify_voxels
 from .volume import Volume
@@ -284,6 +285,7 @@ def prepare(
     level=None,
     max_error="auto",
     cache=None,
+    labels=None,
 ):
     """The grids a render of ``mode`` needs, on the level of detail ``camera`` needs; a :class:`PreparedGrids`.
 
@@ -311,6 +313,9 @@ def prepare(
                     level whose estimated error exceeds it gives way to the next finer one (each step one
                     more small reference render).
     cache           a dict kept per volume: reuses the pyramid and cell ranges across calls (TF edits).
+    labels          (value, index) of the labels of a label map to draw from indicator grids, for renderers that
+                    interpolate every grid (Cycles, EEVEE): core.labels.indicator_grids, one per group of labels far
+                    apart, named core.labels.indicator_name(group).
     """
     use_lod = use_lod and volume.modality != "LABELS"
     started = time.perf_counter()
@@ -344,7 +349,7 @@ def prepare(
         spacing = np.linalg.norm(level_grid.affine[:3, :3], axis=0)
         dilate = max(int(dilate), int(np.ceil(step_voxels * float(np.mean(spacing)) / float(spacing.min()) - 1e-9)))
     asked = (mode, classification, camera, cutting_planes, crop, iso_value, light_direction)
-    request = _Request(*asked, step_voxels, use_sparsity, dilate)
+    request = _Request(*asked, step_voxels, use_sparsity, dilate, tuple((int(v), int(i)) for v, i in labels or ()))
     cancel.checkpoint(0.6, "finding the visible voxels")
     kept = _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background)
     mask, background, sparsity_report = kept
@@ -474,6 +479,7 @@ class _Request:
     step_voxels: float
     use_sparsity: bool
     dilate: int
+    labels: tuple = ()
 
 
 def _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background):
@@ -535,4 +541,6 @@ def _grids(needs, level_grid, index_to_scene, level_tf, mask, background, reques
             emission[~mask] = 0.0
             extinction[~mask] = 0.0
         grids["emission"], grids["extinction"] = emission, extinction
+    if request.labels:
+        grids.update(core_labels.indicator_grids(data, request.labels, mask))
     return grids

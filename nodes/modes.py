@@ -44,12 +44,22 @@ def _shader(tree, kind, location):
 
 
 def build_material(
-    obj, tf, mode, planes=(), engine="CYCLES", phase="HENYEY_GREENSTEIN", anisotropy=0.0, preclassified=False
+    obj,
+    tf,
+    mode,
+    planes=(),
+    engine="CYCLES",
+    phase="HENYEY_GREENSTEIN",
+    anisotropy=0.0,
+    preclassified=False,
+    labels=None,
 ):
     """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted).
 
     preclassified: read σ and c·σ from the grids `vo_extinction` and `vo_emission` (classified per
     voxel, then interpolated) instead of classifying the interpolated value.
+    labels: (TF over a label map's indices, number of indicator groups): classify from the indicator grids
+    (transfer.build_label_group) instead of ``tf``'s table over the values (whose reference length they share).
     """
     if mode not in NATIVE_MODES:
         raise ModeError(
@@ -63,7 +73,7 @@ def build_material(
     sigma, colour = (
         _preclassified_chain(tree, settings, planes)
         if preclassified
-        else _classification_chain(tree, settings, tf, engine, planes)
+        else _classification_chain(tree, settings, tf, engine, planes, labels)
     )
     _optical_model(tree, mode, sigma, colour, phase, anisotropy)
     if obj.data.materials:
@@ -98,12 +108,18 @@ def _preclassified_chain(tree, settings, planes):
     return sigma, colour
 
 
-def _classification_chain(tree, settings, tf, engine, planes):
-    """(σ socket, colour socket): the grid's value + offset through the TF group and VO Extinction, masked."""
+def _classification_chain(tree, settings, tf, engine, planes, labels=None):
+    """(σ socket, colour socket): the grid's value + offset through the TF group (or a label map's indicator
+    group) and VO Extinction, masked."""
     links = tree.links
     info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
     tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
-    tf_node.node_tree = transfer.build_transfer_group(tf, engine, owner=settings.id_data.name)
+    owner = settings.id_data.name
+    tf_node.node_tree = (
+        transfer.build_transfer_group(tf, engine, owner=owner)
+        if labels is None
+        else transfer.build_label_group(*labels, engine, owner)
+    )
     to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
     to_data_units.operation = "ADD"
     to_data_units.inputs[1].default_value = settings.grid_offset

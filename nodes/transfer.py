@@ -115,6 +115,79 @@ def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE, owner=None):
     return tree
 
 
+def build_label_group(index_tf, groups, engine, owner):
+    """Create or rebuild `VO TF <owner>` for a label map in Cycles and EEVEE; returns the node group.
+
+    It reads the ``groups`` indicator grids of core.labels.indicator_grids (named core.labels.indicator_name): where
+    a group's x exceeds ½, the colour and thickness of the label whose index its y holds, through ``index_tf``
+    (core.labels.transfer_function over the indices, a LUT group of its own); 0 where no group does. At most one
+    group claims a point and y is exact there, so no colour between two labels is drawn. The ``Value`` input is
+    unused, kept so that a material links this group as it links a LUT group."""
+    from ..core.labels import indicator_name
+
+    lut_tree = build_transfer_group(index_tf, engine, owner=f"{owner} labels")
+    name = group_name(owner)
+    tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
+    _rebuild(
+        tree,
+        [
+            ("Value", "INPUT", "NodeSocketFloat", None),
+            ("Color", "OUTPUT", "NodeSocketColor", None),
+            ("Thickness", "OUTPUT", "NodeSocketFloat", None),
+        ],
+    )
+    nodes, links = tree.nodes, tree.links
+    nodes.new("NodeGroupInput").location = (-600, 200)
+    group_out = nodes.new("NodeGroupOutput")
+    colour_sum = thickness_sum = None
+    for group in range(groups):
+        y = -group * 220
+        indicator = nodes.new("ShaderNodeAttribute")
+        indicator.attribute_name = indicator_name(group)
+        indicator.location = (-600, y)
+        parts = nodes.new("ShaderNodeSeparateXYZ")
+        parts.location = (-400, y)
+        links.new(indicator.outputs["Vector"], parts.inputs[0])
+        inside = nodes.new("ShaderNodeMath")
+        inside.operation = "GREATER_THAN"
+        inside.inputs[1].default_value = 0.5
+        inside.location = (-200, y)
+        links.new(parts.outputs["X"], inside.inputs[0])
+        lut = nodes.new("ShaderNodeGroup")
+        lut.node_tree = lut_tree
+        lut.location = (-200, y - 100)
+        links.new(parts.outputs["Y"], lut.inputs["Value"])
+        own_thickness = nodes.new("ShaderNodeMath")
+        own_thickness.operation = "MULTIPLY"
+        own_thickness.location = (0, y)
+        links.new(inside.outputs[0], own_thickness.inputs[0])
+        links.new(lut.outputs["Thickness"], own_thickness.inputs[1])
+        own_colour = nodes.new("ShaderNodeVectorMath")
+        own_colour.operation = "SCALE"
+        own_colour.location = (0, y - 100)
+        links.new(lut.outputs["Color"], own_colour.inputs[0])
+        links.new(inside.outputs[0], own_colour.inputs["Scale"])
+        thickness_sum = _summed(tree, thickness_sum, own_thickness.outputs[0], "ShaderNodeMath", (200, y))
+        colour_sum = _summed(tree, colour_sum, own_colour.outputs["Vector"], "ShaderNodeVectorMath", (200, y - 100))
+    group_out.location = (400, 0)
+    if thickness_sum is not None:
+        links.new(thickness_sum, group_out.inputs["Thickness"])
+        links.new(colour_sum, group_out.inputs["Color"])
+    return tree
+
+
+def _summed(tree, total, term, kind, location):
+    """``total`` + ``term`` (an ADD node of ``kind``), or ``term`` when there is no total yet."""
+    if total is None:
+        return term
+    node = tree.nodes.new(kind)
+    node.operation = "ADD"
+    node.location = location
+    tree.links.new(total, node.inputs[0])
+    tree.links.new(term, node.inputs[1])
+    return node.outputs[0]
+
+
 def build_extinction_group():
     """`VO Extinction`: σ = thickness / Δ0 × scale (optical thickness per reference length → σ per scene unit)."""
     tree = bpy.data.node_groups.get(EXTINCTION_GROUP)

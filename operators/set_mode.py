@@ -13,6 +13,7 @@ from ..adapter.backends import ModeRequest, apply_mode, follow_series_osl, prepa
 from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
+from ..core import labels as core_labels
 from ..core.cancel import Cancelled
 from ..nodes import modes, osl_material
 from ._base import InBackground, refusing, unset_from
@@ -109,12 +110,19 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
             self.report({"WARNING"}, report["eevee_note"])
         if label_rows.is_label_map(obj) and self.engine in ("CYCLES", "EEVEE"):
             engine = bpy.types.UILayout.enum_item_name(self, "engine", self.engine)
-            report["labels_note"] = (
-                f"{obj.name} is a label map: {engine} interpolates between voxels, so where two labels meet it can "
-                "show the colour of a label whose value lies between theirs; the Voxel Optics engine and the OSL "
-                "ray-marcher sample the nearest voxel and never do"
-            )
-            self.report({"WARNING"}, report["labels_note"])
+            if label_rows.indicator_labels(obj) is None:
+                report["labels_note"] = (
+                    f"{obj.name} draws more than {core_labels.MAX_INDICATOR_LABELS} labels: {engine} reads their "
+                    "values through the table and interpolates between voxels, so where two labels meet it can show "
+                    "the colour of a label whose value lies between theirs; hide labels, or use the Voxel Optics "
+                    "engine or the OSL ray-marcher, which sample the nearest voxel"
+                )
+                self.report({"WARNING"}, report["labels_note"])
+            else:
+                report["labels"] = (
+                    f"{engine} draws the labels from indicator grids (labels that touch in different grids, each "
+                    "label's boundary where its indicator is ½)"
+                )
         context.scene["voxel_optics_mode_report"] = json.dumps(report, default=str)  # every detail, for scripts
         print("Voxel Optics: set_mode", json.dumps(report, default=str))  # and the console
         self.report({"INFO"}, self.summary(report))

@@ -1,6 +1,7 @@
 """Label maps in Blender (core.labels, adapter.labels): the shared nuclei segmentation imports as one, shows a row
 per label, renders in the Voxel Optics engine as the reference does, and bad input changes nothing."""
 
+import importlib
 import json
 import os
 
@@ -79,11 +80,21 @@ def test_the_engine_renders_the_labels_as_the_reference_does_and_follows_a_hidde
     assert hidden.max() < 1e-6, hidden[brightest]  # the engine rendered the edited table
 
 
-def test_cycles_warns_that_it_blends_labels_and_pre_integration_is_refused(clean_scene, extension):
-    _import_labels()
+def test_cycles_draws_labels_from_indicator_grids_and_pre_integration_is_refused(clean_scene, extension, monkeypatch):
+    """Cycles draws the 20 nuclei from indicator grids, nuclei that touch in different ones (the prepared file holds
+    two: core.labels.label_groups); past core.labels.MAX_INDICATOR_LABELS it falls back to the table's step function
+    and says it may blend labels."""
+    obj = _import_labels()
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="DRAFT") == {"FINISHED"}
     report = json.loads(bpy.context.scene["voxel_optics_mode_report"])
-    assert "label map" in report["labels_note"]
+    assert "indicator grids" in report["labels"] and "labels_note" not in report
+    drawn = [row.value for row in obj.data.voxel_optics_classify.labels if row.visible and row.opacity > 0]
+    grids = {grid.name for grid in obj.data.grids}
+    assert len(drawn) == 20 and grids == {"density", labels.indicator_name(0), labels.indicator_name(1)}
+    monkeypatch.setattr(importlib.import_module(f"{extension}.core.labels"), "MAX_INDICATOR_LABELS", 19)
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES", quality="DRAFT") == {"FINISHED"}
+    report = json.loads(bpy.context.scene["voxel_optics_mode_report"])
+    assert "more than 19 labels" in report["labels_note"] and {grid.name for grid in obj.data.grids} == {"density"}
     before = bpy.context.active_object.data.voxel_optics.classification
     with pytest.raises(RuntimeError, match="label map: classification must be Post"):
         bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS", classification="PREINTEGRATED")
@@ -150,9 +161,26 @@ def red_against_blue(clean_scene, extension, tmp_path):
     return obj
 
 
-@pytest.mark.parametrize("engine", ["VOXEL_OPTICS", "OSL"])
-def test_between_red_and_blue_labels_no_renderer_that_samples_nearest_shows_green(red_against_blue, engine, tmp_path):
+@pytest.mark.parametrize("engine", ["VOXEL_OPTICS", "OSL", "CYCLES", "EEVEE"])
+def test_between_red_and_blue_labels_no_renderer_shows_green(red_against_blue, engine, tmp_path):
+    """The engine and OSL sample the nearest voxel, Cycles and EEVEE draw each label where its indicator exceeds ½
+    (core.labels.indicator_grids): none shows label 2's green where red meets blue."""
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, jitter=False) == {"FINISHED"}
+    bpy.context.scene.cycles.samples = 16
     image = render_to_array(bpy.context.scene, tmp_path / f"{engine}.exr")[..., :3]
     assert image[..., 0].max() > 0.2 and image[..., 2].max() > 0.2  # both labels seen
     assert image[..., 1].max() < 1e-4, image[..., 1].max()  # and no green between them
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_through_the_table_alone_cycles_and_eevee_do_show_green(
+    red_against_blue, extension, engine, tmp_path, monkeypatch
+):
+    """What the test above guards against: with the indicator grids off (more labels than
+    core.labels.MAX_INDICATOR_LABELS) Cycles and EEVEE read the label values through the step function, and where
+    red meets blue the interpolated 2 is green."""
+    monkeypatch.setattr(importlib.import_module(f"{extension}.core.labels"), "MAX_INDICATOR_LABELS", 1)
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine) == {"FINISHED"}
+    bpy.context.scene.cycles.samples = 16
+    image = render_to_array(bpy.context.scene, tmp_path / f"{engine}.exr")[..., :3]
+    assert image[..., 1].max() > 0.01, image[..., 1].max()

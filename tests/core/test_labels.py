@@ -181,3 +181,52 @@ def test_downsampling_a_label_map_picks_voxels_and_never_averages_labels():
     assert picked.affine[0, 0] == 2.0 and picked.affine[0, 3] == 0.0  # voxel (0, 0, 0) is where it was
     averaged = crop_and_downsample(Volume(data, np.eye(4), "seg", "", "", {}), None, 2)
     assert 2 in np.unique(averaged.data)  # block means of 1 and 3: the label between them
+
+
+def test_labels_that_touch_go_into_different_indicator_groups_and_far_ones_share():
+    """Two voxels apart (Chebyshev) is touching for a trilinear stencil with its ring: different groups; three apart
+    is far: one group. A chain of touching labels alternates between two groups."""
+    data = np.zeros((20, 6, 6), np.int16)
+    data[1, 1, 1], data[3, 3, 3] = 1, 2  # two apart (diagonally): near
+    data[10, 1, 1], data[13, 1, 1] = 3, 4  # three apart: far
+    for k in range(4):
+        data[16 + k, 4, 4] = 10 + k  # a chain
+    groups = labels.label_groups(data, [1, 2, 3, 4, 10, 11, 12, 13])
+    group_of = {v: g for g, members in enumerate(groups) for v in members}
+    assert group_of[1] != group_of[2] and group_of[3] == group_of[4]
+    assert group_of[10] != group_of[11] != group_of[12] != group_of[13] and len(groups) <= 3
+
+
+def test_indicator_grids_never_show_a_colour_no_label_there_has():
+    """Random labels in a block (every label touching others): at random points, where a group's x exceeds ½ its
+    y is exactly the index of a label among the 8 voxels around the point, and no two groups exceed ½ at once."""
+    rng = np.random.default_rng(4)
+    data = rng.integers(0, 6, size=(10, 9, 8)).astype(np.int16)
+    table = labels.default_table(np.unique(data))
+    drawn = labels.drawn_indices(table)
+    grids = labels.indicator_grids(data, drawn)
+    index_of = dict(drawn)
+    points = rng.random((4000, 3)) * (np.array(data.shape) - 1)
+    claimed = np.zeros(len(points), int)
+    for grid in grids.values():
+        x, y = march.trilinear(grid[..., 0], points), march.trilinear(grid[..., 1], points)
+        inside = x > 0.5
+        claimed += inside
+        corners = np.floor(points[inside]).astype(int)
+        for point, corner, index in zip(points[inside], corners, y[inside]):
+            assert index == pytest.approx(round(index), abs=1e-5)
+            around = data[corner[0] : corner[0] + 2, corner[1] : corner[1] + 2, corner[2] : corner[2] + 2]
+            assert round(index) in {index_of[v] for v in np.unique(around) if v in index_of}, point
+    assert claimed.max() == 1 and claimed.mean() > 0.3  # one group at most, and many points inside a label
+
+
+def test_indicator_grids_leave_out_hidden_labels_and_cropped_voxels():
+    data = np.zeros((8, 8, 8), np.int16)
+    data[1:4, 1:4, 1:4], data[5:7, 5:7, 5:7] = 1, 2
+    table = labels.default_table([0, 1, 2])
+    table = table.with_label(labels.Label(2, "hidden", (1.0, 0.0, 0.0), 0.8, False))
+    crop = np.ones(data.shape, bool)
+    crop[:2] = False
+    grids = labels.indicator_grids(data, labels.drawn_indices(table), active_mask=crop)
+    (grid,) = grids.values()
+    assert grid[..., 0].sum() == 2 * 3 * 3 and grid[5:7, 5:7, 5:7, 0].max() == 0.0
