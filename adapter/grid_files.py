@@ -8,10 +8,12 @@ draw (the file's structure and stamp, checked once per size and time), and :func
 with what to do.
 """
 
+import glob
 import os
 
 import bpy
 
+from ..core import io as core_io
 from ..core import vdb as core_vdb
 from ..core.sequence import sequence_frame
 from ..core.spec import SAMPLE_PREFIX
@@ -96,4 +98,11 @@ def is_sample(source):
 
 
 def source_available(source):
-    return bool(source) and (is_sample(source) or os.path.exists(source))
+    """The source file (a sample, a file, or a time series' pattern whose frames are there) can be read again."""
+    if not source:
+        return False
+    if is_sample(source):
+        return True
+    if core_io.series.is_series(source):
+        return len(glob.glob(source)) >= 2
+    return os.path.exists(source)

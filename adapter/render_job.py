@@ -25,10 +25,11 @@ from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
-from . import grid_rebuild, importing, staging
+from . import grid_files, grid_rebuild, importing, staging
 from . import overlays as overlay_drawing
 from .backends import apply_mode
 from .classification import store_transfer_function
+from .paths import cache_dir
 from .scene_camera import core_camera
 from .volume_object import (
     active_volume,
@@ -123,17 +124,28 @@ def empty_scene(scene):
 
 
 def _import(context, spec):
-    """The spec's input as a Volume object (adapter.importing, the Import and Add Sample operators' path)."""
+    """The spec's input as a Volume object (adapter.importing, the Import and Add Sample operators' path), played as
+    its input.time_series says (a SpecError, nothing made and no file left, when the input is no time series)."""
     sample = spec.input.sample
     try:
         if sample is not None:
+            if spec.input.time_series is not None:
+                raise _not_a_series(spec, "a sample volume")
             return importing.add_sample(context, *sample)
         options = importing.ImportOptions.of_spec(spec.input)
         options.label_table = spec.resolve(options.label_table) if options.label_table else ""
-        obj, _, volume = importing.import_file(context, spec.input_path(), options)
+        path = spec.input_path()
+        converted = importing.read_and_convert(path, options, cache_dir(context))
+        volume, _, (_, written, _) = converted
+        if spec.input.time_series is not None and volume.data.ndim != 4:
+            for file in written:
+                os.remove(file)
+            raise _not_a_series(spec, f"one 3D volume {volume.shape}")
+        obj, _, volume = importing.import_file(context, path, options, converted)
         for warning in volume.metadata.get("warnings", []):
             _say(f"warning: {spec.input.path}: {warning}")
-        return obj
+    except SpecError:
+        raise
     except importing.IMPORT_ERRORS as error:
         raise SpecError(
             "input.path",
@@ -141,6 +153,35 @@ def _import(context, spec):
             found_text=f"{spec.input.path!r}: {error}",
             source=spec.source,
         ) from None
+    series = spec.input.time_series
+    if series is not None:
+        data = obj.data
+        data.frame_start, data.frame_offset, data.sequence_mode = series["start"], series["offset"], series["mode"]
+    return obj
+
+
+def _series_report(obj, frame):
+    """A time series: its frame count, sequence settings and the file the scene's ``frame`` shows (None: no file,
+    as Clip shows nothing past its ends); None for a single volume."""
+    data = obj.data
+    if not data.is_sequence:
+        return None
+    return {
+        "frames": data.frame_duration,
+        "start": data.frame_start,
+        "offset": data.frame_offset,
+        "mode": data.sequence_mode,
+        "file": grid_files.frame_values_path(obj, frame),
+    }
+
+
+def _not_a_series(spec, found):
+    return SpecError(
+        "input.time_series",
+        "a time series input (a 4D file, or a pattern of one file per frame)",
+        found_text=f"{spec.input.path!r}, {found}",
+        source=spec.source,
+    )
 
 
 def _add_planes(context, spec, obj):
@@ -496,6 +537,7 @@ def _render_frame(scene, job, n, count, frame, path):
             "scene_units_per_mm": facts["scene_units_per_mm"],
             "import_warnings": json.loads(settings.import_warnings_json or "[]"),
         },
+        "time_series": _series_report(obj, frame),
         "transfer_function": {
             "name": tf.name,
             "value_range": list(tf.value_range),
@@ -593,6 +635,10 @@ def spec_from_scene(context, base_dir=None, obj=None):
     input_spec = core_spec.InputSpec(
         path=source if is_sample else os.path.abspath(source), **importing.recorded_options(obj)
     )
+    data = obj.data
+    if data.is_sequence:
+        series = {"start": data.frame_start, "offset": data.frame_offset, "mode": data.sequence_mode}
+        input_spec.time_series = None if series == {"start": 1, "offset": 0, "mode": "CLIP"} else series
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.opacity_scale)
     animation = _animation_spec(scene, s)
     camera_spec, planes, plane_objects, boxes = _staged_specs(context, s)

@@ -303,6 +303,20 @@ def draw_mode(layout, context):
     row = layout.row()
     row.alert = compat.engine_name(scene_engine) != ("CYCLES" if settings.engine == "OSL" else settings.engine)
     row.label(text=f"The scene renders with {label}", icon="SCENE")
+    if obj.data.is_sequence:
+        draw_series(layout, obj.data)
+
+
+def draw_series(layout, volume):
+    """A time series: how its frames play against the scene's (Blender's own sequence settings, which every
+    renderer follows: core.sequence)."""
+    box = layout.box()
+    box.label(text=f"Time Series: {volume.frame_duration} frames", icon="SEQUENCE")
+    col = box.column(align=True)
+    col.use_property_split, col.use_property_decorate = True, False
+    col.prop(volume, "frame_start", text="Starts at Frame")
+    col.prop(volume, "frame_offset", text="Offset")
+    col.prop(volume, "sequence_mode", text="Past the Ends")
 
 
 def draw_cut(layout, context):

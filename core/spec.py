@@ -26,6 +26,7 @@ No bpy here: the Blender side is operators/render.py.
 """
 
 import copy
+import glob
 import json
 import math
 import numbers
@@ -37,6 +38,7 @@ import numpy as np
 
 from . import atomic
 from . import modes as registry
+from .io.series import is_series
 
 FORMAT = "voxel_optics.RenderSpec/1"
 
@@ -250,11 +252,16 @@ def _relative(path, base_dir):
 # -- parts --------------------------------------------------------------------------------------
 
 
+SERIES_MODES = ("CLIP", "EXTEND", "REPEAT", "PING_PONG")
+"""How a time series plays past its ends (Blender's Volume.sequence_mode, core.sequence)."""
+
+
 @dataclass
 class InputSpec:
     """What to render: a volume file (any format core.io reads) or a synthetic sample, and import options.
 
-    path                file path (relative to the spec's folder) or "sample:KIND[:RESOLUTION[:SIZE_MM]]".
+    path                file path (relative to the spec's folder), a time series of one file per frame as a pattern
+                        (``frames/vol_*.nii.gz``: core.io.series), or "sample:KIND[:RESOLUTION[:SIZE_MM]]".
     unit_scale          AUTO, MM, UM, ANGSTROM or CUSTOM (then scene_units_per_mm), as the import operator.
     max_voxels          downsample until at most this many voxels (0: all); downsample: block-mean factor.
     crop                None or ((i0, i1), (j0, j1), (k0, k1)) index ranges, end exclusive (0: to the end).
@@ -265,6 +272,9 @@ class InputSpec:
                         with few values), LABELS or INTENSITY (core.labels; the Import operator's Label Map).
     label_table         a 3D Slicer colour table or ITK-SNAP label file for a label map ("" default colours),
                         relative to the spec's folder.
+    time_series         how a time series plays against the scene's frames, Blender's own sequence settings:
+                        {"start": the scene frame its first frame shows at (1), "offset": frames of it skipped (0),
+                        "mode": CLIP, EXTEND, REPEAT or PING_PONG past its ends (CLIP)}; None: those defaults.
     """
 
     path: str
@@ -277,6 +287,7 @@ class InputSpec:
     series_uid: str = ""
     labels: str = "AUTO"
     label_table: str = ""
+    time_series: Optional[dict] = None
 
     @property
     def sample(self):
@@ -378,9 +389,28 @@ class InputSpec:
         series_uid = f.string("series_uid", "")
         labels = f.choice("labels", LABEL_CHOICES, "AUTO")
         label_table = f.string("label_table", "")
+        time_series = None
+        series_fields = f.sub("time_series")
+        if series_fields is not None:
+            time_series = {
+                "start": series_fields.integer("start", 1),
+                "offset": series_fields.integer("offset", 0, lo=0),
+                "mode": series_fields.choice("mode", SERIES_MODES, "CLIP"),
+            }
+            series_fields.done()
         f.done()
         return cls(
-            path, unit_scale, scene_units_per_mm, max_voxels, downsample, crop, raw, series_uid, labels, label_table
+            path,
+            unit_scale,
+            scene_units_per_mm,
+            max_voxels,
+            downsample,
+            crop,
+            raw,
+            series_uid,
+            labels,
+            label_table,
+            time_series,
         )
 
     def to_dict(self):
@@ -401,6 +431,8 @@ class InputSpec:
             d["labels"] = self.labels
         if self.label_table:
             d["label_table"] = self.label_table
+        if self.time_series is not None:
+            d["time_series"] = dict(self.time_series)
         return d
 
 
@@ -1153,11 +1185,19 @@ class RenderSpec:
 
     def check_files(self):
         """Raise SpecError for a missing input or transfer-function file (before any work is done)."""
-        if self.input.sample is None and not os.path.exists(self.input_path()):
+        path = self.input_path()
+        if self.input.sample is None and is_series(path) and len(glob.glob(path)) < 2:
             raise SpecError(
                 "input.path",
-                "an existing volume file (or sample:HEAD_PHANTOM)",
-                found_text=f"{self.input_path()!r}, which does not exist",
+                "a time series pattern matching two or more files, one per frame",
+                found_text=f"{path!r}, which matches {len(glob.glob(path))}",
+                source=self.source,
+            )
+        if self.input.sample is None and not is_series(path) and not os.path.exists(path):
+            raise SpecError(
+                "input.path",
+                "an existing volume file, a time series pattern such as frames/vol_*.nii.gz (or sample:HEAD_PHANTOM)",
+                found_text=f"{path!r}, which does not exist",
                 source=self.source,
             )
         if self.transfer_function.file is not None:

@@ -7,6 +7,7 @@ import os
 import bpy
 from bpy.props import (
     BoolProperty,
+    CollectionProperty,
     EnumProperty,
     FloatProperty,
     FloatVectorProperty,
@@ -38,6 +39,11 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         options={"HIDDEN"},
     )
     directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
+    files: CollectionProperty(
+        type=bpy.types.OperatorFileListElement,
+        options={"HIDDEN", "SKIP_SAVE"},
+        description="Several files selected: the frames of a time series, one file per frame",
+    )
     unit_scale: EnumProperty(name="Scale", items=UNIT_ITEMS, default="AUTO")
     scene_units_per_mm: FloatProperty(name="Scene Units per mm", default=0.001, min=1e-9, precision=6)
     max_voxels: IntProperty(
@@ -138,8 +144,21 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         options.label_table = bpy.path.abspath(self.label_table) if self.label_table else ""
         return options
 
+    def source_path(self):
+        """The file to import, or with several selected the pattern of their time series (core.io.series; a
+        VolumeReadError when the selection is not every frame of one)."""
+        names = [f.name for f in self.files if f.name]
+        if len(names) > 1:
+            folder = bpy.path.abspath(self.directory) or os.path.dirname(bpy.path.abspath(self.filepath))
+            return core_io.series.pattern_of([os.path.join(folder, name) for name in names])
+        return bpy.path.abspath(self.filepath)
+
     def execute(self, context):
-        path = bpy.path.abspath(self.filepath)
+        try:
+            path = self.source_path()
+        except IMPORT_ERRORS as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
         options = self.import_options()
         if self.in_background and self.in_window(context):
             cache = cache_dir(context)
@@ -158,7 +177,7 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
 
     def finish(self, context, converted):
         """The main thread's part: the Volume object from what was read and written, framed; the reports."""
-        path = bpy.path.abspath(self.filepath)
+        path = self.source_path()
         try:
             obj, report, volume = import_file(context, path, self.import_options(), converted)
             if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed

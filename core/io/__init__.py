@@ -24,6 +24,7 @@ import os
 from dataclasses import dataclass
 
 from .. import cancel
+from . import series
 from ._common import (
     VDB_MAGIC,
     VolumeReadError,
@@ -154,13 +155,16 @@ def _detect_folder(path):
 
 
 def read(path, format_name=None, crop=None, downsample=1, **options):
-    """Reads a volume file or folder; options go to its reader (see FORMATS[name].options).
+    """Reads a volume file or folder, or a time series of files (a pattern with ``*``: core.io.series); options go
+    to its reader (see FORMATS[name].options).
 
     format_name forces a reader; raw binary is chosen whenever a raw_* option is given. crop
     ((i0, i1), (j0, j1), (k0, k1)), half-open index ranges, and downsample (integer block-mean
     factor) are applied after reading, the affine adjusted to keep the volume where it was.
     """
     path = os.fspath(path)
+    if series.is_series(path):  # one file per frame: a 4D Volume, each frame read (cropped, downsampled) as below
+        return series.read_series(path, read, format_name=format_name, crop=crop, downsample=downsample, **options)
     if format_name is None:
         format_name = "raw" if any(key.startswith("raw_") for key in options) else detect(path)
     if format_name not in FORMATS:

@@ -1,6 +1,7 @@
 """A time series (a 4D NIfTI → a VDB sequence) plays as an animation in every renderer that reads the files
 itself: the Voxel Optics engine shows the frame Blender's sequence rule picks (core.sequence), as Cycles does."""
 
+import importlib
 import json
 
 import numpy as np
@@ -69,3 +70,111 @@ def test_the_osl_ray_marcher_follows_the_series_too(series, tmp_path):
     series.data.sequence_mode = "CLIP"
     scene.frame_set(9)  # past the series: the box is hidden, as Cycles shows nothing of a clipped series
     assert float(render_to_array(scene, tmp_path / "osl_9.exr")[..., :3].max()) == 0.0
+
+
+def _frames(folder, count=3, shape=(16, 16, 16)):
+    """One .npz per frame, a cube of value 100·(t + 1): the frames of a series named by folder/vol_*.npz."""
+    paths = []
+    for t in range(count):
+        data = np.zeros(shape, dtype=np.float32)
+        data[4:12, 4:12, 4:12] = 100.0 * (t + 1)
+        path = folder / f"vol_{t:03d}.npz"
+        np.savez(path, volume=data, affine=np.eye(4))
+        paths.append(path)
+    return paths
+
+
+def _cache(extension):
+    return bpy.path.abspath(bpy.context.preferences.addons[extension].preferences.cache_dir)
+
+
+GREY = {"name": "grey", "color_points": [[0, 0, 0, 0], [300, 1, 1, 1]], "opacity_points": [[0, 0], [300, 1]]}
+
+
+def test_files_selected_together_import_as_one_time_series(clean_scene, extension, tmp_path):
+    """Several files chosen in the file browser (the operator's files) are the frames of one series: one object,
+    a VDB sequence of as many frames, played in natural order (the engine's MIP of frame k is k times frame 1's)."""
+    paths = _frames(tmp_path)
+    files = [{"name": p.name} for p in reversed(paths)]  # (the browser's order is not the frames')
+    assert bpy.ops.voxel_optics.import_volume(
+        directory=str(tmp_path), files=files, filepath=str(paths[-1])
+    ) == {"FINISHED"}  # fmt: skip
+    obj = bpy.context.active_object
+    assert obj.data.is_sequence and obj.data.frame_duration == 3
+    assert obj.data.voxel_optics.source_path.endswith("vol_*.npz")
+    obj.data.voxel_optics.transfer_function_json = json.dumps(GREY)
+    assert bpy.ops.voxel_optics.set_mode(mode="MIP", engine="VOXEL_OPTICS") == {"FINISHED"}
+    scene = bpy.context.scene
+    scene.render.resolution_x = scene.render.resolution_y = 24
+    seen = [_brightest(scene, tmp_path, frame)[0] for frame in (1, 2, 3)]
+    assert [round(s / seen[0], 3) for s in seen] == [1.0, 2.0, 3.0]
+    from test_ui import FakeLayout
+
+    log = []
+    importlib.import_module(f"{extension}.addon.panels").draw_mode(FakeLayout(log), bpy.context)
+    assert ("label", "Time Series: 3 frames") in log  # the Mode panel's box, with Blender's own settings:
+    assert {("prop", name) for name in ("frame_start", "frame_offset", "sequence_mode")} <= set(log)
+
+
+@pytest.mark.parametrize("what", ["part of a series", "frames that differ"])
+def test_a_selection_that_is_not_one_series_is_refused_and_changes_nothing(clean_scene, extension, tmp_path, what):
+    from blender_env import scene_state
+
+    paths = _frames(tmp_path)
+    if what == "frames that differ":
+        np.savez(paths[1], volume=np.zeros((8, 8, 8), np.float32), affine=np.eye(4))
+        chosen, said = paths, "frame 2 of the series with the shape of vol_000.npz"
+    else:
+        chosen, said = paths[:2], "every file the pattern matches"
+    before = scene_state(_cache(extension))
+    with pytest.raises(RuntimeError, match=said):
+        bpy.ops.voxel_optics.import_volume(
+            directory=str(tmp_path), files=[{"name": p.name} for p in chosen], filepath=str(chosen[0])
+        )
+    assert scene_state(_cache(extension)) == before
+
+
+def test_a_spec_turntable_of_a_time_series_shows_each_frame_from_its_own_angle(clean_scene, extension, tmp_path):
+    """A render spec whose input is a pattern of frame files, played from scene frame 1 and repeated (input.
+    time_series), turned around in 4 frames: frame k shows the series' frame k (1, 2, 3, then 1 again) from the
+    turntable's k-th angle."""
+    from test_batch import read_pixels, write_spec
+
+    _frames(tmp_path)
+    spec = write_spec(
+        tmp_path,
+        input={"path": "vol_*.npz", "time_series": {"start": 1, "offset": 0, "mode": "REPEAT"}},
+        transfer_function={"inline": GREY},
+        mode="MIP",
+        engine="VOXEL_OPTICS",
+        resolution=[24, 24],
+        animation={"kind": "TURNTABLE", "frames": 4, "degrees": 90},
+        output={"path": "turn/t_###.exr"},
+    )
+    assert bpy.ops.voxel_optics.render_spec(filepath=spec) == {"FINISHED"}
+    obj = bpy.context.active_object
+    assert (obj.data.frame_start, obj.data.frame_offset, obj.data.sequence_mode) == (1, 0, "REPEAT")
+    images = [read_pixels(tmp_path / "turn" / f"t_{k:03d}.exr")[..., :3] for k in (1, 2, 3, 4)]
+    brightest = [float(image.max()) for image in images]
+    assert [round(b / brightest[0], 2) for b in brightest] == [1.0, 2.0, 3.0, 1.0]
+    assert not np.allclose(images[3], images[0])  # the same frame of the series, seen from another angle
+    reports = [json.loads((tmp_path / "turn" / f"t_{k:03d}.report.json").read_text()) for k in (1, 2, 3, 4)]
+    assert [r["time_series"]["file"][-9:] for r in reports] == ["_0001.vdb", "_0002.vdb", "_0003.vdb", "_0001.vdb"]
+    saved = bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json"))
+    assert saved == {"FINISHED"}
+    written = json.loads((tmp_path / "saved.json").read_text())
+    assert written["input"]["time_series"] == {"start": 1, "offset": 0, "mode": "REPEAT"}
+    assert written["input"]["path"].endswith("vol_*.npz")
+
+
+def test_a_spec_that_plays_a_single_volume_as_a_series_is_refused(clean_scene, extension, tmp_path):
+    from blender_env import scene_state
+    from test_batch import write_spec
+
+    np.savez(tmp_path / "one.npz", volume=np.ones((8, 8, 8), np.float32), affine=np.eye(4))
+    for path in ("sample:HEAD_PHANTOM:24:200", "one.npz"):
+        spec = write_spec(tmp_path, input={"path": path, "time_series": {"mode": "REPEAT"}})
+        before = scene_state(_cache(extension))
+        with pytest.raises(RuntimeError, match="input.time_series: expected a time series input"):
+            bpy.ops.voxel_optics.render_spec(filepath=spec)
+        assert scene_state(_cache(extension)) == before

@@ -269,7 +269,40 @@ CASES = [
         lambda d: _label_volume(d),
         "a label map holds whole numbers, found fractions",
     ),
+    (
+        "a time series whose frames differ in shape",
+        lambda d: _read(_frames(d, differ=True)),
+        "expected frame 2 of the series with the shape of vol_0.npz ((4, 4, 4)), found (4, 4, 5)",
+    ),
+    (
+        "a time series pattern that matches one file",
+        lambda d: _read(_one_frame(d)),
+        "expected a pattern matching two or more files, one per frame, found 1 matching file(s)",
+    ),
+    (
+        "a time series selected in part",
+        lambda d: _part_of_series(d),
+        "expected the selected files to be every file the pattern matches",
+    ),
 ]
+
+
+def _frames(folder, differ=False):
+    for t, shape in enumerate(((4, 4, 4), (4, 4, 5) if differ else (4, 4, 4), (4, 4, 4))):
+        np.savez(os.path.join(folder, f"vol_{t}.npz"), volume=np.zeros(shape, np.float32))
+    return os.path.join(folder, "vol_*.npz")
+
+
+def _one_frame(folder):
+    np.savez(os.path.join(folder, "one_0.npz"), volume=np.zeros((4, 4, 4), np.float32))
+    return os.path.join(folder, "one_*.npz")
+
+
+def _part_of_series(folder):
+    _frames(folder)
+    from voxel_optics.core.io import series
+
+    return lambda: series.pattern_of([os.path.join(folder, f"vol_{t}.npz") for t in (0, 1)])
 
 
 def _labels(folder, name, content):

@@ -830,3 +830,52 @@ def test_formats_registry_lists_every_family():
         assert callable(fmt.reader()) and fmt.extensions
     assert issubclass(VolumeReadError, ValueError)
     assert isinstance(Volume(np.zeros((2, 2, 2))), Volume)
+
+
+# -- a time series of one file per frame (core.io.series) ---------------------------------------------
+
+
+def _series(folder, count=3, name="vol_{:d}.npz", shape=(4, 5, 6)):
+    paths = []
+    for t in range(count):
+        path = os.path.join(folder, name.format(t))
+        np.savez(path, volume=np.full(shape, float(t + 1), np.float32), affine=np.diag([2.0, 2.0, 3.0, 1.0]))
+        paths.append(path)
+    return paths
+
+
+def test_a_pattern_reads_its_files_as_the_frames_of_one_4d_volume_in_natural_order(tmp_path):
+    _series(tmp_path, count=11)  # vol_0 … vol_10: vol_10 after vol_9, not after vol_1
+    volume = io.read(str(tmp_path / "vol_*.npz"))
+    assert volume.data.shape == (4, 5, 6, 11) and volume.name == "vol"
+    assert [float(volume.data[0, 0, 0, t]) for t in range(11)] == [float(t + 1) for t in range(11)]
+    assert np.allclose(volume.spacing, (2.0, 2.0, 3.0)) and len(volume.metadata["series"]) == 11
+
+
+def test_a_selection_of_files_is_the_series_pattern_only_when_it_is_every_frame(tmp_path):
+    paths = _series(tmp_path, name="frame_{:03d}.nii.npz")
+    assert io.series.pattern_of(reversed(paths)) == str(tmp_path / "frame_*.nii.npz")
+    with pytest.raises(VolumeReadError, match="every file the pattern matches.*3 files match, 2 selected"):
+        io.series.pattern_of(paths[:2])
+
+
+@pytest.mark.parametrize(
+    "change, said",
+    [
+        ("shape", "frame 2 of the series with the shape of vol_0.npz"),
+        ("affine", "frame 2 of the series with the affine of vol_0.npz"),
+        ("dtype", "frame 2 of the series with the data type of vol_0.npz"),
+        ("none", "a pattern matching two or more files"),
+    ],
+)
+def test_a_series_whose_frames_differ_or_that_matches_too_little_is_refused(tmp_path, change, said):
+    paths = _series(tmp_path)
+    if change == "shape":
+        np.savez(paths[1], volume=np.zeros((4, 5, 7), np.float32), affine=np.diag([2.0, 2.0, 3.0, 1.0]))
+    elif change == "affine":
+        np.savez(paths[1], volume=np.zeros((4, 5, 6), np.float32), affine=np.eye(4))
+    elif change == "dtype":
+        np.savez(paths[1], volume=np.zeros((4, 5, 6), np.int16), affine=np.diag([2.0, 2.0, 3.0, 1.0]))
+    pattern = str(tmp_path / ("nothing_*.npz" if change == "none" else "vol_*.npz"))
+    with pytest.raises(VolumeReadError, match=said):
+        io.read(pattern)

@@ -568,3 +568,16 @@ def test_a_frame_is_done_when_its_image_and_report_exist(tmp_path):
     assert not core_spec.frame_done(str(image))  # a killed render: an image, no report
     open(core_spec.report_path(str(image)), "w").write("{}")
     assert core_spec.frame_done(str(image)) and core_spec.report_path("a/b.exr") == "a/b.report.json"
+
+
+def test_a_time_series_input_carries_how_it_plays_and_refuses_an_unknown_mode(tmp_path):
+    series = {"path": "f/vol_*.nii.gz", "time_series": {"start": 5, "mode": "REPEAT"}}
+    spec = RenderSpec.from_dict(minimal(input=series), tmp_path)
+    assert spec.input.time_series == {"start": 5, "offset": 0, "mode": "REPEAT"}
+    assert RenderSpec.from_dict(spec.to_dict(), tmp_path).input.time_series == spec.input.time_series
+    with pytest.raises(SpecError, match="input.time_series.mode"):
+        RenderSpec.from_dict(minimal(input={"path": "x.nii", "time_series": {"mode": "BOUNCE"}}), tmp_path)
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "vol_0.nii.gz").write_bytes(b"")
+    with pytest.raises(SpecError, match="a time series pattern matching two or more files, .* matches 1"):
+        spec.check_files()
