@@ -2,10 +2,10 @@
 
 ``settings.label_table_json`` holds the table (empty: not a label map). The volume's stored transfer function is
 the table's step function over the label *values*; the Voxel Optics engine and OSL renumber the labels and sample
-the nearest voxel (:func:`engine_inputs`), Cycles and EEVEE draw each label from its own indicator grid
-(:func:`indicator_labels`), so that none of them draws a colour no label there has. The panel's rows
-(``voxel_optics_classify.labels``) are a copy of the table: an edit of a row writes the table back
-(:func:`store_rows`), which the engine's viewport follows at once.
+the nearest voxel (:func:`engine_inputs`), Cycles and EEVEE draw the labels from indicator grids
+(:func:`indicator_labels`, core.labels.indicator_grids), so that none of them draws a colour no label there has.
+The panel's rows (``voxel_optics_classify.labels``) are a copy of the table: an edit of a row writes the table
+back (:func:`store_rows`), which the engine's viewport follows at once.
 """
 
 import json

@@ -21,6 +21,7 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from ..core import atomic, cancel
+from ..core import io as core_io
 from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
@@ -134,13 +135,14 @@ def _import(context, spec):
             return importing.add_sample(context, *sample)
         options = importing.ImportOptions.of_spec(spec.input)
         options.label_table = spec.resolve(options.label_table) if options.label_table else ""
-        path = spec.input_path()
-        converted = importing.read_and_convert(path, options, cache_dir(context))
-        volume, _, (_, written, _) = converted
-        if spec.input.time_series is not None and volume.data.ndim != 4:
-            for file in written:
-                os.remove(file)
-            raise _not_a_series(spec, f"one 3D volume {volume.shape}")
+        path, converted = spec.input_path(), None
+        if spec.input.time_series is not None and not core_io.series.is_series(path):  # a 4D file, or not?
+            converted = importing.read_and_convert(path, options, cache_dir(context))
+            volume, _, (_, written, _) = converted
+            if volume.data.ndim != 4:
+                for file in written:
+                    os.remove(file)
+                raise _not_a_series(spec, f"one 3D volume {volume.shape}")
         obj, _, volume = importing.import_file(context, path, options, converted)
         for warning in volume.metadata.get("warnings", []):
             _say(f"warning: {spec.input.path}: {warning}")

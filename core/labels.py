@@ -14,10 +14,11 @@ a table of labels, not a ramp:
   (FreeSurfer's go to 14 175; the TF table has 4096 texels).
 - :func:`transfer_function` — a step transfer function over those indices: constant colour and opacity on
   [i − ½, i + ½] for each label, clear for hidden ones and between.
-- :func:`indicator_grids` — for Cycles and EEVEE, which interpolate every grid trilinearly: one grid per drawn
-  label, 1 on its voxels and 0 elsewhere. A label is drawn where its own indicator exceeds ½ (the smooth boundary
-  of its region); the indicators of disjoint labels sum to at most 1, so no two labels ever share a point and no
-  third label's colour appears between two others.
+- :func:`indicator_grids` — for Cycles and EEVEE, which interpolate every grid trilinearly: labels that touch go
+  into different groups (:func:`label_groups`), and each group's grid is 1 on its labels' voxels (x) and holds each
+  label's index on its voxels and their ring (y). A label is drawn where its indicator exceeds ½ (the smooth
+  boundary of its region), and there y reads its index exactly; the indicators of disjoint labels sum to at most
+  1, so no two labels ever share a point and no third label's colour appears between two others.
 """
 
 import colorsys
@@ -37,8 +38,9 @@ SLAB_VOXELS = 1 << 22
 DEFAULT_OPACITY = 0.8
 """Opacity per reference length (one voxel) of a label that its table gives none: the regions read as solid."""
 MAX_INDICATOR_LABELS = 64
-"""Most labels Cycles and EEVEE draw from indicator grids (:func:`indicator_grids`): each costs a grid and a few
-shader nodes; beyond it they read the label values through a step transfer function (and may blend labels)."""
+"""Most labels Cycles and EEVEE draw from indicator grids (:func:`indicator_grids`; the grids and the shader grow
+with the groups of touching labels, the grouping with the pairs of labels); beyond it they read the label values
+through a step transfer function (and may blend labels)."""
 
 
 class LabelError(ValueError):

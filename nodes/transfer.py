@@ -62,6 +62,20 @@ def _rebuild(tree, sockets):
                 socket.default_value = default
 
 
+def _tf_group(name):
+    """The node group ``name``, emptied, with a TF group's sockets: Value in; Color and Thickness out."""
+    tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
+    _rebuild(
+        tree,
+        [
+            ("Value", "INPUT", "NodeSocketFloat", None),
+            ("Color", "OUTPUT", "NodeSocketColor", None),
+            ("Thickness", "OUTPUT", "NodeSocketFloat", None),
+        ],
+    )
+    return tree
+
+
 def texel_centred_range(value_range, n):
     """The LUT range whose n texel centres fall on lo, lo + h, …, hi exactly (h = (hi − lo)/(n − 1)).
 
@@ -79,16 +93,7 @@ def texel_centred_range(value_range, n):
 def build_transfer_group(tf, engine="CYCLES", lut_size=LUT_SIZE, owner=None):
     """Create or rebuild `VO TF <owner>` (the volume's datablock name; default the TF's name) for `engine` (its
     LUT interpolation); returns the node group."""
-    name = group_name(owner if owner is not None else tf.name)
-    tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
-    _rebuild(
-        tree,
-        [
-            ("Value", "INPUT", "NodeSocketFloat", None),
-            ("Color", "OUTPUT", "NodeSocketColor", None),
-            ("Thickness", "OUTPUT", "NodeSocketFloat", None),
-        ],
-    )
+    tree = _tf_group(group_name(owner if owner is not None else tf.name))
     lo, hi, rgba = tf.lut(lut_size, value_range=texel_centred_range(tf.value_range, lut_size), thickness=True)
     image = _lut_image(f"VO LUT {owner if owner is not None else tf.name}", rgba)
 
@@ -126,16 +131,7 @@ def build_label_group(index_tf, groups, engine, owner):
     from ..core.labels import indicator_name
 
     lut_tree = build_transfer_group(index_tf, engine, owner=f"{owner} labels")
-    name = group_name(owner)
-    tree = bpy.data.node_groups.get(name) or bpy.data.node_groups.new(name, "ShaderNodeTree")
-    _rebuild(
-        tree,
-        [
-            ("Value", "INPUT", "NodeSocketFloat", None),
-            ("Color", "OUTPUT", "NodeSocketColor", None),
-            ("Thickness", "OUTPUT", "NodeSocketFloat", None),
-        ],
-    )
+    tree = _tf_group(group_name(owner))
     nodes, links = tree.nodes, tree.links
     nodes.new("NodeGroupInput").location = (-600, 200)
     group_out = nodes.new("NodeGroupOutput")
