@@ -35,6 +35,7 @@ import json
 import logging
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import threading
@@ -440,6 +441,10 @@ def main(argv):
     if args.scheduler and args.workers:
         print("farm: error: --workers sizes a LocalCluster; a --scheduler's cluster has its own", file=sys.stderr)
         return 2
+    # Ctrl-C cancels the job also when the farm was started with SIGINT ignored: a parent that ignores it (a Blender
+    # session, a test runner after one, some job runners) passes that on, and Python then raises no
+    # KeyboardInterrupt; measured: with SIGINT ignored in the parent the job ran to its end and exited 0
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     tasks, specs = plan(args.specs, args)
     for entry in specs.values():
         if entry["status"] == "failed":

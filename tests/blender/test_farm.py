@@ -43,8 +43,9 @@ def run_farm(*args, user_dir, report, timeout=600):
     )
 
 
-def farm_until(report, spec, *args, user_dir):
-    """The farm on 2 workers in a process of its own, returned once ``report`` (a frame's) exists."""
+def farm_until(report, spec, *args, user_dir, ignoring_sigint=False):
+    """The farm on 2 workers in a process of its own, returned once ``report`` (a frame's) exists; started with
+    SIGINT ignored (``ignoring_sigint``), as a parent that ignores it starts it."""
     farm = subprocess.Popen(
         [
             sys.executable,
@@ -61,6 +62,7 @@ def farm_until(report, spec, *args, user_dir):
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignoring_sigint else None,
     )
     deadline = time.monotonic() + 300
     while not os.path.exists(report):
@@ -313,8 +315,12 @@ def test_farm_on_a_running_scheduler_with_workers_started_by_hand(tmp_path, user
 def test_ctrl_c_cancels_the_job_keeps_its_frames_and_a_second_run_finishes_it(tmp_path, user_dir):
     import psutil
 
+    """Also when the farm's parent ignores SIGINT (a Blender session, a test runner after one, does): the farm
+    restores Ctrl-C for itself (it once ran to the end and exited 0)."""
     spec = turntable_spec(tmp_path, "turn.json", 8, resolution=96, samples=64)
-    farm = farm_until(tmp_path / "turn_0001.report.json", spec, "--frames-per-task", "2", user_dir=user_dir)
+    farm = farm_until(
+        tmp_path / "turn_0001.report.json", spec, "--frames-per-task", "2", user_dir=user_dir, ignoring_sigint=True
+    )
     try:
         farm.send_signal(signal.SIGINT)
         output, _ = farm.communicate(timeout=120)
