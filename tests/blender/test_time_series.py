@@ -137,7 +137,8 @@ def test_a_selection_that_is_not_one_series_is_refused_and_changes_nothing(clean
 def test_a_spec_turntable_of_a_time_series_shows_each_frame_from_its_own_angle(clean_scene, extension, tmp_path):
     """A render spec whose input is a pattern of frame files, played from scene frame 1 and repeated (input.
     time_series), turned around in 4 frames: frame k shows the series' frame k (1, 2, 3, then 1 again) from the
-    turntable's k-th angle."""
+    turntable's k-th angle. (Through the Render Spec operator: the batch command's code, adapter.render_job, which
+    test_batch.py shows gives the operator's pixels.)"""
     from test_batch import read_pixels, write_spec
 
     _frames(tmp_path)
