@@ -134,7 +134,8 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         """From the window: the file browser (unless a file is given: drag and drop, a script's INVOKE_DEFAULT),
         then the import in the background, Esc to cancel."""
         self.in_background = True
-        if self.properties.is_property_set("filepath") and os.path.exists(bpy.path.abspath(self.filepath)):
+        given = bpy.path.abspath(self.filepath) if self.properties.is_property_set("filepath") else ""
+        if given and (os.path.exists(given) or core_io.series.is_series(given)):  # (a series: its pattern)
             return self.execute(context)
         return ImportHelper.invoke(self, context, event)
 
