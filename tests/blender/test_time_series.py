@@ -179,4 +179,3 @@ def test_a_spec_that_plays_a_single_volume_as_a_series_is_refused(clean_scene, e
         with pytest.raises(RuntimeError, match="input.time_series: expected a time series input"):
             bpy.ops.voxel_optics.render_spec(filepath=spec)
         assert scene_state(_cache(extension)) == before
-
