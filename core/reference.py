@@ -613,7 +613,8 @@ one voxel, so the mesh spans index −1 … n + 1 for n voxels: past the high si
 one more voxel of background. Measured (5.3, tests/blender/test_modes_analytic.py): under a constant-opacity TF the
 emission of a 12-voxel-deep grid is 14 voxels' worth, not 13, and its footprint reaches index 17 on a
 16-voxel axis. It shows only where the background itself has opacity (a Gaussian blob whose outside value is
-not empty: the largest pixel error against the reference fell from 9× to 0.9× Cycles' noise floor)."""
+not empty: the largest pixel error against the reference fell from 2.8× to 0.83× Cycles' noise floor at 64
+samples, bench/cases/cycles_noise_floor.py)."""
 
 
 def render(

@@ -553,22 +553,22 @@ def test_where_cycles_volume_ends(clean_scene, tmp_path):
     affine[:3, 3] = -(np.array(shape) - 1) / 2 * MM + cycles_shift(obj)
     camera = scene_camera(clean_scene, scale, res)
     options = dict(step_voxels=0.05, voxel_size=MM, outside=float(obj.data.voxel_optics.value_offset))
-    low, high = (np.broadcast_to(r, (3,)) for r in compat.cycles_volume_reach())
-    cycles_rule = reference.render(data, affine, tf, camera, "EMISSION", reach=(low, high), **options)
+    low, high = reach = compat.cycles_volume_reach()
+    cycles_rule = reference.render(data, affine, tf, camera, "EMISSION", reach=reach, **options)
     blend_rule = reference.render(data, affine, tf, camera, "EMISSION", reach=reference.BLEND_REACH, **options)
     sigma_voxel = -math.log(0.8)
-    depth = low[2] + shape[2] - 1 + high[2]
+    depth = low + shape[2] - 1 + high
     print(f"deepest ray: Cycles {image.max() / sigma_voxel:.3f} voxels, reach {low} … {high}: {depth}")
     assert image.max() == pytest.approx(depth * sigma_voxel, rel=2e-3)
-    error = float(np.abs(image - cycles_rule.image[..., 0]).max())
-    blend_error = float(np.abs(image - blend_rule.image[..., 0]).max())
-    print(f"max error: CYCLES_REACH {error:.4f}, BLEND_REACH {blend_error:.4f} (peak {image.max():.3f})")
-    off = int(np.sum(np.abs(image - cycles_rule.image[..., 0]) > 0.01 * image.max()))
-    blend_off = int(np.sum(np.abs(image - blend_rule.image[..., 0]) > 0.01 * image.max()))
+    error = np.abs(image - cycles_rule.image[..., 0])
+    blend_error = np.abs(image - blend_rule.image[..., 0])
+    print(f"max error: CYCLES_REACH {error.max():.4f}, BLEND_REACH {blend_error.max():.4f} (peak {image.max():.3f})")
+    off = int(np.sum(error > 0.01 * image.max()))
+    blend_off = int(np.sum(blend_error > 0.01 * image.max()))
     print(f"pixels off by > 1 % of the peak: CYCLES_REACH {off}, BLEND_REACH {blend_off} of {res * res}")
     assert off <= 2  # a pixel centre within a tenth of a voxel of a face can fall either side of it
     assert blend_off > res  # every ray is a voxel short, and a band of pixels along x = 16…17 is missing
-    assert blend_error > 0.05 * image.max()
+    assert blend_error.max() > 0.05 * image.max()
 
 
 @pytest.mark.parametrize("classification", ["POST", "PRE"])
