@@ -78,6 +78,7 @@ import numpy as np
 
 from . import cancel, composite, march, modes, optics, preintegrate, sparsity
 from .camera import Camera
+from .channels import Channels
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
 from .transfer import max_opacity_over
@@ -284,8 +285,10 @@ def _cell_corners(active_cells, shape):
 # -- render -----------------------------------------------------------------------------------------
 
 
-def _field_of(volume_data):
+def _field_of(volume_data, channels=False):
     if isinstance(volume_data, np.ndarray):
+        if channels and volume_data.ndim == 4:  # (core.reference_channels: the channels sampled together)
+            return march.GridField(volume_data)
         if volume_data.ndim != 3:
             raise ValueError(
                 f"volume_data must be 3D (nx, ny, nz), found shape {volume_data.shape}; "
@@ -353,7 +356,7 @@ class _Renderer:
         self.voxel_size = voxel_size_of(self.index_to_world) if voxel_size is None else float(voxel_size)
         self.step = float(step_voxels) * self.voxel_size
         self.planes = planes
-        self.value_field = _field_of(volume_data)
+        self.value_field = _field_of(volume_data, channels=getattr(tf, "joint_channels", False))
         self.shape = self.value_field.shape
         self.gradient_to_world = np.linalg.inv(self.index_to_world[:3, :3])
         self.gradient_epsilon = shading.gradient_threshold(tf.value_range, self.voxel_size)
@@ -648,7 +651,8 @@ def render(
     volume_data     (nx, ny, nz) array (any numeric dtype; int16 HU is fine), or a field with
                     shape/sample()/gradient() in index space (core.march.AnalyticField).
     index_to_world  4×4 index → scene matrix (Blender's object matrix: diag(s, s, s, 1) @ affine).
-    tf              core.transfer.TransferFunction.
+    tf              core.transfer.TransferFunction (a multichannel volume's core.channels.Channels:
+                    core.reference_channels.render_channels).
     camera          core.camera.Camera (its resolution is the image size).
     mode            one of MODES.
     step_voxels     step Δ in voxels (× voxel_size scene units).
@@ -677,6 +681,8 @@ def render(
     (SHADOWS' light pass), rays (rays that reach the volume), rays_total, seconds, step (scene
     units), step_voxels, voxel_size.
     """
+    if isinstance(tf, Channels):
+        raise TypeError("a multichannel volume's reference image: core.reference_channels.render_channels")
     if outside is not None:
         voxel_size = voxel_size_of(index_to_world) if voxel_size is None else voxel_size
         volume_data, index_to_world, box = blended_boundary(volume_data, index_to_world, outside, reach)

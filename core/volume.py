@@ -28,6 +28,8 @@ class Volume(Spacing):
     units    what a value means ("HU", "kT/e", "a.u.", …).
     modality "CT", "MR", "MICROSCOPY", "POTENTIAL", "DENSITY", or "" when unknown.
     metadata free-form source facts (header fields, file path, reader, …), JSON-serialisable.
+    channels the channels' names when the last axis of a 4D ``data`` is channels (a multichannel volume:
+             core.channels), not time; empty otherwise.
     """
 
     data: np.ndarray
@@ -36,11 +38,18 @@ class Volume(Spacing):
     units: str = ""
     modality: str = ""
     metadata: dict = field(default_factory=dict)
+    channels: tuple = ()
 
     def __post_init__(self):
         self.affine = np.asarray(self.affine, dtype=np.float64)
+        self.channels = tuple(str(name) for name in self.channels)
         if self.data.ndim not in (3, 4):
             raise ValueError(f"a Volume needs a 3D (or 4D time series) array, found shape {self.data.shape}")
+        if self.channels and (self.data.ndim != 4 or self.data.shape[3] != len(self.channels)):
+            raise ValueError(
+                f"{len(self.channels)} channels need data shaped (nx, ny, nz, {len(self.channels)}), "
+                f"found {self.data.shape}"
+            )
         if self.affine.shape != (4, 4):
             raise ValueError(f"the affine must be 4×4, found {self.affine.shape}")
         if min(self.data.shape[:3]) < 1:
@@ -50,6 +59,32 @@ class Volume(Spacing):
     def shape(self):
         """(nx, ny, nz): the spatial shape (a 4D series' frames are the last axis)."""
         return tuple(self.data.shape[:3])
+
+    @property
+    def is_multichannel(self):
+        return bool(self.channels)
+
+    @property
+    def is_series(self):
+        """A 4D time series (frames on the last axis), not a multichannel volume."""
+        return self.data.ndim == 4 and not self.channels
+
+    def channel(self, c):
+        """Channel ``c`` as a 3D Volume (its name appended to the volume's)."""
+        return Volume(
+            data=self.data[..., c],
+            affine=self.affine,
+            name=f"{self.name}_{self.channels[c]}",
+            units=self.units,
+            modality=self.modality,
+            metadata=dict(self.metadata, channel=c),
+        )
+
+    def outside_values(self):
+        """:meth:`outside_value` of each channel (a one-channel volume: of itself)."""
+        if not self.channels:
+            return [self.outside_value()]
+        return [self.channel(c).outside_value() for c in range(len(self.channels))]
 
     @property
     def value_range(self):

@@ -65,7 +65,7 @@ class Format:
 FORMATS = {
     f.name: f
     for f in (
-        Format("nifti", "NIfTI", (".nii", ".nii.gz"), ".nifti"),
+        Format("nifti", "NIfTI", (".nii", ".nii.gz"), ".nifti", options=("channels",)),
         Format("dicom", "DICOM series", (".dcm", ".dicom", ".ima"), ".dicom", options=("series_uid",)),
         Format("nrrd", "NRRD", (".nrrd", ".nhdr"), ".nrrd"),
         Format(

@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from .. import cancel
+from ..channels import MAX_CHANNELS
 from ..volume import Volume
 from ._common import (
     GZIP_MAGIC,
@@ -59,8 +60,10 @@ def _read_in_slabs(proxy):
     return data
 
 
-def read(path):
-    """The NIfTI file as a Volume (4D files keep their frames on the last axis)."""
+def read(path, channels=False):
+    """The NIfTI file as a Volume (4D files keep their frames on the last axis). A 5D file whose 4th axis is 1
+    (NIfTI's vector layout: x, y, z, t = 1, components) reads as a multichannel volume (core.channels), and so does
+    a 4D file with ``channels`` (its 4th axis channels, not time)."""
     import nibabel
 
     path = check_file(path, "a NIfTI file")
@@ -84,7 +87,16 @@ def read(path):
         raise VolumeReadError(
             path, f"a complete NIfTI file of shape {_header_shape(path)}", f"{type(exc).__name__}: {exc}"
         ) from exc
+    if data.ndim == 5 and data.shape[3] == 1 and data.shape[4] > 1:  # (x, y, z, 1, c): a vector per voxel
+        data, channels = data[:, :, :, 0, :], True
     data = check_array(data, path)
+    channel_names = ()
+    if channels:
+        if data.ndim != 4:
+            raise VolumeReadError(path, "a 4th axis of channels (channels=True)", f"shape {data.shape}")
+        if data.shape[3] > MAX_CHANNELS:
+            raise VolumeReadError(path, f"at most {MAX_CHANNELS} channels", f"{data.shape[3]} on the 4th axis")
+        channel_names = tuple(f"channel {c + 1}" for c in range(data.shape[3]))
     space_unit, time_unit = header.get_xyzt_units()
     scale_mm = mm_per_unit(space_unit if space_unit != "unknown" else "", path, default=1.0)
     sform_code, qform_code = int(header["sform_code"]), int(header["qform_code"])
@@ -110,13 +122,15 @@ def read(path):
     slope, intercept = header.get_slope_inter()
     if slope is not None:
         metadata["scl_slope"], metadata["scl_inter"] = float(slope), float(intercept or 0.0)
-    if data.ndim == 4:
+    if channel_names:
+        metadata["channel_count"] = len(channel_names)
+    elif data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
         metadata["frame_interval"] = [float(header["pixdim"][4]), time_unit]
     units, modality = ("HU", "CT") if is_ct else ("a.u.", "MR")
     if int(header["intent_code"]) == NIFTI_INTENT_LABEL:  # the header says label map (core.labels)
         units, modality, metadata["modality_source"] = "", "LABELS", "the header's intent code NIFTI_INTENT_LABEL"
-    return Volume(data, affine, stem(path), units, modality, metadata)
+    return Volume(data, affine, stem(path), units, modality, metadata, channel_names)
 
 
 def _check_size(path, header, compressed):

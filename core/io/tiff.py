@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 
 from .. import cancel
+from ..channels import MAX_CHANNELS
 from ..volume import Volume
 from ._common import (
     VolumeReadError,
@@ -65,7 +66,10 @@ def read(path, spacing=None, channel=None):
         "value_range": list(low_high),
         **extra,
     }
-    if data.ndim == 4:
+    names = metadata.pop("channel_names", ())
+    if names:
+        metadata["channel_count"] = len(names)
+    elif data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
     return Volume(
         data=data,
@@ -74,6 +78,7 @@ def read(path, spacing=None, channel=None):
         units="a.u.",
         modality="MICROSCOPY",
         metadata=metadata,
+        channels=names,
     )
 
 
@@ -141,6 +146,8 @@ def _read_file(path, tifffile, channel):
             stack = series.asarray()
             spacing, source = _file_spacing(tif)
             extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}
+            if "C" in axes and channel is None and series.shape[axes.index("C")] > 1:  # kept as channels
+                extra["channel_names"] = _channel_names(tif, series.shape[axes.index("C")])
     except VolumeReadError:
         raise
     except (tifffile.TiffFileError, OSError, ValueError, IndexError, KeyError) as exc:
@@ -149,11 +156,22 @@ def _read_file(path, tifffile, channel):
 
 
 def _to_xyz(stack, axes, path, channel):
-    """Reorders a tifffile array (named axes, e.g. 'ZYX', 'TZCYX') to (x, y, z[, t])."""
+    """Reorders a tifffile array (named axes, e.g. 'ZYX', 'TZCYX') to (x, y, z[, t]), or with several channels
+    and no ``channel`` chosen to (x, y, z, c): a multichannel volume."""
+    if "C" in axes and channel is None and stack.shape[axes.index("C")] > 1:
+        count = stack.shape[axes.index("C")]
+        if "T" in axes and stack.shape[axes.index("T")] > 1:
+            raise VolumeReadError(
+                path,
+                "channels or frames, not both (pass channel=N for one channel's time series)",
+                f"{count} channels and {stack.shape[axes.index('T')]} frames (axes {axes})",
+            )
+        if count > MAX_CHANNELS:
+            raise VolumeReadError(path, f"at most {MAX_CHANNELS} channels (or pass channel=N)", f"{count} channels")
+        moved = np.moveaxis(stack, axes.index("C"), -1)
+        return _to_xyz(moved, axes.replace("C", "") + "T", path, None)  # (the channels ride where frames go)
     if "C" in axes:
         count = stack.shape[axes.index("C")]
-        if channel is None and count > 1:
-            raise VolumeReadError(path, "one channel (pass channel=N)", f"{count} channels (axes {axes})")
         index = 0 if channel is None else int(channel)
         if not 0 <= index < count:
             raise VolumeReadError(path, f"channel in 0…{count - 1}", repr(channel))
@@ -178,6 +196,19 @@ def _to_xyz(stack, axes, path, channel):
     if "T" in axes:
         order.append(axes.index("T"))
     return np.transpose(stack, order)
+
+
+def _channel_names(tif, count):
+    """The channels' names from OME-XML's Channel elements or ImageJ's Labels, else "channel 1", …"""
+    names = []
+    if tif.is_ome and tif.ome_metadata:
+        try:
+            root = ElementTree.fromstring(tif.ome_metadata)
+            names = [e.attrib.get("Name", "") for e in root.iter() if e.tag.rsplit("}", 1)[-1] == "Channel"]
+        except ElementTree.ParseError:
+            names = []
+    names = [str(n).strip()[:40] for n in names[:count]]
+    return [n or f"channel {c + 1}" for c, n in enumerate(names + [""] * (count - len(names)))]
 
 
 def _file_spacing(tif):

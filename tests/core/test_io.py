@@ -281,6 +281,29 @@ def test_nifti_4d_and_uncompressed(odd_dir):
         assert_jsonable(volume)
 
 
+def test_nifti_vector_axis_and_channels_option_read_channels(tmp_path):
+    """NIfTI's 5D vector layout (x, y, z, 1, c) reads as channels; a 4D file stays a time series unless
+    channels=True says its 4th axis is channels; more channels than one volume holds are refused."""
+    import nibabel
+
+    data = np.arange(4 * 5 * 6 * 2, dtype=np.float32).reshape(4, 5, 6, 1, 2)
+    nibabel.save(nibabel.Nifti1Image(data, np.eye(4)), str(tmp_path / "vector.nii.gz"))
+    volume = io.read(tmp_path / "vector.nii.gz")
+    assert volume.data.shape == (4, 5, 6, 2) and volume.channels == ("channel 1", "channel 2")
+    np.testing.assert_array_equal(volume.data, data[:, :, :, 0, :])
+    assert "frame_count" not in volume.metadata and volume.metadata["channel_count"] == 2
+
+    nibabel.save(nibabel.Nifti1Image(data[:, :, :, 0, :], np.eye(4)), str(tmp_path / "four.nii.gz"))
+    assert io.read(tmp_path / "four.nii.gz").is_series
+    assert io.read(tmp_path / "four.nii.gz", channels=True).channels == ("channel 1", "channel 2")
+    nibabel.save(nibabel.Nifti1Image(np.zeros((4, 5, 6, 9), np.uint8), np.eye(4)), str(tmp_path / "nine.nii.gz"))
+    with pytest.raises(io.VolumeReadError, match="at most 8 channels"):
+        io.read(tmp_path / "nine.nii.gz", channels=True)
+    nibabel.save(nibabel.Nifti1Image(np.zeros((4, 5, 6), np.uint8), np.eye(4)), str(tmp_path / "three.nii.gz"))
+    with pytest.raises(io.VolumeReadError, match="4th axis of channels"):
+        io.read(tmp_path / "three.nii.gz", channels=True)
+
+
 def test_nifti_qform_pixdim_and_micron_units(tmp_path):
     import nibabel
 
@@ -547,6 +570,40 @@ def test_ome_tiff_physical_sizes(odd_dir):
     assert volume.shape == (7, 6, 5)
     np.testing.assert_allclose(volume.spacing, [0.26e-3, 0.25e-3, 0.29e-3])
     assert volume.data[6, 5, 4] == stack[4, 5, 6]
+
+
+def test_multichannel_tiff_reads_every_channel_as_one_volume(tmp_path):
+    """An OME-TIFF with a channel axis (ZCYX) reads as one Volume of shape (x, y, z, C), the channels named from
+    the OME-XML; an ImageJ hyperstack too; channel=N still reads one channel alone."""
+    import tifffile
+
+    stack = np.arange(5 * 2 * 6 * 7, dtype=np.uint16).reshape(5, 2, 6, 7)  # z, c, y, x
+    tifffile.imwrite(
+        str(tmp_path / "two.ome.tif"), stack, ome=True, metadata={"axes": "ZCYX", "Channel": {"Name": ["DAPI", "GFP"]}}
+    )
+    volume = io.read(tmp_path / "two.ome.tif")
+    assert volume.shape == (7, 6, 5) and volume.data.shape == (7, 6, 5, 2)
+    assert volume.channels == ("DAPI", "GFP") and volume.is_multichannel and not volume.is_series
+    assert volume.metadata["channel_count"] == 2 and "frame_count" not in volume.metadata
+    assert volume.data[6, 5, 4, 1] == stack[4, 1, 5, 6]
+    one = io.read(tmp_path / "two.ome.tif", channel=1)
+    assert one.data.shape == (7, 6, 5) and not one.channels
+    np.testing.assert_array_equal(one.data, volume.data[..., 1])
+
+    tifffile.imwrite(str(tmp_path / "hyper.tif"), stack.astype(np.uint8), imagej=True, metadata={"axes": "ZCYX"})
+    hyper = io.read(tmp_path / "hyper.tif")
+    assert hyper.data.shape == (7, 6, 5, 2) and hyper.channels == ("channel 1", "channel 2")
+
+
+def test_multichannel_time_series_tiff_asks_for_one_channel(tmp_path):
+    import tifffile
+
+    tifffile.imwrite(
+        str(tmp_path / "tc.tif"), np.zeros((3, 4, 2, 5, 6), np.uint8), imagej=True, metadata={"axes": "TZCYX"}
+    )
+    with pytest.raises(io.VolumeReadError, match="channels or frames, not both"):
+        io.read(tmp_path / "tc.tif")
+    assert io.read(tmp_path / "tc.tif", channel=0).data.shape == (6, 5, 4, 3)
 
 
 def test_imagej_tiff_spacing(tmp_path):
