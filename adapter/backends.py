@@ -20,6 +20,7 @@ from ..engine import kernel
 from ..nodes import eevee_proxy, osl_material
 from ..nodes import modes as native
 from ..nodes.modes import ModeError
+from . import channels as channel_rows
 from . import grid_files, staging
 from . import labels as label_rows
 from .paths import cache_dir
@@ -107,17 +108,22 @@ class NativeBackend(Backend):
             staging.build_light_rig(scene, obj, "THREE_POINT")  # key, fill and back, placed from the camera's view
         camera = core_camera(scene) if scene.camera is not None else None
         drawn = label_rows.indicator_labels(obj)  # a label map: its labels from indicator grids
-        prepared = use_prepared(
-            obj,
-            tf,
-            mode,
-            cache_dir(context),
-            camera=camera,
-            quality=request.quality,
-            classification=request.classification,
-            computed=request.prepared,
-            labels=drawn,
-        )
+        multichannel = channel_rows.material_inputs(obj) if channel_rows.is_multichannel(obj) else None
+        if multichannel is not None:  # every channel's grid, as imported (no TF-aware sparsity of one field)
+            use_values_only(obj)
+            prepared = {"prepared": False, "why": "a multichannel volume renders its imported channels"}
+        else:
+            prepared = use_prepared(
+                obj,
+                tf,
+                mode,
+                cache_dir(context),
+                camera=camera,
+                quality=request.quality,
+                classification=request.classification,
+                computed=request.prepared,
+                labels=drawn,
+            )
         material = native.build_material(
             obj,
             tf,
@@ -128,6 +134,7 @@ class NativeBackend(Backend):
             anisotropy=request.anisotropy,
             preclassified=request.classification == "PRE",
             labels=None if drawn is None else label_rows.indicator_material(obj, prepared),
+            channels=multichannel,
         )
         if self.name == "EEVEE" and compat.eevee_needs_mesh_proxy():
             eevee_proxy.show_proxy(obj, material)  # 4.3's EEVEE mis-draws Volume objects, not their grids on a mesh
@@ -254,7 +261,7 @@ def prepare_inputs(context, obj, mode, engine, quality, classification):
     """What Apply Mode's long part needs, read from the scene now, as a call a worker thread can make without bpy
     (volume_object.prepare_grids: level of detail, sparsity, the mode's grids, written to the cache); None when
     the renderer prepares nothing that takes long (OSL, the engine, a 4D sequence)."""
-    if engine not in ("CYCLES", "EEVEE") or obj.data.is_sequence:
+    if engine not in ("CYCLES", "EEVEE") or obj.data.is_sequence or channel_rows.is_multichannel(obj):
         return None
     camera = core_camera(context.scene) if context.scene.camera is not None else None
     settings = obj.data.voxel_optics
@@ -285,9 +292,13 @@ def apply_mode(
     backend = get(engine)
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows, prepared)
     backend.check(request)
+    channel_rows.check(obj, mode, engine)
     report = backend.apply(context, obj, request)
     obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)
     classify = obj.data.voxel_optics_classify
+    if channel_rows.is_multichannel(obj):  # one transfer function per channel: the rows say them
+        report["transfer_function"] = channel_rows.describe(obj)
+        return report
     described = describe_transfer_function(transfer_function(obj))
     automatic = classify.preset == "AUTOMATIC" and described == classify.automatic_choice  # (a script may set it)
     chosen = "automatic" if automatic else "preset" if classify.preset not in ("AUTOMATIC", "CUSTOM") else "custom"

@@ -59,6 +59,8 @@ class ImportOptions:
     prune_tolerance: float = 0.0
     labels: str = "AUTO"
     label_table: str = ""
+    channel: int = -1
+    fourth_axis: str = "TIME"
 
     @classmethod
     def of_operator(cls, operator):
@@ -89,6 +91,12 @@ class ImportOptions:
             )
         if self.series_uid:
             options["series_uid"] = self.series_uid
+        if self.channel >= 0 or self.fourth_axis != "TIME":
+            kind = core_io.detect(path) if os.path.isfile(path) else ""
+            if self.channel >= 0 and kind == "tiff":
+                options["channel"] = self.channel
+            if self.fourth_axis == "CHANNELS" and kind == "nifti":
+                options["channels"] = True
         return options
 
     def recorded(self, path):
@@ -104,6 +112,8 @@ class ImportOptions:
             "series_uid": self.series_uid,
             "labels": self.labels,
             "label_table": os.path.abspath(self.label_table) if self.label_table else "",
+            "channel": self.channel,
+            "fourth_axis": self.fourth_axis,
         }
         if self.use_crop:
             options["crop"] = [[int(lo), int(hi)] for lo, hi in zip(self.crop_min, self.crop_max)]

@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from ..core import _deps, cancel
+from ..core import channels as core_channels
 from ..core import labels as core_labels
 from ..core import overlay as core_overlay
 from ..core import prepare as core_prepare
@@ -18,21 +19,44 @@ from ..core.volume import Volume
 from ..nodes import modes
 
 
+def _channel_grids(volume):
+    """A multichannel volume's grids beyond the first: each channel stored relative to its own outside value (so
+    that its empty space is 0, as the value grid's), the offset stamped for read_vdb to add back."""
+    offsets = volume.outside_values()
+    return {
+        core_channels.grid_name(c): Volume(
+            data=volume.data[..., c].astype(np.float32) - np.float32(offsets[c]),
+            affine=volume.affine,
+            name=volume.name,
+            metadata={"value_offset": float(offsets[c])},
+        )
+        for c in range(1, len(volume.channels))
+    }
+
+
+def _value_grid_volume(volume):
+    """The Volume the value grid holds: the volume itself, or a multichannel volume's first channel."""
+    if not volume.is_multichannel:
+        return volume
+    return Volume(volume.data[..., 0], volume.affine, volume.name, volume.units, volume.modality, volume.metadata)
+
+
 def vdb_path_for(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
     """A cache file name unique to the volume's content and scale (never beside the user's data)."""
     digest = core_vdb.content_hash(
-        volume,
+        _value_grid_volume(volume),
         scene_units_per_mm=scene_units_per_mm,
         background=volume.outside_value(),
         prune_tolerance=prune_tolerance,
+        **({"extra_grids": _channel_grids(volume)} if volume.is_multichannel else {}),
     )[:16]
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in volume.name)[:40] or "volume"
     return os.path.join(cache_dir, f"{safe}-{digest}.vdb")
 
 
 def _frames(volume):
-    """A 3D volume as itself; a 4D series as one 3D Volume per frame (last axis)."""
-    if volume.data.ndim == 3:
+    """A 3D or multichannel volume as itself; a 4D series as one 3D Volume per frame (last axis)."""
+    if volume.data.ndim == 3 or volume.is_multichannel:
         return [volume]
     return [
         Volume(
@@ -76,14 +100,20 @@ def write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
         for n, (frame, path) in enumerate(zip(frames, paths)):
             if core_vdb.cache_file_problem(path, key) is None:
                 continue
+            metadata = {"value_offset": offset, "value_units": frame.units, "cache_key": key}
+            channels = {}
+            if frame.is_multichannel:  # one file, one grid per channel (core.channels.grid_name)
+                channels = {"extra_grids": _channel_grids(frame)}
+                metadata.update(channel_names=list(frame.channels), channel_offsets=frame.outside_values())
             with cancel.phase(n / len(frames), (n + 1) / len(frames)):  # (a series' frames share the progress)
                 frame_report = core_vdb.write_vdb(
-                    frame,
+                    _value_grid_volume(frame),
                     path,
                     scene_units_per_mm=scene_units_per_mm,
                     value_offset=offset,
                     prune_tolerance=prune_tolerance,
-                    metadata={"value_offset": offset, "value_units": frame.units, "cache_key": key},
+                    metadata=metadata,
+                    **channels,
                 )
             written.append(path)
             report["cached"] = False
@@ -158,6 +188,10 @@ def create_volume_object(
         settings.affine_json = json.dumps(index_to_scene.tolist())
         settings.grid_shape = tuple(int(n) for n in volume.data.shape[:3])
         label_table = volume.metadata.get("label_table")  # a label map (core.labels): its table, not a preset
+        multichannel = None
+        if volume.is_multichannel:  # one TF per channel (stored with its rows by adapter.channels below)
+            multichannel = core_channels.default_channels(volume.data, volume.channels) if tf is None else tf
+            tf = multichannel.tfs[0]
         automatic = tf is None and label_table is None
         if label_table is not None:  # (stored with its rows by adapter.labels once the object exists)
             label_table = core_labels.LabelTable.from_json(label_table)
@@ -174,11 +208,15 @@ def create_volume_object(
         else:
             classify.preset = tf.name if tf.name in core_transfer.PRESETS else "CUSTOM"
         obj = bpy.data.objects.new(volume.name, data)
-        store_histogram(obj, volume.data)  # the Classify panel draws it
+        store_histogram(obj, volume.data[..., 0] if multichannel else volume.data)  # the Classify panel draws it
         if label_table is not None:
             from . import labels as label_rows
 
             label_rows.store_table(obj, label_table)  # its JSON, the Classify menu's line, the panel's rows
+        if multichannel is not None:
+            from . import channels as channel_rows
+
+            channel_rows.store(obj, multichannel, volume.outside_values())
         context.collection.objects.link(obj)
         for other in context.view_layer.objects.selected:
             if other is not None:  # (an object removed since the view layer's last update)
@@ -225,13 +263,19 @@ def apply_material(obj, scene):
     settings = obj.data.voxel_optics
     mode = settings.mode if settings.mode in modes.NATIVE_MODES else "EMISSION_ABSORPTION"
     engine = settings.engine if settings.engine in ("CYCLES", "EEVEE") else "CYCLES"
+    multichannel = None
+    if settings.channels_json:
+        from . import channels as channel_rows
+
+        multichannel = channel_rows.material_inputs(obj)
     return modes.build_material(
         obj,
         transfer_function(obj),
         mode,
         cutting_planes(scene),
         engine=engine,
-        preclassified=settings.classification == "PRE" and settings.engine == engine,
+        preclassified=settings.classification == "PRE" and settings.engine == engine and multichannel is None,
+        channels=multichannel,
     )
 
 

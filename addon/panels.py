@@ -206,11 +206,48 @@ def draw_labels(layout, context, obj):
     layout.prop(settings, "opacity_scale")
 
 
+class VOXEL_OPTICS_UL_channels(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        row = layout.row(align=True)
+        row.prop(item, "visible", text="", icon="HIDE_OFF" if item.visible else "HIDE_ON", emboss=False)
+        sub = row.row(align=True)
+        sub.ui_units_x = 3.5
+        sub.prop(item, "colour", text="")
+        row.prop(item, "name", text="", emboss=False)
+
+
+def draw_channels(layout, context, obj):
+    """A multichannel volume's Classify panel: one row per channel (visible, colour map, name), the active
+    channel's window and opacity below, the blend, Apply Channels."""
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    layout.label(text=classify.automatic_choice or "Channels", icon="NODE_COMPOSITING")
+    rows = max(2, len(classify.channels))
+    layout.template_list(
+        "VOXEL_OPTICS_UL_channels", "", classify, "channels", classify, "active_channel", rows=rows, maxrows=rows
+    )
+    if 0 <= classify.active_channel < len(classify.channels):
+        row_settings = classify.channels[classify.active_channel]
+        col = layout.column(align=True)
+        col.prop(row_settings, "low")
+        col.prop(row_settings, "high")
+        col.prop(row_settings, "opacity", slider=True)
+    row = layout.row(align=True)
+    row.prop(classify, "channel_blend", expand=True)
+    layout.operator("voxel_optics.auto_channel_windows", icon="SEQ_HISTOGRAM")
+    box = layout.box()
+    box.operator("voxel_optics.apply_channels", icon="CHECKMARK")
+    for n, line in enumerate(wrapped("Apply Channels to see edits (Cycles and EEVEE)", context)):
+        box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+    layout.prop(settings, "opacity_scale")
+
+
 def draw_classify(layout, context):
     obj = active_volume(context)
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
     if settings.label_table_json:  # a label map: its labels, not a transfer function over values
         return draw_labels(layout, context, obj)
+    if settings.channels_json:  # a multichannel volume: one row per channel
+        return draw_channels(layout, context, obj)
     row = layout.row(align=True)
     row.prop(classify, "preset", text="")
     row.operator("voxel_optics.apply_preset", text="Apply")  # (it applies the panel's settings)
@@ -513,6 +550,7 @@ _CLASSES = (
     VOXEL_OPTICS_UL_color_stops,
     VOXEL_OPTICS_UL_opacity_stops,
     VOXEL_OPTICS_UL_labels,
+    VOXEL_OPTICS_UL_channels,
     VIEW3D_PT_voxel_optics,
     DATA_PT_voxel_optics,
     *STEP_PANELS,

@@ -16,6 +16,7 @@ from bpy.props import (
 from ..core import modes as registry
 from ..core import spec as core_spec
 from ..core import transfer_presets
+from ..core.channels import CHANNEL_COLORS
 
 MODE_ITEMS = registry.enum_items(registry.MODES)  # core/modes.py
 ENGINE_ITEMS = registry.enum_items(registry.RENDERERS)
@@ -80,6 +81,10 @@ class VolumeSettings(bpy.types.PropertyGroup):
     label_table_json: StringProperty(
         name="Label Table",
         description="A label map's labels (core.labels.LabelTable as JSON); empty for an intensity volume",
+    )
+    channels_json: StringProperty(
+        name="Channels",
+        description="A multichannel volume's channels and their grid offsets (adapter.channels); empty for one field",
     )
     mode: EnumProperty(name="Mode", items=MODE_ITEMS, default="EMISSION_ABSORPTION")
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
@@ -219,6 +224,47 @@ class LabelRow(bpy.types.PropertyGroup):
     visible: BoolProperty(name="Visible", default=True, update=_label_edited)
 
 
+def _channel_edited(self, context):
+    """A channel row (or the blend) changed: the volume's channels follow (adapter.channels.store_rows)."""
+    from ..adapter import channels
+
+    volume = self.id_data
+    obj = next((o for o in context.scene.objects if o.data == volume), None) if context.scene else None
+    if obj is not None:
+        channels.store_rows(obj)
+
+
+CHANNEL_COLOR_ITEMS = [(name, name.title(), f"A ramp from black to {name.lower()}") for name in CHANNEL_COLORS]
+CHANNEL_BLEND_ITEMS = [
+    ("ADDITIVE", "Additive", "One medium: the channels' extinctions and emissions add (each dims the others)"),
+    ("INDEPENDENT", "Independent", "Each channel drawn as if alone, the images added (no channel hides another)"),
+]
+
+
+class ChannelRow(bpy.types.PropertyGroup):
+    """One channel of a multichannel volume (core.channels): its colour map, window, opacity and visibility."""
+
+    name: StringProperty(name="Name", update=_channel_edited)
+    visible: BoolProperty(name="Visible", default=True, update=_channel_edited)
+    colour: EnumProperty(name="Colour", items=CHANNEL_COLOR_ITEMS, default="GREEN", update=_channel_edited)
+    low: FloatProperty(name="Low", description="Black and clear at this value", precision=4, update=_channel_edited)
+    high: FloatProperty(
+        name="High",
+        description="Full colour and opacity at this value",
+        default=1.0,
+        precision=4,
+        update=_channel_edited,
+    )
+    opacity: FloatProperty(
+        name="Opacity",
+        description="α per reference length at High",
+        min=0.0,
+        max=1.0,
+        default=0.5,
+        update=_channel_edited,
+    )
+
+
 class ClassifySettings(bpy.types.PropertyGroup):
     """Editing state of a volume's transfer function: preset and window, editable stops, histogram, LIT phase."""
 
@@ -252,6 +298,9 @@ class ClassifySettings(bpy.types.PropertyGroup):
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
     labels: CollectionProperty(type=LabelRow)
     active_label: IntProperty(name="Active Label", default=0)
+    channels: CollectionProperty(type=ChannelRow)
+    active_channel: IntProperty(name="Active Channel", default=0)
+    channel_blend: EnumProperty(name="Blend", items=CHANNEL_BLEND_ITEMS, default="ADDITIVE", update=_channel_edited)
 
 
 def _is_cutting_plane(self, obj):
@@ -313,7 +362,16 @@ class SceneSettings(bpy.types.PropertyGroup):
     spec_path: StringProperty(name="Spec", subtype="FILE_PATH", description="The last spec loaded or saved")
 
 
-_CLASSES = (VolumeSettings, PlaneSettings, ColorStop, OpacityStop, LabelRow, ClassifySettings, SceneSettings)
+_CLASSES = (
+    VolumeSettings,
+    PlaneSettings,
+    ColorStop,
+    OpacityStop,
+    LabelRow,
+    ChannelRow,
+    ClassifySettings,
+    SceneSettings,
+)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(_CLASSES)
 
 

@@ -49,6 +49,12 @@ choice, so SHADED, SHADOWS, LIT and ISOSURFACE ask for one channel's volume)."""
 PROJECTIONS = ("MIP", "MINIP", "AVERAGE")
 
 
+def grid_name(c):
+    """The grid of channel ``c`` in a multichannel volume's .vdb: channel 0 is the value grid (``density``, which
+    every part that reads one field reads), the others ``channel_1``, ``channel_2``, …"""
+    return "density" if c == 0 else f"channel_{c}"
+
+
 def default_color(index):
     """The colour map name of channel ``index`` (0-based)."""
     return DEFAULT_COLORS[index % len(DEFAULT_COLORS)]

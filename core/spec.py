@@ -38,6 +38,7 @@ import numpy as np
 
 from . import atomic
 from . import modes as registry
+from .channels import MAX_CHANNELS
 from .io.series import is_series
 
 FORMAT = "voxel_optics.RenderSpec/1"
@@ -51,6 +52,7 @@ QUALITIES = ("DRAFT", "STANDARD", "FINAL")  # nodes.modes.QUALITY's keys (a Blen
 PHASE_FUNCTIONS = registry.PHASES  # every renderer's (core/modes.py): Blender's Volume Scatter's, the engine's
 UNIT_SCALES = ("AUTO", "MM", "UM", "ANGSTROM", "CUSTOM")  # the Import operator's unit_scale items
 LABEL_CHOICES = ("AUTO", "LABELS", "INTENSITY")  # the Import operator's labels items (core.labels)
+FOURTH_AXES = ("TIME", "CHANNELS")  # what a 4D NIfTI's 4th axis is (the Import operator's fourth_axis)
 UNIT_SCALE = {"MM": 0.001, "UM": 1.0, "ANGSTROM": 1.0e4}
 """Scene units per millimetre of the scan for each fixed unit scale (1 mm, 1 µm or 1 Å of the scan → 1 mm)."""
 SMALLEST_VOXEL = 1e-4
@@ -275,6 +277,9 @@ class InputSpec:
     time_series         how a time series plays against the scene's frames, Blender's own sequence settings:
                         {"start": the scene frame its first frame shows at (1), "offset": frames of it skipped (0),
                         "mode": CLIP, EXTEND, REPEAT or PING_PONG past its ends (CLIP)}; None: those defaults.
+    channel             a file with a channel axis (TIFF, OME-TIFF): −1 (the default) imports every channel as one
+                        multichannel volume (core.channels), N channel N alone.
+    fourth_axis         a 4D NIfTI's 4th axis: TIME (a time series, the default) or CHANNELS.
     """
 
     path: str
@@ -288,6 +293,8 @@ class InputSpec:
     labels: str = "AUTO"
     label_table: str = ""
     time_series: Optional[dict] = None
+    channel: int = -1
+    fourth_axis: str = "TIME"
 
     @property
     def sample(self):
@@ -329,6 +336,10 @@ class InputSpec:
             options["labels"] = self.labels
         if self.label_table:
             options["label_table"] = self.label_table
+        if self.channel != -1:
+            options["channel"] = self.channel
+        if self.fourth_axis != "TIME":
+            options["fourth_axis"] = self.fourth_axis
         return options
 
     @classmethod
@@ -398,6 +409,8 @@ class InputSpec:
                 "mode": series_fields.choice("mode", SERIES_MODES, "CLIP"),
             }
             series_fields.done()
+        channel = f.integer("channel", -1, lo=-1, hi=MAX_CHANNELS - 1)
+        fourth_axis = f.choice("fourth_axis", FOURTH_AXES, "TIME")
         f.done()
         return cls(
             path,
@@ -411,6 +424,8 @@ class InputSpec:
             labels,
             label_table,
             time_series,
+            int(channel),
+            fourth_axis,
         )
 
     def to_dict(self):
@@ -433,6 +448,10 @@ class InputSpec:
             d["label_table"] = self.label_table
         if self.time_series is not None:
             d["time_series"] = dict(self.time_series)
+        if self.channel != -1:
+            d["channel"] = self.channel
+        if self.fourth_axis != "TIME":
+            d["fourth_axis"] = self.fourth_axis
         return d
 
 

@@ -53,6 +53,7 @@ def build_material(
     anisotropy=0.0,
     preclassified=False,
     labels=None,
+    channels=None,
 ):
     """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted).
 
@@ -60,6 +61,8 @@ def build_material(
     voxel, then interpolated) instead of classifying the interpolated value.
     labels: (TF over a label map's indices, number of indicator groups): classify from the indicator grids
     (transfer.build_label_group) instead of ``tf``'s table over the values (whose reference length they share).
+    channels: (core.channels.Channels, grid offsets, grid names) of a multichannel volume: every channel's grid
+    classified by its own TF and summed (transfer.build_channels_group); ``tf`` is the first channel's.
     """
     if mode not in NATIVE_MODES:
         raise ModeError(
@@ -73,7 +76,7 @@ def build_material(
     sigma, colour = (
         _preclassified_chain(tree, settings, planes)
         if preclassified
-        else _classification_chain(tree, settings, tf, engine, planes, labels)
+        else _classification_chain(tree, settings, tf, engine, planes, labels, channels)
     )
     _optical_model(tree, mode, sigma, colour, phase, anisotropy)
     if obj.data.materials:
@@ -108,18 +111,19 @@ def _preclassified_chain(tree, settings, planes):
     return sigma, colour
 
 
-def _classification_chain(tree, settings, tf, engine, planes, labels=None):
+def _classification_chain(tree, settings, tf, engine, planes, labels=None, channels=None):
     """(σ socket, colour socket): the grid's value + offset through the TF group (or a label map's indicator
     group) and VO Extinction, masked."""
     links = tree.links
     info = _shader(tree, "ShaderNodeVolumeInfo", (-900, 0))
     tf_node = _shader(tree, "ShaderNodeGroup", (-700, 0))
     owner = settings.id_data.name
-    tf_node.node_tree = (
-        transfer.build_transfer_group(tf, engine, owner=owner)
-        if labels is None
-        else transfer.build_label_group(*labels, engine, owner)
-    )
+    if channels is not None:
+        tf_node.node_tree = transfer.build_channels_group(*channels, engine, owner)
+    elif labels is not None:
+        tf_node.node_tree = transfer.build_label_group(*labels, engine, owner)
+    else:
+        tf_node.node_tree = transfer.build_transfer_group(tf, engine, owner=owner)
     to_data_units = _shader(tree, "ShaderNodeMath", (-800, 0))  # grid value + offset = the data's own value
     to_data_units.operation = "ADD"
     to_data_units.inputs[1].default_value = settings.grid_offset

@@ -172,6 +172,64 @@ def build_label_group(index_tf, groups, engine, owner):
     return tree
 
 
+def build_channels_group(channels, offsets, grid_names, engine, owner):
+    """Create or rebuild `VO TF <owner>` for a multichannel volume in Cycles and EEVEE; returns the node group.
+
+    Per visible channel c: its grid (``grid_names[c]``, an Attribute node) + ``offsets[c]`` through the channel's
+    own LUT group (`VO TF <owner> c<c>`), its thickness rescaled to the first channel's reference length. Out: the
+    summed thickness (σ = Σ σ_c once VO Extinction divides by that length) and the σ-weighted mean colour
+    Σ τ_c·c_c / Σ τ_c, so that an Emission of strength σ emits Σ σ_c·c_c — the additive model of core.channels.
+    The ``Value`` input is unused, kept so that a material links this group as it links a LUT group."""
+    tree = _tf_group(group_name(owner))
+    nodes, links = tree.nodes, tree.links
+    nodes.new("NodeGroupInput").location = (-800, 200)
+    group_out = nodes.new("NodeGroupOutput")
+    reference = channels.tfs[0].unit_distance_voxels
+    weighted = thickness_sum = None
+    for c in channels.shown:
+        y = -c * 260
+        grid = nodes.new("ShaderNodeAttribute")
+        grid.attribute_name = grid_names[c]
+        grid.location = (-800, y)
+        value = nodes.new("ShaderNodeMath")
+        value.operation = "ADD"
+        value.inputs[1].default_value = float(offsets[c])
+        value.location = (-600, y)
+        links.new(grid.outputs["Fac"], value.inputs[0])
+        lut = nodes.new("ShaderNodeGroup")
+        lut.node_tree = build_transfer_group(channels.tfs[c], engine, owner=f"{owner} c{c}")
+        lut.location = (-400, y)
+        links.new(value.outputs[0], lut.inputs["Value"])
+        thickness = nodes.new("ShaderNodeMath")
+        thickness.operation = "MULTIPLY"
+        thickness.inputs[1].default_value = reference / channels.tfs[c].unit_distance_voxels
+        thickness.location = (-200, y)
+        links.new(lut.outputs["Thickness"], thickness.inputs[0])
+        emitted = nodes.new("ShaderNodeVectorMath")
+        emitted.operation = "SCALE"
+        emitted.location = (-200, y - 120)
+        links.new(lut.outputs["Color"], emitted.inputs[0])
+        links.new(thickness.outputs[0], emitted.inputs["Scale"])
+        thickness_sum = _summed(tree, thickness_sum, thickness.outputs[0], "ShaderNodeMath", (0, y))
+        weighted = _summed(tree, weighted, emitted.outputs["Vector"], "ShaderNodeVectorMath", (0, y - 120))
+    group_out.location = (600, 0)
+    if thickness_sum is None:
+        return tree  # (no channel shown: nothing absorbs or emits)
+    guard = nodes.new("ShaderNodeMath")
+    guard.operation = "MAXIMUM"
+    guard.inputs[1].default_value = 1e-12
+    guard.location = (200, 100)
+    links.new(thickness_sum, guard.inputs[0])
+    mean = nodes.new("ShaderNodeVectorMath")
+    mean.operation = "DIVIDE"
+    mean.location = (400, -100)
+    links.new(weighted, mean.inputs[0])
+    links.new(guard.outputs[0], mean.inputs[1])
+    links.new(thickness_sum, group_out.inputs["Thickness"])
+    links.new(mean.outputs["Vector"], group_out.inputs["Color"])
+    return tree
+
+
 def _summed(tree, total, term, kind, location):
     """``total`` + ``term`` (an ADD node of ``kind``), or ``term`` when there is no total yet."""
     if total is None:

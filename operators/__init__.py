@@ -1,8 +1,19 @@
 """Operators: one module per user action, registered together."""
 
 from ..registration import parts_factory
-from . import classify, cutting_plane, grid_files, import_volume, labels, presentation, render, sample, set_mode
+from . import (
+    channels,
+    classify,
+    cutting_plane,
+    grid_files,
+    import_volume,
+    labels,
+    presentation,
+    render,
+    sample,
+    set_mode,
+)
 
 register, unregister = parts_factory(
-    (import_volume, sample, set_mode, cutting_plane, classify, labels, presentation, render, grid_files)
+    (import_volume, sample, set_mode, cutting_plane, classify, labels, channels, presentation, render, grid_files)
 )

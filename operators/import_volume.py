@@ -23,6 +23,7 @@ from ..adapter.staging import frame_camera
 from ..adapter.volume_object import overlapping_volumes, voxel_optics_volumes
 from ..core import io as core_io
 from ..core.cancel import Cancelled
+from ..core.channels import MAX_CHANNELS
 from ._base import InBackground
 
 
@@ -98,6 +99,23 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         "(empty: distinct colours)",
     )
 
+    channel: IntProperty(
+        name="Channel",
+        description="A file with channels (TIFF, OME-TIFF): −1 imports every channel as one multichannel volume, "
+        "N channel N alone",
+        default=-1,
+        min=-1,
+        max=MAX_CHANNELS - 1,
+    )
+    fourth_axis: EnumProperty(
+        name="4th Axis",
+        items=[
+            ("TIME", "Time", "A 4D NIfTI is a time series: one frame per index of its 4th axis"),
+            ("CHANNELS", "Channels", "A 4D NIfTI's 4th axis holds channels: one multichannel volume"),
+        ],
+        default="TIME",
+    )
+
     def draw(self, context):
         """Only the options that apply: raw layout for raw files, the series for DICOM, the custom scale when Custom
         (the dialog once listed every raw and DICOM option for a .nii, with their labels cut off)."""
@@ -124,6 +142,10 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
             col.prop(self, "raw_spacing", text="Spacing (mm)")
         if kind == "dicom":
             layout.prop(self, "series_uid", text="Series UID")
+        if kind == "tiff":
+            layout.prop(self, "channel")
+        if kind == "nifti":
+            layout.prop(self, "fourth_axis")
         layout.prop(self, "prune_tolerance")
         col = layout.column(heading="Labels")
         col.prop(self, "labels", text="Kind")

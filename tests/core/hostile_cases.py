@@ -284,7 +284,25 @@ CASES = [
         lambda d: _part_of_series(d),
         "expected the selected files to be every file the pattern matches",
     ),
+    (
+        "a TIFF with both channels and frames",
+        lambda d: _read(_hyperstack(d, "TZCYX", (3, 4, 2, 5, 6))),
+        "expected channels or frames, not both",
+    ),
+    (
+        "a TIFF with more channels than one volume holds",
+        lambda d: _read(_hyperstack(d, "ZCYX", (4, 9, 5, 6))),
+        "expected at most 8 channels (or pass channel=N), found 9 channels",
+    ),
 ]
+
+
+def _hyperstack(folder, axes, shape):
+    import tifffile
+
+    path = os.path.join(folder, "stack.tif")
+    tifffile.imwrite(path, np.zeros(shape, np.uint8), imagej=True, metadata={"axes": axes})
+    return path
 
 
 def _frames(folder, differ=False):
