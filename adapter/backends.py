@@ -292,7 +292,7 @@ def apply_mode(
     backend = get(engine)
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows, prepared)
     backend.check(request)
-    channel_rows.check(obj, mode, engine)
+    channel_rows.check(obj, mode, engine, classification)
     report = backend.apply(context, obj, request)
     obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)
     classify = obj.data.voxel_optics_classify

@@ -16,8 +16,10 @@ from ..core import modes as registry
 from ..core import vdb as core_vdb
 from ..nodes.modes import ModeError
 
-RENDERERS = ("CYCLES", "EEVEE")
-"""The renderers that draw a multichannel volume (one material reading every channel's grid)."""
+RENDERERS = ("CYCLES", "EEVEE", "VOXEL_OPTICS")
+"""The renderers that draw a multichannel volume: Cycles and EEVEE from one material reading every channel's grid,
+the engine marching the channels (engine/channels.py)."""
+MATERIAL_RENDERERS = ("CYCLES", "EEVEE")
 
 
 def is_multichannel(obj):
@@ -113,20 +115,22 @@ def describe(obj):
     return f"{', '.join(parts) or 'no channel shown'} ({chs.blend.lower()})"
 
 
-def check(obj, mode, engine):
+def check(obj, mode, engine, classification="POST"):
     """A ModeError, before anything changes, for what a multichannel volume cannot be set to."""
     if not is_multichannel(obj):
         return
     if engine not in RENDERERS:
         raise ModeError(
-            f"a multichannel volume renders in {' or '.join(RENDERERS)} for now; found {engine!r} "
+            f"a multichannel volume renders in {', '.join(RENDERERS)} for now; found {engine!r} "
             "(import one channel, channel=N, for the other renderers)"
         )
+    if classification != "POST":
+        raise ModeError(f"a multichannel volume is post-classified (each channel per sample); found {classification!r}")
     offered = [m for m in core_channels.MODES if m in registry.RENDERER_BY_NAME[engine].modes]
     if mode not in offered:
         raise ModeError(f"a multichannel volume renders in {', '.join(offered)} on {engine}; found {mode!r}")
     chs = channels(obj)
-    if chs.blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION":
+    if chs.blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION" and engine in MATERIAL_RENDERERS:
         raise ModeError(
             "Cycles and EEVEE draw the channels as one medium (Additive): Independent blending needs a marcher"
         )

@@ -185,6 +185,29 @@ def default_channels(data, names=()):
     return Channels(tfs, names=list(names))
 
 
+def renders_separately(mode, blend):
+    """Whether ``mode`` under ``blend`` is each visible channel's own render, combined (:func:`combine`): the
+    projections, and INDEPENDENT emission–absorption; else one march of the channels together."""
+    return mode in PROJECTIONS or (blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION")
+
+
+def combine(parts, mode, background, shape):
+    """(image (H, W, 3), alpha (H, W)) of the channels' own renders ``parts`` [(image, alpha)], each over black:
+    the images added; a projection is opaque where any channel's ray reached the volume and the background
+    elsewhere; emission–absorption lets the background through the product of the channels' transparencies."""
+    image, clear = np.zeros(tuple(shape) + (3,)), np.ones(tuple(shape))
+    hit = np.zeros(tuple(shape), dtype=bool)
+    for part_image, part_alpha in parts:
+        image += part_image
+        clear *= 1.0 - np.asarray(part_alpha, dtype=np.float64)
+        hit |= np.asarray(part_alpha) > 0.0
+    background = np.asarray(background, dtype=np.float64).reshape(3)
+    if mode in PROJECTIONS:
+        image[~hit] = background
+        return image, hit.astype(np.float64)
+    return image + clear[..., None] * background, 1.0 - clear
+
+
 def check_mode(mode, blend="ADDITIVE"):
     """A ValueError naming what works, for a mode a multichannel volume does not render in."""
     if mode not in MODES:

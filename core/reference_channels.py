@@ -12,7 +12,7 @@ empty-space skipping (its macrocells hold one field's range).
 import numpy as np
 
 from . import reference
-from .channels import PROJECTIONS, check_mode
+from .channels import check_mode, combine, renders_separately
 
 
 class _Joint:
@@ -29,10 +29,6 @@ class _Joint:
 
     def color(self, values):
         return self.channels.color(values)
-
-
-def _separate(mode, blend):
-    return mode in PROJECTIONS or (blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION")
 
 
 def render_channels(volume_data, index_to_world, channels, camera, mode, **options):
@@ -64,13 +60,9 @@ def render_channels(volume_data, index_to_world, channels, camera, mode, **optio
         data = np.stack([p[0] for p in padded], axis=-1)
         index_to_world = padded[0][1]
         options["cutting_planes"] = list(options.get("cutting_planes", ())) + padded[0][2]
-    if not _separate(mode, channels.blend):
+    if not renders_separately(mode, channels.blend):
         return reference.render(data, index_to_world, _Joint(channels), camera, mode, background=background, **options)
-
-    height, width = camera.resolution_y, camera.resolution_x
-    image, clear = np.zeros((height, width, 3)), np.ones((height, width))
-    stats = {"samples": 0, "mode": mode, "blend": channels.blend, "channels": len(channels.shown)}
-    hit = np.zeros((height, width), dtype=bool)
+    parts, samples = [], 0
     for c in channels.shown:
         part = reference.render(
             np.ascontiguousarray(data[..., c]),
@@ -78,17 +70,11 @@ def render_channels(volume_data, index_to_world, channels, camera, mode, **optio
             channels.tfs[c],
             camera,
             mode,
-            background=(0.0, 0.0, 0.0),
+            background=(0, 0, 0),
             **options,
         )
-        image += part.image
-        clear *= 1.0 - part.alpha
-        hit |= part.alpha > 0.0
-        stats["samples"] += part.stats["samples"]
-    if mode in PROJECTIONS:  # a projection is opaque where a ray reaches the volume: the background elsewhere
-        alpha = hit.astype(np.float64)
-        image[~hit] = background
-    else:
-        alpha = 1.0 - clear
-        image += clear[..., None] * background
+        parts.append((part.image, part.alpha))
+        samples += part.stats["samples"]
+    image, alpha = combine(parts, mode, background, (camera.resolution_y, camera.resolution_x))
+    stats = {"samples": samples, "mode": mode, "blend": channels.blend, "channels": len(channels.shown)}
     return reference.RenderResult(image, alpha, stats)

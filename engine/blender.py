@@ -16,6 +16,7 @@ import time
 import bpy
 import numpy as np
 
+from ..adapter import channels as channel_rows
 from ..adapter import grid_files
 from ..adapter import labels as label_rows
 from ..adapter.paths import ADDON_ID
@@ -27,6 +28,7 @@ from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
 from ..core.transfer import TransferFunction
+from . import channels as engine_channels
 from . import compile_ahead, kernel
 
 STEP_VOXELS = {"DRAFT": 2.0, "STANDARD": 1.0, "FINAL": 0.5}
@@ -111,23 +113,29 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True, frame=None):
             _prepared.pop(old, None)  # this grid's older tables, and all but the newest three other volumes'
         _prepared[key] = scene  # (a scene of several volumes keeps each prepared: at most four, memory bounded)
     prepared = _prepared[key]
-    storage = prepared.data.dtype.name
-    if storage not in _jit_seconds:  # compiled once per install (by a worker), then loaded from the cache
-        started = time.perf_counter()
-        cache = kernel.configure_cache_dir()
-        if cache is not None and not compile_ahead.ready(cache, storage):
-            if compile_ahead.wanted():  # a worker that died, or a cache cleared since enable: start another
-                compile_ahead.start(cache, ADDON_ID, (storage,))
-            if not wait and compile_ahead.pending(cache, storage):
-                raise KernelCompiling(storage)
-            if not compile_ahead.wait(cache, storage, status, cancelled):
-                if cancelled is not None and cancelled():
-                    raise EngineError("cancelled while the render kernel was compiling")
-                if status is not None:  # no worker: compiled here (VOXEL_OPTICS_COMPILE_AHEAD=0, or none could run)
-                    status(f"Voxel Optics: compiling the render kernel for {storage} grids (once per install)")
-        kernel.warm_up((storage,))  # loads what the worker compiled (or compiles here if no worker could run)
-        _jit_seconds[storage] = round(time.perf_counter() - started, 2)
+    ready_kernel(prepared.data.dtype.name, status, cancelled, wait)
     return prepared
+
+
+def ready_kernel(storage, status=None, cancelled=None, wait=True):
+    """Make the kernel for grids stored as ``storage`` ready: compiled once per install (by a worker), then loaded
+    from the cache; without ``wait`` KernelCompiling while a worker compiles it (see :func:`prepared_scene`)."""
+    if storage in _jit_seconds:
+        return
+    started = time.perf_counter()
+    cache = kernel.configure_cache_dir()
+    if cache is not None and not compile_ahead.ready(cache, storage):
+        if compile_ahead.wanted():  # a worker that died, or a cache cleared since enable: start another
+            compile_ahead.start(cache, ADDON_ID, (storage,))
+        if not wait and compile_ahead.pending(cache, storage):
+            raise KernelCompiling(storage)
+        if not compile_ahead.wait(cache, storage, status, cancelled):
+            if cancelled is not None and cancelled():
+                raise EngineError("cancelled while the render kernel was compiling")
+            if status is not None:  # no worker: compiled here (VOXEL_OPTICS_COMPILE_AHEAD=0, or none could run)
+                status(f"Voxel Optics: compiling the render kernel for {storage} grids (once per install)")
+    kernel.warm_up((storage,))  # loads what the worker compiled (or compiles here if no worker could run)
+    _jit_seconds[storage] = round(time.perf_counter() - started, 2)
 
 
 def scene_planes(scene):
@@ -217,7 +225,15 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
             f"{obj.name} is a label map: it is classified per sample (Post-classification); "
             f"{settings.classification.title()} would pass through the labels between two"
         )
-    prepared = prepared_scene(obj, status, cancelled, wait, frame=scene.frame_current)
+    multichannel = channel_rows.is_multichannel(obj)
+    if multichannel and classification != "POST":
+        raise EngineError(f"{obj.name} has channels: each is classified per sample (Post-classification)")
+    if multichannel:  # its channels, together or each alone (engine/channels.py)
+        prepared = engine_channels.prepared(
+            obj, settings.mode, lambda storage: ready_kernel(storage, status, cancelled, wait)
+        )
+    else:
+        prepared = prepared_scene(obj, status, cancelled, wait, frame=scene.frame_current)
     if prepared is None:  # a time series with nothing at this frame (Clip), as Cycles and EEVEE show it
         empty = _world_background(scene, settings.mode) if background is None else background
         image = np.empty((camera.resolution_y, camera.resolution_x, 3), dtype=np.float32)
@@ -239,10 +255,7 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
     if light_direction is not None:
         light_direction = np.linalg.inv(matrix[:3, :3]) @ light_direction
     iso = settings.iso_value if settings.use_iso_value else 0.5 * sum(tf.value_range)
-    image, alpha, stats = kernel.render(
-        prepared,
-        camera,
-        settings.mode,
+    options = dict(
         step_voxels=STEP_VOXELS[settings.quality],
         cutting_planes=list(zip(planes, normals)),
         background=background,
@@ -258,6 +271,10 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         anisotropy=float(np.clip(classify.anisotropy, -ANISOTROPY_LIMIT, ANISOTROPY_LIMIT)),
         light_irradiance=irradiance,
     )
+    if multichannel:
+        image, alpha, stats = engine_channels.render(prepared, camera, settings.mode, **options)
+    else:
+        image, alpha, stats = kernel.render(prepared, camera, settings.mode, **options)
     report = {
         "engine": "VOXEL_OPTICS",
         "mode": settings.mode,
@@ -272,6 +289,8 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
         "volume": obj.name,
         "frame": scene.frame_current,
     }
+    if multichannel:
+        report.update(channels=stats.get("channels"), channel_blend=stats.get("blend"))
     if obj.data.is_sequence:  # which file of the time series this frame showed
         report["series_file"] = os.path.basename(grid_files.frame_values_path(obj, scene.frame_current))
     if settings.mode in ("LIT", "SHADOWS"):

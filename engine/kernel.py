@@ -176,6 +176,9 @@ class KernelScene:
     cell_empty      uint8 per macrocell: 1 where the table opacity is 0 over [min, max] ('POST', 'PARTIAL').
     cell_leap       uint8 per macrocell (:func:`leap_codes`): the box of cells around it that are all empty, or all
                     not, which a ray crosses without looking at each.
+    channels        a multichannel volume's visible channels (:func:`prepare_channels`): (C, n) float32, each row
+                    laid out as ``data``; channel_offsets (C,); channel_tables (lo (C,), scale (C,), colour
+                    (C, n, 3), σ (C, n)). None for one field.
     """
 
     data: np.ndarray
@@ -200,6 +203,9 @@ class KernelScene:
     addresses: tuple = None
     value_offset: float = 0.0
     nearest: bool = False
+    channels: np.ndarray = None
+    channel_offsets: np.ndarray = None
+    channel_tables: tuple = None
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
@@ -551,6 +557,41 @@ def prepare(
     return scene
 
 
+CHANNEL_MODES = ("EMISSION_ABSORPTION", "EMISSION", "XRAY")
+"""The modes the kernel marches a multichannel volume's channels together in (post-classified, no skipping: the
+macrocells hold one field's range); the projections are each channel's own render (engine/blender.py)."""
+
+
+def prepare_channels(
+    volume_data, index_to_world, channels, voxel_size=None, step_voxels=1.0, *, lut_size=DEFAULT_LUT_SIZE
+):
+    """A :class:`KernelScene` of a multichannel volume: ``volume_data`` (nx, ny, nz, C) under ``channels``
+    (core.channels.Channels), its visible channels marched together in :data:`CHANNEL_MODES` (the additive model,
+    core.reference_channels). The first channel is also the scene's one field (its box, its voids)."""
+    data = np.asarray(volume_data)
+    if data.ndim != 4 or data.shape[3] != channels.count:
+        raise ValueError(
+            f"{channels.count} channels need values shaped (nx, ny, nz, {channels.count}), found {data.shape}"
+        )
+    shown = channels.shown
+    if not shown:
+        raise ValueError("no channel is shown: nothing to march (show one, or render the background)")
+    scene = prepare(
+        np.ascontiguousarray(data[..., 0]), index_to_world, channels.tfs[0], voxel_size, step_voxels, lut_size=lut_size
+    )
+    rows = [to_bricks(np.ascontiguousarray(data[..., c], dtype=np.float32)) for c in shown]
+    scene.channels = np.ascontiguousarray(np.stack(rows))
+    scene.channel_offsets = np.zeros(len(shown))
+    tables = [_tf_tables(channels.tfs[c], scene.voxel_size, int(lut_size)) for c in shown]
+    scene.channel_tables = (
+        np.array([t[0] for t in tables], dtype=np.float64),
+        np.array([t[1] for t in tables], dtype=np.float64),
+        np.ascontiguousarray(np.stack([t[2] for t in tables])),
+        np.ascontiguousarray(np.stack([t[3] for t in tables])),
+    )
+    return scene
+
+
 def with_transfer_function(scene, tf, lut_size=DEFAULT_LUT_SIZE):
     """``scene`` classified by another ``tf``: new tables and empty-cell codes, the bricks and macrocells shared
     (a stop edit in the UI redraws the preview from this, without reading or storing the grid again)."""
@@ -636,7 +677,10 @@ def _shading(scene, shading=ShadingParams(), to_light=None, iso_value=None):
 
 def _grid(scene):
     jit = _jit()
-    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset), int(scene.nearest))
+    channels, offsets = scene.channels, scene.channel_offsets
+    if channels is None:
+        channels, offsets = _dummies()["channels"], _dummies()["channel_offsets"]
+    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset), int(scene.nearest), channels, offsets)
 
 
 _DUMMY = {}
@@ -648,6 +692,14 @@ def _dummies():
         _DUMMY["nodes"] = (np.zeros((2, 3)), np.zeros(2), np.zeros(2))
         _DUMMY["psi"] = np.zeros((2, 2), dtype=np.float64)
         _DUMMY["light"] = np.ones(1, dtype=np.float32)
+        _DUMMY["channels"] = np.zeros((0, 1), dtype=np.float32)
+        _DUMMY["channel_offsets"] = np.zeros(0)
+        _DUMMY["channel_tables"] = (
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros((0, 2, 3), np.float32),
+            np.zeros((0, 2), np.float32),
+        )
     return _DUMMY
 
 
@@ -670,6 +722,8 @@ def _tables(scene, step, classification):
         psi=scene.psi_table() if classification in ("PARTIAL", "PREINTEGRATED") else dummies["psi"],
         pieces=PREINTEGRATION_PIECES,
     )
+    lo, scale, color, sigma = dummies["channel_tables"] if scene.channels is None else scene.channel_tables
+    values.update(channel_lo=lo, channel_scale=scale, channel_color=color, channel_sigma=sigma)
     leap = scene.cell_leap
     if classification == "PREINTEGRATED":
         pre = scene.preintegration(step)
@@ -825,6 +879,13 @@ def render(
     started = time.perf_counter()
     _jit()  # loads numba first: a clear ImportError when it is missing
     classification_used = _checked(mode, classification, camera, iso_value)
+    if scene.channels is not None:
+        if mode not in CHANNEL_MODES or classification_used != "POST":
+            raise ValueError(
+                f"the kernel marches a multichannel volume's channels together in {', '.join(CHANNEL_MODES)}, "
+                f"post-classified; found {mode!r}, {classification!r}"
+            )
+        empty_space_skipping = False  # (the macrocells hold the first channel's range)
     if scene.nearest and classification_used != "POST":
         raise ValueError(
             f"a grid sampled nearest (a label map) is classified per sample: classification 'POST', found "

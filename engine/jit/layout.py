@@ -125,10 +125,12 @@ View = _record(
 )
 Grid = _record(
     "Grid",
-    ["values:a", "ax:a", "ay:a", "az:a", "offset", "nearest:i"],
+    ["values:a", "ax:a", "ay:a", "az:a", "offset", "nearest:i", "channels:a", "channel_offsets:a"],
     "The stored grid in bricks (kernel.to_bricks) and its address tables (kernel.address_tables): voxel "
     "(i, j, k) is values[ax[i + 1] + ay[j + 1] + az[k + 1]]; value = stored + offset; nearest 1: sampled at the "
-    "nearest voxel (label maps), else trilinearly.",
+    "nearest voxel (label maps), else trilinearly. A multichannel volume (core.channels): channels (C, n) float32, "
+    "each row a visible channel laid out as values, value = channels[c, …] + channel_offsets[c]; (0, 1) for one "
+    "field.",
 )
 Cells = _record(
     "Cells",
@@ -151,12 +153,17 @@ Tables = _record(
         "s:a",
         "psi:a",
         "pieces:i",
+        "channel_color:a",
+        "channel_sigma:a",
+        "channel_lo:a",
+        "channel_scale:a",
     ],
     "The transfer function's tables (colour, σ, one step's premultiplied RGBA; node i at lo + i/scale); what "
     "full pre-integration reads, all on one sampling of the transfer function (core.preintegrate."
     "SampledTransferFunction): its table (preint), its nodes (node_color, node_sigma at node_lo + i/node_scale) "
     "and the integral S of σ at them (s); Ψ's table; the pieces of a pre-integrated segment "
-    "shorter than a step.",
+    "shorter than a step; a multichannel volume's tables per channel (colour (C, n, 3), σ (C, n), node i of "
+    "channel c at channel_lo[c] + i/channel_scale[c]).",
 )
 Ray = namedtuple("Ray", "ox oy oz dx dy dz rx ry rz wx wy wz t0 t1 u", module=__name__)
 Ray.__doc__ = (

@@ -71,6 +71,27 @@ def _interpolate(flat, grid, st):
 
 
 @njit(inline="always", **_JIT)
+def _interpolate_row(rows, c, grid, st):
+    """:func:`_interpolate` of row ``c`` of ``rows`` (C, n), each row laid out as the grid's values (a multichannel
+    volume's channels: Grid.channels)."""
+    ax, ay, az = grid.ax, grid.ay, grid.az
+    ix, iy, iz, fx, fy, fz = st
+    x0 = ax[ix + 1]
+    x1 = ax[ix + 2]
+    y0 = ay[iy + 1]
+    y1 = ay[iy + 2]
+    z0 = az[iz + 1]
+    z1 = az[iz + 2]
+    c00 = rows[c, x0 + y0 + z0] + fz * (rows[c, x0 + y0 + z1] - rows[c, x0 + y0 + z0])
+    c01 = rows[c, x0 + y1 + z0] + fz * (rows[c, x0 + y1 + z1] - rows[c, x0 + y1 + z0])
+    c10 = rows[c, x1 + y0 + z0] + fz * (rows[c, x1 + y0 + z1] - rows[c, x1 + y0 + z0])
+    c11 = rows[c, x1 + y1 + z0] + fz * (rows[c, x1 + y1 + z1] - rows[c, x1 + y1 + z0])
+    c0 = c00 + fy * (c01 - c00)
+    c1 = c10 + fy * (c11 - c10)
+    return float(c0 + fx * (c1 - c0))
+
+
+@njit(inline="always", **_JIT)
 def _value_at(grid, st):
     """The grid's value on stencil ``st``: the offset plus the stored trilinear value; for a grid sampled nearest
     (Grid.nearest: label maps) the value of the nearest voxel (core.march.nearest_voxel), its stencil's fractions

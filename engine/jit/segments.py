@@ -5,7 +5,7 @@ import math
 from numba import njit
 
 from .layout import *  # noqa: F403  (the kernel's constants and records)
-from .sampling import _lut1, _lut_pos, _lut_rgb, _tf_pos
+from .sampling import _interpolate_row, _lut1, _lut_pos, _lut_rgb, _tf_pos
 
 # -- classification of one segment ------------------------------------------------------------------
 
@@ -181,6 +181,37 @@ def _partial_emission(tables, vf, vb, length):
     wf = length * (sf / 3.0 + sb / 6.0)
     wb = length * (sf / 6.0 + sb / 3.0)
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, 0.0, 0.5 * (sf + sb) * length
+
+
+@njit(inline="always", **_JIT)
+def _channels_segment(settings, grid, tables, st, length):
+    """A multichannel volume's post-classified segment at stencil ``st`` (core.channels' additive model): each
+    channel's value through its own tables, σ = Σ σ_c and the emission Σ σ_c·c_c; (C rgb, opacity, optical depth)
+    as :func:`_post_segment` gives them (XRAY τ only; EMISSION what it emits; the over modes C = (ε/σ)·α)."""
+    sigma = 0.0
+    er = 0.0
+    eg = 0.0
+    eb = 0.0
+    n = tables.channel_sigma.shape[1]
+    for c in range(grid.channels.shape[0]):
+        v = grid.channel_offsets[c] + _interpolate_row(grid.channels, c, grid, st)
+        if v != v:
+            continue
+        i, f = _lut_pos(v, tables.channel_lo[c], tables.channel_scale[c], n)
+        s = tables.channel_sigma[c, i] + f * (tables.channel_sigma[c, i + 1] - tables.channel_sigma[c, i])
+        col = tables.channel_color
+        sigma += s
+        er += s * (col[c, i, 0] + f * (col[c, i + 1, 0] - col[c, i, 0]))
+        eg += s * (col[c, i, 1] + f * (col[c, i + 1, 1] - col[c, i, 1]))
+        eb += s * (col[c, i, 2] + f * (col[c, i + 1, 2] - col[c, i, 2]))
+    tau = sigma * length
+    if settings.mode == M_XRAY:
+        return 0.0, 0.0, 0.0, 0.0, tau
+    if settings.mode == M_EMISSION:
+        return er * length, eg * length, eb * length, 0.0, tau
+    a = -math.expm1(-tau)
+    k = a / sigma if sigma > 0.0 else 0.0
+    return er * k, eg * k, eb * k, a, 0.0
 
 
 @njit(inline="always", **_JIT)

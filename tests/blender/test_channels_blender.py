@@ -130,8 +130,8 @@ def test_a_hidden_or_recoloured_channel_changes_the_picture(two_channel, extensi
     "mode, engine, blend, said",
     [
         ("SHADED", "CYCLES", "ADDITIVE", "renders"),
-        ("EMISSION_ABSORPTION", "VOXEL_OPTICS", "ADDITIVE", "multichannel volume renders in CYCLES or EEVEE"),
-        ("EMISSION_ABSORPTION", "OSL", "ADDITIVE", "multichannel volume renders in CYCLES or EEVEE"),
+        ("SHADED", "VOXEL_OPTICS", "ADDITIVE", "multichannel volume renders in EMISSION_ABSORPTION"),
+        ("EMISSION_ABSORPTION", "OSL", "ADDITIVE", "multichannel volume renders in CYCLES, EEVEE, VOXEL_OPTICS"),
         ("EMISSION_ABSORPTION", "CYCLES", "INDEPENDENT", "Independent blending needs a marcher"),
     ],
 )
@@ -143,6 +143,52 @@ def test_what_a_multichannel_volume_cannot_be_set_to_is_refused(two_channel, tmp
     with pytest.raises(RuntimeError, match=said):
         bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine)
     assert (scene_state(tmp_path / "cache"), obj.data.voxel_optics.applied, obj.active_material.name) == before
+
+
+def test_pre_integration_of_a_multichannel_volume_is_refused(two_channel, tmp_path):
+    obj, _, _ = two_channel
+    before = scene_state(tmp_path / "cache")
+    with pytest.raises(RuntimeError, match="post-classified"):
+        bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS", classification="PREINTEGRATED")
+    assert scene_state(tmp_path / "cache") == before and obj.data.voxel_optics.applied == ""
+
+
+@pytest.mark.parametrize(
+    "mode, blend",
+    [
+        ("EMISSION_ABSORPTION", "ADDITIVE"),
+        ("EMISSION_ABSORPTION", "INDEPENDENT"),
+        ("MIP", "ADDITIVE"),
+        ("EMISSION", "ADDITIVE"),
+    ],
+)
+def test_the_engine_renders_the_channels_as_the_reference_does(two_channel, extension, tmp_path, mode, blend):
+    """Additive emission–absorption and emission march the channels together (kernel.prepare_channels); MIP and
+    Independent blending render each channel and add them (core.channels.combine): the kernel's float32 against the
+    reference's float64 at the same step (the marchers' clamp-to-edge rule, no jitter)."""
+    obj, data, _ = two_channel
+    scene = bpy.context.scene
+    obj.data.voxel_optics_classify.channel_blend = blend
+    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine="VOXEL_OPTICS", jitter=False) == {"FINISHED"}
+    image = render_to_array(scene, tmp_path / "engine.exr")[..., :3].astype(np.float64)
+    report = json.loads(scene["voxel_optics_last_render"])
+    assert report["channels"] == 2 and report["channel_blend"] == blend
+    settings = obj.data.voxel_optics
+    chs = Channels.from_dict(json.loads(settings.channels_json)["channels"])
+    camera = Camera.from_dict(importlib.import_module(extension + ".adapter.scene_camera").core_camera(scene).to_dict())
+    want = render_channels(
+        data,
+        np.array(json.loads(settings.affine_json)),
+        chs,
+        camera,
+        mode,
+        step_voxels=1.0,
+        voxel_size=settings.voxel_size,
+        early_termination=0.99,
+    ).image
+    error = float(np.sqrt(np.mean((image - want) ** 2)))
+    print(f"engine {mode} {blend}: RMSE {error:.2e}, reference max {want.max():.3f}")
+    assert want.max() > 0.2 and error < 2e-3
 
 
 def test_one_channel_of_the_stack_imports_alone(clean_scene, tmp_path):

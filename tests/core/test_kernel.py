@@ -667,3 +667,49 @@ def test_a_new_transfer_function_on_a_prepared_scene_renders_as_a_fresh_one(mode
     np.testing.assert_array_equal(alpha, expected_alpha)
     before, _, _ = kernel.render(kernel.prepare(data, affine, old), camera, mode, jitter=False)
     assert np.abs(before - image).max() > 1e-3
+
+
+# -- multichannel volumes ---------------------------------------------------------------------------------
+
+
+def two_channel_scene():
+    """A Gaussian blob and a sphere as two channels of one grid, each with its own transfer function."""
+    from voxel_optics.core.channels import Channels
+
+    blob, affine = analytic.gaussian_volume(n=20, spacing_mm=1.0, width_mm=4.0, center_mm=(2.0, -1.0, 0.5))
+    sphere, _ = analytic.sphere_volume(n=20, spacing_mm=1.0, radius_mm=6.0, profile="LINEAR")
+    data = np.stack([blob, sphere], axis=-1).astype(np.float32)
+    green = TransferFunction("g", [[0.0, 0.0, 0.0, 0.0], [1.0, 0.1, 1.0, 0.2]], [[0.05, 0.0], [1.0, 0.5]])
+    magenta = colour_tf(0.0, 1.0, peak=0.4)
+    return data, affine, Channels([green, magenta])
+
+
+@pytest.mark.parametrize("mode", kernel.CHANNEL_MODES)
+def test_a_multichannel_volume_marches_its_channels_together_as_the_reference_does(mode):
+    """σ = Σσ_c and Σσ_c·c_c at each sample (core.reference_channels), within the kernel's usual float32 bounds;
+    a hidden channel drops out."""
+    from voxel_optics.core.reference_channels import render_channels
+
+    data, affine, chs = two_channel_scene()
+    camera = view(centre_of(data.shape[:3], affine), 60.0)
+    for visible in ([True, True], [False, True]):
+        chs.visible = visible
+        scene = kernel.prepare_channels(data, affine, chs, step_voxels=0.5)
+        image, alpha, stats = kernel.render(scene, camera, mode, early_termination=None)
+        ref = render_channels(data, affine, chs, camera, mode, step_voxels=0.5)
+        assert rmse(image, ref.image) <= TOLERANCE and rmse(alpha, ref.alpha) <= TOLERANCE, visible
+        assert np.max(np.abs(image - ref.image)) <= MAX_ABS, visible
+        assert np.ptp(ref.image) > 0.05 and not stats["empty_space_skipping"]
+
+
+def test_a_multichannel_scene_refuses_what_the_kernel_does_not_march_together():
+    data, affine, chs = two_channel_scene()
+    scene = kernel.prepare_channels(data, affine, chs)
+    camera = view(centre_of(data.shape[:3], affine), 60.0)
+    with pytest.raises(ValueError, match="channels together in"):
+        kernel.render(scene, camera, "MIP")
+    with pytest.raises(ValueError, match="post-classified"):
+        kernel.render(scene, camera, "EMISSION_ABSORPTION", classification="PREINTEGRATED")
+    chs.visible = [False, False]
+    with pytest.raises(ValueError, match="no channel is shown"):
+        kernel.prepare_channels(data, affine, chs)
