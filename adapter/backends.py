@@ -162,7 +162,15 @@ class OSLBackend(Backend):
         scene, mode, quality = context.scene, request.mode, request.quality
         eevee_proxy.remove_proxy(obj)
         path = grid_files.frame_values_path(obj, scene.frame_current)  # (a time series: this frame's file)
-        values, tf = osl_inputs(obj, path or grid_files.values_paths(obj)[0])
+        channels, shown = {}, True
+        if channel_rows.is_multichannel(obj):  # the first visible channel as the value grid, the others in slots
+            values, tf, extra, independent = channel_rows.osl_inputs(obj, path, mode)
+            channels = dict(channels=extra, channels_independent=independent)
+            shown = values is not None
+            if not shown:  # every channel hidden: the box stays, hidden from renders
+                values, tf = channel_rows.values(obj, path)[..., 0], transfer_function(obj)
+        else:
+            values, tf = osl_inputs(obj, path or grid_files.values_paths(obj)[0])
         osl_material.build_osl_material(
             obj,
             tf,
@@ -174,9 +182,11 @@ class OSLBackend(Backend):
             cache_dir=cache_dir(context),
             volume_data=values,
             nearest=label_rows.is_label_map(obj),
+            **channels,
         )
         bpy.data.materials[osl_material.material_name(obj.name)]["voxel_optics_osl_file"] = path or ""
-        bpy.data.objects[osl_material.box_name(obj.name)].hide_render = path is None  # Clip: nothing this frame
+        box = bpy.data.objects[osl_material.box_name(obj.name)]
+        box.hide_render = path is None or not shown  # Clip: nothing this frame; no channel shown
         report = native.apply_render_settings(scene, obj, "XRAY" if mode == "XRAY" else "EMISSION", "CYCLES", quality)
         report.update(osl_material.apply_osl_render_settings(scene))
         report.update(

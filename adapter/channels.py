@@ -15,10 +15,12 @@ from ..core import channels as core_channels
 from ..core import modes as registry
 from ..core import vdb as core_vdb
 from ..nodes.modes import ModeError
+from ..nodes.osl_material import MAX_OSL_CHANNELS
 
-RENDERERS = ("CYCLES", "EEVEE", "VOXEL_OPTICS")
+RENDERERS = ("CYCLES", "EEVEE", "VOXEL_OPTICS", "OSL")
 """The renderers that draw a multichannel volume: Cycles and EEVEE from one material reading every channel's grid,
-the engine marching the channels (engine/channels.py)."""
+the engine marching the channels (engine/channels.py), the OSL ray-marcher with its channel slots (at most
+nodes.osl_material.MAX_OSL_CHANNELS shown)."""
 MATERIAL_RENDERERS = ("CYCLES", "EEVEE")
 
 
@@ -130,10 +132,28 @@ def check(obj, mode, engine, classification="POST"):
     if mode not in offered:
         raise ModeError(f"a multichannel volume renders in {', '.join(offered)} on {engine}; found {mode!r}")
     chs = channels(obj)
+    if engine == "OSL" and len(chs.shown) > MAX_OSL_CHANNELS:
+        raise ModeError(
+            f"the OSL ray-marcher marches at most {MAX_OSL_CHANNELS} channels together; {len(chs.shown)} are shown "
+            "(hide some, or render with the Voxel Optics engine)"
+        )
     if chs.blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION" and engine in MATERIAL_RENDERERS:
         raise ModeError(
             "Cycles and EEVEE draw the channels as one medium (Additive): Independent blending needs a marcher"
         )
+
+
+def osl_inputs(obj, path, mode):
+    """(values of the first visible channel, its TF, [(values, TF)] of the other visible ones, independent) that the
+    OSL ray-marcher draws ``obj`` with from the values file ``path``, the Opacity Scale applied to every TF; the
+    first two None when no channel is shown."""
+    chs, scale = channels(obj), obj.data.voxel_optics.opacity_scale
+    data = values(obj, path)
+    drawn = [(np.ascontiguousarray(data[..., c]), chs.tfs[c].scaled(scale)) for c in chs.shown]
+    independent = chs.blend == "INDEPENDENT" and mode == "EMISSION_ABSORPTION"
+    if not drawn:
+        return None, None, [], independent
+    return drawn[0][0], drawn[0][1], drawn[1:], independent
 
 
 def material_inputs(obj):

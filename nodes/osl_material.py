@@ -41,6 +41,8 @@ CLASSIFICATIONS = {name: modes.classification(name).code for name in modes.RENDE
 """'POST': classify the midpoint value; 'PREINTEGRATED': full table (core.reference's 'PREINTEGRATED');
 'PARTIAL': Moreland–Angel with the TF-independent Ψ table (colour and extinction linear per segment)."""
 MAX_PLANES = 8
+MAX_OSL_CHANNELS = 4
+"""Channels of a multichannel volume the shader marches together (its Channel1…3 slots beside the value grid)."""
 DEFAULT_MACROCELL_VOXELS = 8
 MAX_SAMPLES = 4
 BOX_MARGIN_VOXELS = 1e-3
@@ -194,6 +196,21 @@ def _finite_range(data):
     return (float(finite.min()), float(finite.max())) if finite.size else (0.0, 0.0)
 
 
+def _cached(cache_dir, stem, kind, key, write):
+    """The image ``<stem>-<kind>-<key>.exr`` in ``cache_dir`` (its info beside it as JSON), ``write(path)`` making
+    it when it is not there whole."""
+    path = os.path.join(cache_dir, f"{stem}-{kind}-{key}.exr")
+    info_path = path + ".json"
+    if os.path.exists(info_path):
+        with open(info_path) as handle:
+            stored = json.load(handle)
+        if os.path.exists(stored.get("path", "")):  # the .exr, or the .tif written without OpenImageIO
+            return (atlas.AtlasInfo if "tiles_x" in stored else atlas.TableInfo)(**stored)
+    info = write(path)
+    atomic.write_text(info_path, json.dumps(info.to_dict()))
+    return info
+
+
 def write_tables(
     data, tf, voxel_size, step, cache_dir, stem, classification="POST", macrocell=DEFAULT_MACROCELL_VOXELS, half=False
 ):
@@ -209,16 +226,7 @@ def write_tables(
     data_range = _finite_range(data)
 
     def cached(kind, key, write):
-        path = os.path.join(cache_dir, f"{stem}-{kind}-{key}.exr")
-        info_path = path + ".json"
-        if os.path.exists(info_path):
-            with open(info_path) as handle:
-                stored = json.load(handle)
-            if os.path.exists(stored.get("path", "")):  # the .exr, or the .tif written without OpenImageIO
-                return (atlas.AtlasInfo if "tiles_x" in stored else atlas.TableInfo)(**stored)
-        info = write(path)
-        atomic.write_text(info_path, json.dumps(info.to_dict()))
-        return info
+        return _cached(cache_dir, stem, kind, key, write)
 
     tables = {"data_range": data_range, "macrocell_size": int(macrocell)}
     tables["values"] = cached(
@@ -307,6 +315,52 @@ def table_parameters(tables):
     if "psi" in tables:
         params.update({"PsiTable": tables["psi"].path, "PsiTableSize": tables["psi"].size})
     return params
+
+
+def channel_parameters(channel_tables, voxel_size, independent=False):
+    """The shader inputs of a multichannel volume's slots 1…3: ``channel_tables`` [(atlas, lut, tf)] of the visible
+    channels after the first (which the value grid's inputs hold); ``independent``: each channel drawn alone
+    (Independent emission–absorption, core.channels)."""
+    if len(channel_tables) + 1 > MAX_OSL_CHANNELS:
+        raise OSLBuildError(
+            f"the OSL ray-marcher marches at most {MAX_OSL_CHANNELS} channels together; found "
+            f"{len(channel_tables) + 1} shown (hide some, or render with the Voxel Optics engine)"
+        )
+    params = {"Channels": 1 + len(channel_tables), "ChannelsIndependent": int(bool(independent))}
+    for slot, (values, lut, tf) in enumerate(channel_tables, start=1):
+        params.update(
+            {
+                f"Channel{slot}Atlas": values.path,
+                f"Channel{slot}Offset": values.value_offset,
+                f"Channel{slot}Scale": values.value_scale,
+                f"Channel{slot}VoidBelow": values.void_below,
+                f"Channel{slot}LUT": lut.path,
+                f"Channel{slot}LUTSize": lut.size,
+                f"Channel{slot}LUTLow": lut.low,
+                f"Channel{slot}LUTHigh": lut.high,
+                f"Channel{slot}ReferenceLength": tf.reference_length(voxel_size),
+            }
+        )
+    return params
+
+
+def write_channel_tables(channels, cache_dir, stem, half=False):
+    """The value atlas and LUT of each (data, tf) in ``channels`` (slots 1…3), written or found in ``cache_dir``
+    as :func:`write_tables` does: [(AtlasInfo, TableInfo, tf)]."""
+    found = []
+    for data, tf in channels:
+        data = np.asarray(data)
+        data_key = _digest(data.shape, str(data.dtype), memoryview(np.ascontiguousarray(data)).cast("B"))
+        values = _cached(
+            cache_dir,
+            stem,
+            "values",
+            _digest(data_key, half, "void-sentinel"),
+            lambda path, data=data: atlas.write_atlas(data, path, half=half),
+        )
+        lut = _cached(cache_dir, stem, "lut", _digest(tf.to_dict()), lambda path, tf=tf: atlas.write_lut(tf, path))
+        found.append((values, lut, tf))
+    return found
 
 
 def shader_parameters(
@@ -488,6 +542,8 @@ def build_osl_box(
     planes=(),
     macrocell=DEFAULT_MACROCELL_VOXELS,
     half=False,
+    channels=(),
+    channels_independent=False,
     **shader_options,
 ):
     """The ray-marcher for a grid: atlases in ``cache_dir``, the box object ``VO OSL box <name>`` and its material.
@@ -498,6 +554,8 @@ def build_osl_box(
                     unparented box is linked (default: the scene's collection).
     ``shader_options`` are :func:`shader_parameters`' (step_voxels, early_termination, empty_space_skipping,
     classification, jitter, iso_value, shading, light_direction); the others :func:`build_osl_material`'s.
+    ``channels``: a multichannel volume's visible channels after the first ([(data, tf)], at most
+    MAX_OSL_CHANNELS − 1), ``volume_data`` and ``tf`` being the first's; ``channels_independent``: each drawn alone.
     Returns (box, material); the shader's parameters are stored as JSON in ``material["voxel_optics_osl"]``
     for the render report.
     """
@@ -512,6 +570,9 @@ def build_osl_box(
     step = float(step_voxels) * float(voxel_size)
     tables = write_tables(volume_data, tf, voxel_size, step, cache_dir, _safe(name), classification, macrocell, half)
     params = shader_parameters(tables, tf, mode, voxel_size, planes=scene_planes(planes), **shader_options)
+    if channels:  # a multichannel volume: its other visible channels in slots 1…3, marched together, no skipping
+        extra = write_channel_tables(channels, cache_dir, _safe(name), half)
+        params.update(channel_parameters(extra, voxel_size, channels_independent), EmptySpaceSkipping=0)
     material = _material(name, params)
     material["voxel_optics_osl"] = json.dumps(
         {
@@ -556,6 +617,7 @@ def build_osl_material(obj, tf, mode, planes=(), cache_dir=None, volume_data=Non
     volume_data      the (nx, ny, nz) grid, when the caller has it (else the .vdb is read).
     shading          core.composite.ShadingParams; light_direction the light's travel (None: headlight).
     half             write the value atlas as 16-bit floats (half the memory, ~5e-4 relative error).
+    channels, channels_independent  a multichannel volume's other visible channels (:func:`build_osl_box`).
 
     The material (``VO OSL <name>``) goes on the box ``VO OSL box <name>``, a child of ``obj`` whose
     object space is index space; ``obj`` is hidden from render (:func:`remove_osl` shows it again).

@@ -40,4 +40,6 @@ def clean_scene(extension, tmp_path):
     scene.render.resolution_percentage = 100
     scene.render.film_transparent = False
     scene.render.engine = "CYCLES"
+    scene.cycles.pixel_filter_type, scene.cycles.filter_width = "BLACKMAN_HARRIS", 1.5  # Cycles' own (a test's
+    # narrow box for rays through pixel centres, nodes.osl_material.apply_osl_render_settings, stays otherwise)
     yield scene

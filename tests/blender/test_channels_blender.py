@@ -131,7 +131,7 @@ def test_a_hidden_or_recoloured_channel_changes_the_picture(two_channel, extensi
     [
         ("SHADED", "CYCLES", "ADDITIVE", "renders"),
         ("SHADED", "VOXEL_OPTICS", "ADDITIVE", "multichannel volume renders in EMISSION_ABSORPTION"),
-        ("EMISSION_ABSORPTION", "OSL", "ADDITIVE", "multichannel volume renders in CYCLES, EEVEE, VOXEL_OPTICS"),
+        ("MIP", "CYCLES", "ADDITIVE", "renders"),
         ("EMISSION_ABSORPTION", "CYCLES", "INDEPENDENT", "Independent blending needs a marcher"),
     ],
 )
@@ -153,6 +153,7 @@ def test_pre_integration_of_a_multichannel_volume_is_refused(two_channel, tmp_pa
     assert scene_state(tmp_path / "cache") == before and obj.data.voxel_optics.applied == ""
 
 
+@pytest.mark.parametrize("engine", ["VOXEL_OPTICS", "OSL"])
 @pytest.mark.parametrize(
     "mode, blend",
     [
@@ -160,19 +161,26 @@ def test_pre_integration_of_a_multichannel_volume_is_refused(two_channel, tmp_pa
         ("EMISSION_ABSORPTION", "INDEPENDENT"),
         ("MIP", "ADDITIVE"),
         ("EMISSION", "ADDITIVE"),
+        ("AVERAGE", "ADDITIVE"),
     ],
 )
-def test_the_engine_renders_the_channels_as_the_reference_does(two_channel, extension, tmp_path, mode, blend):
-    """Additive emission–absorption and emission march the channels together (kernel.prepare_channels); MIP and
-    Independent blending render each channel and add them (core.channels.combine): the kernel's float32 against the
-    reference's float64 at the same step (the marchers' clamp-to-edge rule, no jitter)."""
+def test_the_marchers_render_the_channels_as_the_reference_does(two_channel, extension, tmp_path, engine, mode, blend):
+    """The engine: additive emission–absorption and emission march the channels together (kernel.prepare_channels);
+    the projections and Independent blending render each channel and add them (core.channels.combine). OSL: one
+    shader marches every channel (its slots), projecting each on its own. Both in float32 against the reference's
+    float64 at the same step (the marchers' clamp-to-edge rule, no jitter; OSL's rays through pixel centres)."""
     obj, data, _ = two_channel
     scene = bpy.context.scene
     obj.data.voxel_optics_classify.channel_blend = blend
-    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine="VOXEL_OPTICS", jitter=False) == {"FINISHED"}
+    assert bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine, jitter=False) == {"FINISHED"}
+    if engine == "OSL":
+        importlib.import_module(extension + ".nodes.osl_material").apply_osl_render_settings(
+            scene, samples=1, pixel_centres=True
+        )
     image = render_to_array(scene, tmp_path / "engine.exr")[..., :3].astype(np.float64)
-    report = json.loads(scene["voxel_optics_last_render"])
-    assert report["channels"] == 2 and report["channel_blend"] == blend
+    if engine == "VOXEL_OPTICS":
+        report = json.loads(scene["voxel_optics_last_render"])
+        assert report["channels"] == 2 and report["channel_blend"] == blend
     settings = obj.data.voxel_optics
     chs = Channels.from_dict(json.loads(settings.channels_json)["channels"])
     camera = Camera.from_dict(importlib.import_module(extension + ".adapter.scene_camera").core_camera(scene).to_dict())
@@ -187,7 +195,7 @@ def test_the_engine_renders_the_channels_as_the_reference_does(two_channel, exte
         early_termination=0.99,
     ).image
     error = float(np.sqrt(np.mean((image - want) ** 2)))
-    print(f"engine {mode} {blend}: RMSE {error:.2e}, reference max {want.max():.3f}")
+    print(f"{engine} {mode} {blend}: RMSE {error:.2e}, reference max {want.max():.3f}")
     assert want.max() > 0.2 and error < 2e-3
 
 
