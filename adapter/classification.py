@@ -93,6 +93,11 @@ def store_transfer_function(context, obj, tf, opacity_scale=None, rebuild=True):
     """Make ``tf`` the volume's transfer function: stored JSON, stops and (``rebuild``) its material. A label map
     given a transfer function (a preset, a file, stops) is read as an intensity volume from then on."""
     settings = obj.data.voxel_optics
+    if settings.channels_json:
+        raise ValueError(
+            f"{obj.name} has {len(obj.data.voxel_optics_classify.channels)} channels, each with its own colour map, "
+            "window and opacity: edit the channel rows (Classify panel), or import one channel (Channel N)"
+        )
     if settings.label_table_json:
         settings.label_table_json = ""
         obj.data.voxel_optics_classify.labels.clear()

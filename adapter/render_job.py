@@ -26,6 +26,7 @@ from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
+from . import channels as channel_rows
 from . import grid_files, grid_rebuild, importing, staging
 from . import overlays as overlay_drawing
 from .backends import apply_mode
@@ -36,6 +37,7 @@ from .volume_object import (
     active_volume,
     cutting_planes,
     grid_facts,
+    grid_path,
     index_to_world,
     store_histogram,
     transfer_function,
@@ -259,13 +261,28 @@ def _build(context, spec, tf, with_histogram):
         tf = _transfer_function(spec, data)
     classify = obj.data.voxel_optics_classify
     classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
-    store_transfer_function(context, obj, tf, opacity_scale=tf_spec.opacity_scale, rebuild=False)  # prepare_render
-    classify.preset = tf_spec.preset if tf_spec.preset is not None else "CUSTOM"  # (a file or inline points)
-    classify.use_window = tf_spec.window is not None and tf_spec.window[0] != "percentile"
-    classify.window_min, classify.window_max = tf.value_range
-    if tf_spec.file is not None:
-        classify.tf_file, classify.tf_file_name = spec.resolve(tf_spec.file), tf_spec.name or ""
-    if with_histogram:
+    if channel_rows.is_multichannel(obj):  # its channels (the spec's, else the import's), not one TF
+        if spec.channels is not None:
+            values = channel_rows.values(obj, grid_path(obj))
+            chs = spec.channels.channels_for(values, channel_rows.channels(obj).names, spec.source)
+            channel_rows.store(obj, chs)
+        obj.data.voxel_optics.opacity_scale = tf_spec.opacity_scale
+        data = None  # (its histogram is the first channel's, stored at import)
+    elif spec.channels is not None:
+        raise SpecError(
+            "channels",
+            "an input with a channel axis (a multichannel volume)",
+            "a volume of one field",
+            source=spec.source,
+        )
+    else:
+        store_transfer_function(context, obj, tf, opacity_scale=tf_spec.opacity_scale, rebuild=False)
+        classify.preset = tf_spec.preset if tf_spec.preset is not None else "CUSTOM"  # (a file or inline points)
+        classify.use_window = tf_spec.window is not None and tf_spec.window[0] != "percentile"
+        classify.window_min, classify.window_max = tf.value_range
+        if tf_spec.file is not None:
+            classify.tf_file, classify.tf_file_name = spec.resolve(tf_spec.file), tf_spec.name or ""
+    if with_histogram and data is not None:
         store_histogram(obj, data)
     planes = _add_planes(context, spec, obj)
     _add_boxes(context, spec, obj)
@@ -654,6 +671,9 @@ def spec_from_scene(context, base_dir=None, obj=None):
     spec = core_spec.RenderSpec(
         input=input_spec,
         transfer_function=tf_spec,
+        channels=(
+            core_spec.ChannelsSpec.describe(channel_rows.channels(obj)) if channel_rows.is_multichannel(obj) else None
+        ),
         mode=settings.mode,
         engine=settings.engine,
         classification=settings.classification,

@@ -680,6 +680,81 @@ def _same_function(a, b, tolerance):
 
 
 @dataclass
+class ChannelsSpec:
+    """A multichannel volume's channels (core.channels), as the Classify panel's channel rows hold them.
+
+    channels  one {"color": GREEN, MAGENTA, …, "window": [low, high], "opacity": α at high (0.5), "visible": true}
+              per channel of the data, in order; a window left out is the channel's own 1–99.5 percentiles.
+    blend     ADDITIVE (one medium) or INDEPENDENT (each channel drawn alone, the images added).
+    """
+
+    channels: list
+    blend: str = "ADDITIVE"
+
+    @classmethod
+    def parse(cls, f):
+        from .channels import BLENDS, CHANNEL_COLORS
+
+        items = f.raw("channels")
+        if not isinstance(items, list) or not 1 <= len(items) <= MAX_CHANNELS:
+            raise f.error("channels", f"a list of 1…{MAX_CHANNELS} channels, one per channel of the data", items)
+        parsed = []
+        for n, item in enumerate(items):
+            c = _Fields(item, f"{f.name('channels')}[{n}]", f.source)
+            window = c.vector("window", 2)
+            if window is not None and not window[1] > window[0]:
+                raise c.error("window", "[low, high] with high > low", list(window))
+            parsed.append(
+                {
+                    "color": c.choice("color", tuple(CHANNEL_COLORS), "GRAY"),
+                    "window": None if window is None else list(window),
+                    "opacity": c.number("opacity", 0.5, lo=0.0, hi=1.0),
+                    "visible": c.boolean("visible", True),
+                }
+            )
+            c.done()
+        blend = f.choice("blend", BLENDS, "ADDITIVE")
+        f.done()
+        return cls(parsed, blend)
+
+    def to_dict(self):
+        return {"channels": [_drop_none(dict(c)) for c in self.channels], "blend": self.blend}
+
+    @classmethod
+    def describe(cls, channels):
+        """The spec of core.channels.Channels (colour maps, windows, opacities, visibility, blend)."""
+        rows = [
+            {
+                "color": tf.metadata.get("channel_color", "GRAY"),
+                "window": [float(v) for v in tf.value_range],
+                "opacity": float(tf.opacity_points[:, 1].max()),
+                "visible": bool(visible),
+            }
+            for tf, visible in zip(channels.tfs, channels.visible)
+        ]
+        return cls(rows, channels.blend)
+
+    def channels_for(self, data, names=(), source=None):
+        """The core.channels.Channels of this spec for ``data`` (nx, ny, nz, C); a SpecError when C differs."""
+        from .channels import Channels, channel_tf
+        from .transfer import percentile_window
+
+        if data.ndim != 4 or data.shape[3] != len(self.channels):
+            count = data.shape[3] if data.ndim == 4 else 1
+            raise SpecError(
+                "channels.channels",
+                f"one entry per channel of the input ({count})",
+                f"{len(self.channels)} entries",
+                source,
+            )
+        tfs = [
+            channel_tf(c["color"], c["window"] or percentile_window(data[..., n]), c["opacity"])
+            for n, c in enumerate(self.channels)
+        ]
+        return Channels(tfs, [c["visible"] for c in self.channels], self.blend, list(names))
+
+
+@dataclass
 class CameraSpec:
     """Orbit (around the volume's bounding sphere, as "Camera to Volume") or an explicit camera-to-scene matrix.
 
@@ -1027,6 +1102,7 @@ class RenderSpec:
 
     input: InputSpec
     transfer_function: TransferSpec = field(default_factory=lambda: TransferSpec(preset="grey_ramp"))
+    channels: Optional[ChannelsSpec] = None
     mode: str = "EMISSION_ABSORPTION"
     engine: str = "CYCLES"
     classification: str = "POST"
@@ -1061,6 +1137,9 @@ class RenderSpec:
         tf_fields = f.sub("transfer_function")
         if tf_fields is not None:
             spec.transfer_function = TransferSpec.parse(tf_fields)
+        channels = f.sub("channels")
+        if channels is not None:
+            spec.channels = ChannelsSpec.parse(channels)
         _read_rendering(f, spec)
         _read_staging(f, spec, source)
         animation = f.sub("animation")
@@ -1113,6 +1192,7 @@ class RenderSpec:
             "format": FORMAT,
             "input": self.input.to_dict(),
             "transfer_function": self.transfer_function.to_dict(),
+            **({"channels": self.channels.to_dict()} if self.channels is not None else {}),
             "mode": self.mode,
             "engine": self.engine,
             "quality": self.quality,

@@ -218,3 +218,55 @@ def test_a_stack_of_too_many_channels_is_refused_and_makes_nothing(clean_scene, 
     with pytest.raises(RuntimeError, match="at most 8 channels"):
         bpy.ops.voxel_optics.import_volume(filepath=str(path))
     assert scene_state(tmp_path / "cache") == before
+
+
+def test_a_spec_renders_a_multichannel_stack_with_its_channels_and_saves_them_back(clean_scene, extension, tmp_path):
+    """A render spec's `channels` (core.spec.ChannelsSpec) colour the stack's channels: red shown, the second
+    hidden, so the engine's image has red and nothing else; Save Spec writes the channels back. (Through the Render
+    Spec operator: the batch command's code, adapter.render_job.)"""
+    import tifffile
+    from test_batch import read_pixels, write_spec
+
+    tifffile.imwrite(
+        str(tmp_path / "cells.ome.tif"), np.transpose(two_blobs(), (2, 3, 1, 0)), ome=True, metadata={"axes": "ZCYX"}
+    )
+    spec = write_spec(
+        tmp_path,
+        input={"path": "cells.ome.tif"},
+        channels={"channels": [{"color": "RED", "window": [0, 800]}, {"color": "BLUE", "visible": False}]},
+        mode="EMISSION_ABSORPTION",
+        engine="VOXEL_OPTICS",
+        resolution=[32, 24],
+        output={"path": "cells.exr"},
+    )
+    assert bpy.ops.voxel_optics.render_spec(filepath=spec) == {"FINISHED"}
+    image = read_pixels(tmp_path / "cells.exr")[..., :3]
+    assert image[..., 0].max() > 0.2 and image[..., 1].max() < 1e-6 and image[..., 2].max() < 1e-6
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    saved = json.loads((tmp_path / "saved.json").read_text())["channels"]
+    assert [c["color"] for c in saved["channels"]] == ["RED", "BLUE"]
+    assert saved["channels"][0]["window"] == [0.0, 800.0] and saved["channels"][1]["visible"] is False
+
+
+def test_a_spec_whose_channels_do_not_fit_the_input_is_refused(clean_scene, extension, tmp_path):
+    import tifffile
+    from test_batch import write_spec
+
+    tifffile.imwrite(
+        str(tmp_path / "cells.ome.tif"), np.transpose(two_blobs(), (2, 3, 1, 0)), ome=True, metadata={"axes": "ZCYX"}
+    )
+    np.savez(tmp_path / "one.npz", volume=np.ones((8, 8, 8), np.float32), affine=np.eye(4))
+    for path, said in (("cells.ome.tif", "one entry per channel of the input \\(2\\)"), ("one.npz", "a channel axis")):
+        spec = write_spec(tmp_path, input={"path": path}, channels={"channels": [{"color": "RED"}]})
+        with pytest.raises(RuntimeError, match=said):
+            bpy.ops.voxel_optics.render_spec(filepath=spec)
+
+
+def test_one_transfer_function_for_a_multichannel_volume_is_refused(two_channel):
+    """A preset (or a file, or stops) is one transfer function: a multichannel volume has one per channel, edited in
+    its rows. Refused, saying so, the channels as they were."""
+    obj, _, _ = two_channel
+    before = obj.data.voxel_optics.channels_json
+    with pytest.raises(RuntimeError, match="each with its own colour map"):
+        bpy.ops.voxel_optics.apply_preset(preset="grey_ramp")
+    assert obj.data.voxel_optics.channels_json == before

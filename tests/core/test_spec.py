@@ -265,6 +265,13 @@ def test_round_trip_of_a_full_spec(tmp_path):
         ({"format": "other/2"}, "format", "voxel_optics.RenderSpec/1", '"other/2"'),
         ({"overlays": {"legend": {"labels": 1}}}, "overlays.legend.labels", "[2, 20]", "1"),
         ({"overlays": {"scale_bar": {"position": "MIDDLE"}}}, "overlays.scale_bar.position", "BOTTOM_LEFT", '"MIDDLE"'),
+        ({"channels": {"channels": []}}, "channels.channels", "a list of 1…8 channels", "[]"),
+        ({"channels": {"channels": [{"color": "PURPLE"}]}}, "channels.channels[0].color", "GREEN", '"PURPLE"'),
+        ({"channels": {"channels": [{"window": [5, 1]}]}}, "channels.channels[0].window", "high > low", "[5.0, 1.0]"),
+        ({"channels": {"channels": [{"opacity": 2}]}}, "channels.channels[0].opacity", "[0, 1]", "2"),
+        ({"channels": {"channels": [{}], "blend": "MAX"}}, "channels.blend", "ADDITIVE, INDEPENDENT", '"MAX"'),
+        ({"input": {"path": "v.tif", "channel": 9}}, "input.channel", "[-1, 7]", "9"),
+        ({"input": {"path": "v.nii", "fourth_axis": "DEPTH"}}, "input.fourth_axis", "TIME, CHANNELS", '"DEPTH"'),
     ],
 )
 def test_bad_values_name_field_expected_and_found(change, field, expected, found):
@@ -581,3 +588,28 @@ def test_a_time_series_input_carries_how_it_plays_and_refuses_an_unknown_mode(tm
     (tmp_path / "f" / "vol_0.nii.gz").write_bytes(b"")
     with pytest.raises(SpecError, match="a time series pattern matching two or more files, .* matches 1"):
         spec.check_files()
+
+
+def test_channels_round_trip_and_build_each_channels_transfer_function():
+    """A spec's channels (core.spec.ChannelsSpec): parsed, written back the same, and built for the data: a window
+    left out is the channel's own percentiles; the count must match the data's channels."""
+    d = minimal(
+        input={"path": "cells.ome.tif", "channel": -1},
+        channels={
+            "channels": [
+                {"color": "GREEN", "window": [0, 100], "opacity": 0.3},
+                {"color": "MAGENTA", "visible": False},
+            ],
+            "blend": "INDEPENDENT",
+        },
+    )
+    spec = core_spec.RenderSpec.from_dict(d)
+    again = core_spec.RenderSpec.from_dict(spec.to_dict())
+    assert again.channels == spec.channels and spec.channels.blend == "INDEPENDENT"
+    data = np.stack([np.linspace(0, 50, 1000).reshape(10, 10, 10), np.linspace(1e3, 2e3, 1000).reshape(10, 10, 10)], -1)
+    chs = spec.channels.channels_for(data, ["a", "b"])
+    assert chs.tfs[0].value_range == (0.0, 100.0) and chs.visible == [True, False] and chs.blend == "INDEPENDENT"
+    assert 1000.0 <= chs.tfs[1].value_range[0] < chs.tfs[1].value_range[1] <= 2000.0
+    assert float(chs.tfs[0].opacity_points[:, 1].max()) == 0.3
+    with pytest.raises(core_spec.SpecError, match="one entry per channel of the input"):
+        spec.channels.channels_for(data[..., :1].repeat(3, axis=-1), ["a", "b", "c"])
