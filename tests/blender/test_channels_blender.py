@@ -225,6 +225,7 @@ def test_a_spec_renders_a_multichannel_stack_with_its_channels_and_saves_them_ba
     hidden, so the engine's image has red and nothing else; Save Spec writes the channels back. (Through the Render
     Spec operator: the batch command's code, adapter.render_job.)"""
     import tifffile
+
     from test_batch import read_pixels, write_spec
 
     tifffile.imwrite(
@@ -250,6 +251,7 @@ def test_a_spec_renders_a_multichannel_stack_with_its_channels_and_saves_them_ba
 
 def test_a_spec_whose_channels_do_not_fit_the_input_is_refused(clean_scene, extension, tmp_path):
     import tifffile
+
     from test_batch import write_spec
 
     tifffile.imwrite(
