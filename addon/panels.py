@@ -211,7 +211,7 @@ class VOXEL_OPTICS_UL_channels(bpy.types.UIList):
         row = layout.row(align=True)
         row.prop(item, "visible", text="", icon="HIDE_OFF" if item.visible else "HIDE_ON", emboss=False)
         sub = row.row(align=True)
-        sub.ui_units_x = 3.5
+        sub.ui_units_x = 6.0  # ("Magenta" whole at the default UI scale)
         sub.prop(item, "colour", text="")
         row.prop(item, "name", text="", emboss=False)
 
@@ -228,6 +228,7 @@ def draw_channels(layout, context, obj):
     if 0 <= classify.active_channel < len(classify.channels):
         row_settings = classify.channels[classify.active_channel]
         col = layout.column(align=True)
+        col.label(text=f"{row_settings.name}: window and opacity")
         col.prop(row_settings, "low")
         col.prop(row_settings, "high")
         col.prop(row_settings, "opacity", slider=True)
@@ -236,7 +237,12 @@ def draw_channels(layout, context, obj):
     layout.operator("voxel_optics.auto_channel_windows", icon="SEQ_HISTOGRAM")
     box = layout.box()
     box.operator("voxel_optics.apply_channels", icon="CHECKMARK")
-    for n, line in enumerate(wrapped("Apply Channels to see edits (Cycles and EEVEE)", context)):
+    note = (
+        "Edits show at once in the Voxel Optics viewport; Apply Channels for the other renderers"
+        if settings.engine in LIVE_ENGINES
+        else "Apply Channels to see edits"
+    )
+    for n, line in enumerate(wrapped(note, context)):
         box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
     layout.prop(settings, "opacity_scale")
 

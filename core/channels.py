@@ -176,12 +176,24 @@ class Channels:
         )
 
 
-def default_channels(data, names=()):
-    """Channels for ``data`` (nx, ny, nz, C): channel c coloured :func:`default_color` (c) over its own 1–99.5
-    percentile window (core.transfer.percentile_window), as Fiji's *auto* contrast does per channel."""
+def channel_window(values):
+    """A channel's automatic window: from its background (Otsu's threshold, or the 1st percentile if higher) to
+    its 99.5th percentile, the single-field microscopy rule (core.transfer_presets.default_for): a fluorescence
+    channel's dim background is clear and dark, its signal spans the ramp."""
     from .transfer import percentile_window
+    from .transfer_presets import otsu_threshold
 
-    tfs = [channel_tf(default_color(c), percentile_window(data[..., c])) for c in range(data.shape[-1])]
+    lo, hi = percentile_window(values)
+    background = otsu_threshold(values)
+    if background is not None and lo < background < hi:
+        lo = background
+    return lo, hi
+
+
+def default_channels(data, names=()):
+    """Channels for ``data`` (nx, ny, nz, C): channel c coloured :func:`default_color` (c) over its own
+    :func:`channel_window`."""
+    tfs = [channel_tf(default_color(c), channel_window(data[..., c])) for c in range(data.shape[-1])]
     return Channels(tfs, names=list(names))
 
 

@@ -736,8 +736,7 @@ class ChannelsSpec:
 
     def channels_for(self, data, names=(), source=None):
         """The core.channels.Channels of this spec for ``data`` (nx, ny, nz, C); a SpecError when C differs."""
-        from .channels import Channels, channel_tf
-        from .transfer import percentile_window
+        from .channels import Channels, channel_tf, channel_window
 
         if data.ndim != 4 or data.shape[3] != len(self.channels):
             count = data.shape[3] if data.ndim == 4 else 1
@@ -748,7 +747,7 @@ class ChannelsSpec:
                 source,
             )
         tfs = [
-            channel_tf(c["color"], c["window"] or percentile_window(data[..., n]), c["opacity"])
+            channel_tf(c["color"], c["window"] or channel_window(data[..., n]), c["opacity"])
             for n, c in enumerate(self.channels)
         ]
         return Channels(tfs, [c["visible"] for c in self.channels], self.blend, list(names))

@@ -35,7 +35,7 @@ class VOXEL_OPTICS_OT_apply_channels(_OnMultichannel, bpy.types.Operator):
 
 
 class VOXEL_OPTICS_OT_auto_channel_windows(_OnMultichannel, bpy.types.Operator):
-    """Set each channel's window to its own 1–99.5 percentiles, as Fiji's Auto contrast does"""
+    """Set each channel's window from its background (Otsu's threshold) to its 99.5th percentile"""
 
     bl_idname = "voxel_optics.auto_channel_windows"
     bl_label = "Auto Windows"

@@ -9,7 +9,7 @@ panel's own properties set first as a user would set them:
 
     import    voxel_optics.import_volume (the MRI head), the view turned to the face, then the Import panel
     classify  the Classify panel's preset set, voxel_optics.apply_preset, voxel_optics.compute_histogram (a label
-              map: voxel_optics.show_all_labels, its rows)
+              map: voxel_optics.show_all_labels, its rows; a multichannel volume: voxel_optics.auto_channel_windows)
     mode      the Mode panel's mode and engine (the Voxel Optics engine), voxel_optics.set_mode ("Apply Mode"),
               then the 3D View's shading set to RENDERED: the engine's viewport preview (view_draw)
     cut       voxel_optics.add_cutting_plane (a plane through the middle, turned to keep -X; the preview redraws cut)
@@ -393,6 +393,8 @@ def stop_edit_probe():
     engine = sys.modules[EXTENSION + ".engine.blender"]
     if obj.data.voxel_optics.label_table_json:  # a label map: one label's row edited instead
         return (yield from label_edit_probe(obj, engine))
+    if obj.data.voxel_optics.channels_json:  # a multichannel volume: one channel's row edited instead
+        return (yield from channel_edit_probe(obj, engine))
     stop = classify.opacity_stops[len(classify.opacity_stops) // 2]
     old, function_before = stop.alpha, obj.data.voxel_optics.transfer_function_json
     since = len(LOG["viewport"]["renders"])
@@ -450,6 +452,31 @@ def label_edit_probe(obj, engine):
     }
 
 
+def channel_edit_probe(obj, engine):
+    """A multichannel volume's row edited (its second channel hidden, as the eye icon does): how soon the viewport
+    drew without it; then shown again."""
+    row = obj.data.voxel_optics_classify.channels[1]
+    before = obj.data.voxel_optics.channels_json
+    since = len(LOG["viewport"]["renders"])
+    edited = time.monotonic()
+    row.visible = False
+    drawn = yield from wait_for_viewport(since, 60)
+    seconds = time.monotonic() - edited
+    changed = obj.data.voxel_optics.channels_json != before
+    row.visible = True
+    since = len(LOG["viewport"]["renders"])
+    yield from wait_for_viewport(since, 60)
+    return {
+        "channel_edit": {
+            "channels_changed": changed,
+            "seconds_to_redraw": round(seconds, 3),
+            "viewport_render": drawn,
+            "frame_rate": engine.viewport_frame_rate(),
+            "restored": obj.data.voxel_optics.channels_json == before,
+        }
+    }
+
+
 def wait_for_viewport(since, timeout):
     """Until the engine drew the viewport (an image) after `since` renders, or timeout seconds passed."""
     deadline = time.monotonic() + timeout
@@ -500,6 +527,10 @@ def do_classify():
         result = call("voxel_optics.show_all_labels")
         yield SETTLE
         return {"operator": "voxel_optics.show_all_labels", "result": result}
+    if volume_object().data.voxel_optics.channels_json:  # a multichannel volume: its rows, each channel's window
+        result = call("voxel_optics.auto_channel_windows")
+        yield SETTLE
+        return {"operator": "voxel_optics.auto_channel_windows", "result": result}
     classify = volume_object().data.voxel_optics_classify
     classify.preset = ARGS.preset  # the panel's preset menu, then its Apply button
     result = call("voxel_optics.apply_preset")  # (as the button: the panel's settings)

@@ -204,3 +204,15 @@ def test_default_channels_window_each_channel_and_round_trip():
     assert chs.tfs[0].value_range[1] < 200 < chs.tfs[1].value_range[0]
     again = Channels.from_dict(chs.to_dict())
     assert again.names == ["DAPI", "GFP"] and again.tfs == chs.tfs and again.visible == [True, True]
+
+
+def test_a_channels_automatic_window_starts_at_its_background():
+    """A fluorescence channel is mostly dim background with sparse bright signal: its window starts at the
+    background (Otsu's threshold), so the background is clear, not glowing as from the 1st percentile."""
+    rng = np.random.default_rng(1)
+    values = rng.normal(100.0, 5.0, (20, 20, 20))
+    values[5:9, 5:9, 5:9] = rng.normal(1000.0, 50.0, (4, 4, 4))
+    lo, hi = core_channels.channel_window(values)
+    assert lo > 120.0 and hi > 900.0  # above the background's noise, up to the signal
+    tf = channel_tf("GREEN", (lo, hi))
+    assert float(tf.opacity(np.array([110.0]))[0]) == 0.0
