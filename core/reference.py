@@ -82,6 +82,7 @@ from .channels import Channels
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
 from .transfer import max_opacity_over
+from .transfer2d import is_2d
 
 MODES = modes.names(marched=True) + ("LIT",)
 """Every mode (core/modes.py defines them); LIT as SHADOWS with single scattering (:func:`lit_from_shadows`)."""
@@ -145,6 +146,44 @@ class _PostClassifier:
     def empty_macrocells(self, data, size):
         cells = march.Macrocells(data, size)
         return cells, max_opacity_over(self.tf, cells.minimum, cells.maximum) <= 0.0
+
+
+class _Post2DClassifier(_PostClassifier):
+    """Post-classification by a 2D transfer function (core.transfer2d): σ at the sample's value and gradient
+    magnitude (central differences, as shading's, in value units per voxel), colour at its value."""
+
+    def __init__(self, tf, voxel_size, value_field, gradient_to_world):
+        super().__init__(tf, voxel_size, value_field)
+        self.gradient_to_world = gradient_to_world
+        self.envelope = tf.envelope()
+
+    def _gradients(self, batch):
+        gradient = self.field.gradient(batch.points) @ self.gradient_to_world
+        return np.linalg.norm(gradient, axis=-1) * self.voxel_size
+
+    def _sigma(self, batch):
+        return self.tf.extinction(batch.values, self.voxel_size, self._gradients(batch))
+
+    def light_depth(self, batch):
+        return self._sigma(batch) * batch.lengths
+
+    def lit_voxels(self, data):
+        low, high = _cell_ranges(march.finite_or_nan(data))
+        return _cell_corners(max_opacity_over(self.envelope, low, high) > 0.0, data.shape)
+
+    def segment(self, batch):
+        color = self.tf.color(batch.values)
+        depth = self._sigma(batch) * batch.lengths
+        opacity = composite.opacity_of_depth(depth)
+        return color * opacity[:, None], depth, opacity
+
+    def emission(self, batch):
+        depth = self._sigma(batch) * batch.lengths
+        return self.tf.color(batch.values) * depth[:, None], depth
+
+    def empty_macrocells(self, data, size):
+        cells = march.Macrocells(data, size)
+        return cells, max_opacity_over(self.envelope, cells.minimum, cells.maximum) <= 0.0
 
 
 class _PreClassifier:
@@ -351,6 +390,8 @@ class _Renderer:
             raise ValueError("mode 'ISOSURFACE' needs iso_value (a data value)")
         if not step_voxels > 0:
             raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
+        if is_2d(tf) and classification != "POST" and mode in OPTICAL_MODES:
+            raise ValueError(f"a 2D transfer function is post-classified, found classification {classification!r}")
         self.mode, self.tf, self.shading, self.iso_value = mode, tf, shading, iso_value
         self.index_to_world = np.asarray(index_to_world, dtype=np.float64)
         self.voxel_size = voxel_size_of(self.index_to_world) if voxel_size is None else float(voxel_size)
@@ -373,6 +414,8 @@ class _Renderer:
                 self.classifier = _PreintegratedClassifier(
                     tf, self.voxel_size, self.value_field, self.step, value_range, preintegration_table_size
                 )
+            elif is_2d(tf):
+                self.classifier = _Post2DClassifier(tf, self.voxel_size, self.value_field, self.gradient_to_world)
             else:
                 self.classifier = _PostClassifier(tf, self.voxel_size, self.value_field)
         else:

@@ -91,6 +91,7 @@ from ..core.reference import (
     termination_opacity,
     voxel_size_of,
 )
+from ..core.transfer2d import is_2d
 
 MODES = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].modes
 CLASSIFICATIONS = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].classifications
@@ -402,6 +403,8 @@ def _tf_tables(tf, voxel_size, n):
     value."""
     if n < 2:
         raise ValueError(f"lut_size must be >= 2, found {n}")
+    if is_2d(tf):  # a 2D transfer function: its colours and, for skipping, its largest opacity at each value
+        tf = tf.envelope()
     lo, hi = tf.value_range
     if not hi > lo:
         lo, hi = lo - 0.5, hi + 0.5
@@ -651,6 +654,7 @@ def _settings(scene, step, mode, classification, skip, threshold, **values):
         depth_stop=math.inf if threshold is None else termination_depth(threshold, mode),
         value_min=scene.value_range[0],
         value_max=scene.value_range[1],
+        tf2d=is_2d(scene.tf),
         **values,
     )
 
@@ -694,6 +698,7 @@ def _dummies():
         _DUMMY["light"] = np.ones(1, dtype=np.float32)
         _DUMMY["channels"] = np.zeros((0, 1), dtype=np.float32)
         _DUMMY["channel_offsets"] = np.zeros(0)
+        _DUMMY["table2d"] = (np.zeros((2, 2), dtype=np.float32), 0.0, 1.0, 1.0)
         _DUMMY["channel_tables"] = (
             np.zeros(0),
             np.zeros(0),
@@ -724,6 +729,8 @@ def _tables(scene, step, classification):
     )
     lo, scale, color, sigma = dummies["channel_tables"] if scene.channels is None else scene.channel_tables
     values.update(channel_lo=lo, channel_scale=scale, channel_color=color, channel_sigma=sigma)
+    table2d, lo2d, scale2d, gscale2d = scene.tf.table(scene.voxel_size) if is_2d(scene.tf) else dummies["table2d"]
+    values.update(opacity2d=table2d, lo2d=lo2d, scale2d=scale2d, gscale2d=gscale2d, voxel_size=scene.voxel_size)
     leap = scene.cell_leap
     if classification == "PREINTEGRATED":
         pre = scene.preintegration(step)
@@ -886,6 +893,10 @@ def render(
                 f"post-classified; found {mode!r}, {classification!r}"
             )
         empty_space_skipping = False  # (the macrocells hold the first channel's range)
+    if is_2d(scene.tf) and classification_used != "POST":
+        raise ValueError(
+            f"a 2D transfer function (value × gradient magnitude) is post-classified: 'POST', found {classification!r}"
+        )
     if scene.nearest and classification_used != "POST":
         raise ValueError(
             f"a grid sampled nearest (a label map) is classified per sample: classification 'POST', found "

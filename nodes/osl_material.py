@@ -31,6 +31,7 @@ from mathutils import Matrix, Vector
 from .. import compat
 from ..core import atlas, atomic, geometry, modes, preintegrate, reference
 from ..core.composite import ShadingParams
+from ..core.transfer2d import is_2d
 
 SHADER_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl", "voxel_optics_march.osl")
 SHADER_TEXT = "voxel_optics_march.osl"
@@ -235,6 +236,9 @@ def write_tables(
     tables["macrocells"] = cached(
         "macrocells", _digest(data_key, macrocell), lambda path: atlas.write_macrocell_atlas(data, path, macrocell)[0]
     )
+    if is_2d(tf):  # a 2D transfer function: its thickness table; the LUT and emptiness of its envelope
+        tables["thickness_2d"] = cached("thickness2d", tf_key, lambda path: atlas.write_thickness_2d(tf, path))
+        tf = tf.envelope()
     tables["lut"] = cached("lut", tf_key, lambda path: atlas.write_lut(tf, path))
     if classification == "PREINTEGRATED":
         # one sampling of the TF for everything pre-integration reads: table, nodes and emptiness
@@ -314,6 +318,10 @@ def table_parameters(tables):
         )
     if "psi" in tables:
         params.update({"PsiTable": tables["psi"].path, "PsiTableSize": tables["psi"].size})
+    if "thickness_2d" in tables:
+        thickness = tables["thickness_2d"]
+        params.update({"TF2D": 1, "Thickness2DTable": thickness.path, "Thickness2DValues": thickness.size})
+        params.update({"Thickness2DLow": thickness.low, "Thickness2DHigh": thickness.high})
     return params
 
 
@@ -398,6 +406,8 @@ def shader_parameters(
         )
     if not step_voxels > 0:
         raise OSLBuildError(f"step_voxels must be > 0, found {step_voxels}")
+    if is_2d(tf) and classification != "POST":
+        raise OSLBuildError(f"a 2D transfer function is post-classified: 'POST', found {classification!r}")
     lo_value, hi_value = tf.value_range
     params = {
         "Mode": MODES[mode],
@@ -419,8 +429,11 @@ def shader_parameters(
         if light_direction is None
         else tuple(geometry.unit_vector(light_direction, "light_direction")),
         "PlaneCount": len(planes),
+        "VoxelSize": float(voxel_size),
         **table_parameters(tables),
     }
+    if is_2d(tf):
+        params.update(Thickness2DGradients=tf.opacity_table.shape[1], Thickness2DGradientMax=tf.gradient_max)
     for index, (point, normal) in enumerate(planes):
         params[f"Plane{index}Point"] = tuple(float(x) for x in point)
         params[f"Plane{index}Normal"] = tuple(float(x) for x in normal)

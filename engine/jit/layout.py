@@ -78,10 +78,12 @@ Settings = _record(
         "background:3",
         "value_min",
         "value_max",
+        "tf2d:i",
     ],
     "What to compute. skip: empty-space skipping; stop_at_extremum: MIP/MINIP end at the volume's max/min "
     "(value_max/value_min); t_stop: over modes end where T <= t_stop; depth_stop: XRAY ends where τ reaches it; "
-    "light_pass: 1 for SHADOWS' light pass (items are voxels); chunk: pixels per work item.",
+    "light_pass: 1 for SHADOWS' light pass (items are voxels); chunk: pixels per work item; tf2d: 1 when σ comes "
+    "from the 2D table over value × gradient magnitude (core.transfer2d; Tables.opacity2d).",
 )
 Shading = _record(
     "Shading",
@@ -157,13 +159,20 @@ Tables = _record(
         "channel_sigma:a",
         "channel_lo:a",
         "channel_scale:a",
+        "opacity2d:a",
+        "lo2d",
+        "scale2d",
+        "gscale2d",
+        "voxel_size",
     ],
     "The transfer function's tables (colour, σ, one step's premultiplied RGBA; node i at lo + i/scale); what "
     "full pre-integration reads, all on one sampling of the transfer function (core.preintegrate."
     "SampledTransferFunction): its table (preint), its nodes (node_color, node_sigma at node_lo + i/node_scale) "
     "and the integral S of σ at them (s); Ψ's table; the pieces of a pre-integrated segment "
     "shorter than a step; a multichannel volume's tables per channel (colour (C, n, 3), σ (C, n), node i of "
-    "channel c at channel_lo[c] + i/channel_scale[c]).",
+    "channel c at channel_lo[c] + i/channel_scale[c]); a 2D transfer function's σ (nv, ng) per scene unit, node "
+    "(i, j) at value lo2d + i/scale2d and gradient magnitude j/gscale2d (value units per voxel: |∇f| in scene "
+    "units × voxel_size).",
 )
 Ray = namedtuple("Ray", "ox oy oz dx dy dz rx ry rz wx wy wz t0 t1 u", module=__name__)
 Ray.__doc__ = (

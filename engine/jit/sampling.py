@@ -219,6 +219,36 @@ def _power(base, exponent):
 
 
 @njit(inline="always", **_JIT)
+def _gradient_magnitude(shading, grid, st):
+    """|∇f| in scene units on stencil ``st``: the interpolated central differences (:func:`_gradient_at`) mapped to
+    scene space (shading.gradient_to_world), as shading reads them."""
+    gi, gj, gk = _gradient_at(grid, st)
+    m = shading.gradient_to_world
+    gx = gi * m[0] + gj * m[3] + gk * m[6]
+    gy = gi * m[1] + gj * m[4] + gk * m[7]
+    gz = gi * m[2] + gj * m[5] + gk * m[8]
+    return math.sqrt(gx * gx + gy * gy + gz * gz)
+
+
+@njit(inline="always", **_JIT)
+def _sigma_2d(tables, v, g):
+    """σ of a 2D transfer function at value ``v`` and gradient magnitude ``g`` (value units per voxel): bilinear in
+    Tables.opacity2d, clamped at its edges (core.transfer2d.TransferFunction2D.opacity)."""
+    t = tables.opacity2d
+    nv = t.shape[0]
+    ng = t.shape[1]
+    u = min(max((v - tables.lo2d) * tables.scale2d, 0.0), nv - 1.0)
+    w = min(max(g * tables.gscale2d, 0.0), ng - 1.0)
+    i = min(int(u), nv - 2)
+    j = min(int(w), ng - 2)
+    fu = u - i
+    fw = w - j
+    low = t[i, j] + fw * (t[i, j + 1] - t[i, j])
+    high = t[i + 1, j] + fw * (t[i + 1, j + 1] - t[i + 1, j])
+    return low + fu * (high - low)
+
+
+@njit(inline="always", **_JIT)
 def _lighting(shading, grid, st, lights, two_sided):
     """Blinn–Phong (factor, highlight) on stencil ``st`` (:func:`_stencil`): k_a + k_d·max(0, n·l), k_s·max(0, n·h)^p.
 

@@ -5,7 +5,7 @@ import math
 from numba import njit
 
 from .layout import *  # noqa: F403  (the kernel's constants and records)
-from .sampling import _interpolate_row, _lut1, _lut_pos, _lut_rgb, _tf_pos
+from .sampling import _gradient_magnitude, _interpolate_row, _lut1, _lut_pos, _lut_rgb, _sigma_2d, _tf_pos
 
 # -- classification of one segment ------------------------------------------------------------------
 
@@ -181,6 +181,22 @@ def _partial_emission(tables, vf, vb, length):
     wf = length * (sf / 3.0 + sb / 6.0)
     wb = length * (sf / 6.0 + sb / 3.0)
     return rf * wf + rb * wb, gf * wf + gb * wb, bf * wf + bb * wb, 0.0, 0.5 * (sf + sb) * length
+
+
+@njit(inline="always", **_JIT)
+def _segment_2d(settings, shading, grid, tables, st, v, length):
+    """A post-classified segment of a 2D transfer function (core.transfer2d): σ at the sample's value and gradient
+    magnitude, colour at its value; (C rgb, opacity, optical depth) as :func:`_post_segment` gives them."""
+    g = _gradient_magnitude(shading, grid, st) * tables.voxel_size
+    tau = _sigma_2d(tables, v, g) * length
+    if settings.mode == M_XRAY:
+        return 0.0, 0.0, 0.0, 0.0, tau
+    i, f = _tf_pos(tables, v)
+    r, gr, b = _lut_rgb(tables.color, i, f)
+    if settings.mode == M_EMISSION:
+        return r * tau, gr * tau, b * tau, 0.0, tau
+    a = -math.expm1(-tau)
+    return r * a, gr * a, b * a, a, 0.0
 
 
 @njit(inline="always", **_JIT)

@@ -611,3 +611,20 @@ def test_osl_volumes_one_behind_the_other_multiply_their_transmittance(clean_sce
     first, second = (_osl_alone(clean_scene, volumes, obj, tmp_path / f"{obj.name}.exr") for obj in volumes)
     assert first.min() < 0.9 and second.min() < 0.9
     np.testing.assert_allclose(both, first * second, atol=2e-3)
+
+
+@pytest.mark.parametrize("mode", ["XRAY", "EMISSION", "EMISSION_ABSORPTION", "SHADED"])
+@pytest.mark.parametrize("volume", ["sphere", "ramp"])
+def test_a_2d_transfer_function_matches_the_reference(volume, mode, tmp_path):
+    """σ over value × gradient magnitude (core.transfer2d: Levoy's contours at two iso values), the shader's
+    thickness table against the reference's bilinear thickness; a 1D TF of its envelope gives another image."""
+    from voxel_optics.core.transfer2d import levoy_iso_contours
+
+    base = scene_named(volume)
+    tf = levoy_iso_contours(GREY, [0.3, 0.6], [0.7, 0.5], thickness=1.5, value_range=(0.0, 1.0), gradient_max=0.2)
+    setup = Scene(base.name + "-2d", base.data, base.affine_mm, tf, base.camera, 0.5, planes=base.planes)
+    image, expected = render_both(setup, mode, tmp_path)
+    assert np.ptp(expected) > 0.05, "a blank reference image tests nothing"
+    assert rmse(image, expected) <= TOLERANCE, f"{volume} {mode} 2D: RMSE {rmse(image, expected):.2e}"
+    flat = Scene(base.name + "-envelope", base.data, base.affine_mm, tf.envelope(), base.camera, 0.5, planes=base.planes)
+    assert rmse(render_both(flat, mode, tmp_path)[1], expected) > 10 * TOLERANCE

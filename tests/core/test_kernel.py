@@ -713,3 +713,39 @@ def test_a_multichannel_scene_refuses_what_the_kernel_does_not_march_together():
     chs.visible = [False, False]
     with pytest.raises(ValueError, match="no channel is shown"):
         kernel.prepare_channels(data, affine, chs)
+
+
+# -- 2D transfer functions ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ("EMISSION_ABSORPTION", "EMISSION", "XRAY", "SHADED"))
+def test_a_2d_transfer_function_matches_the_reference(mode):
+    """σ from value × gradient magnitude (core.transfer2d): Levoy's contours around two iso values of a sphere of
+    linear profile and of the Marschner–Lobb field, the kernel's float32 against the reference's float64."""
+    from voxel_optics.core.transfer2d import levoy_iso_contours
+
+    for data, affine in (sphere_scene()[:2], marschner_lobb_scene()[:2]):
+        tf = levoy_iso_contours(colour_tf(), [0.3, 0.6], [0.6, 0.4], thickness=1.5, value_range=(0.0, 1.0))
+        extent = float(np.max(np.array(data.shape) * np.linalg.norm(affine[:3, :3], axis=0)))
+        camera = view(centre_of(data.shape, affine), 3.0 * extent)
+        scene = kernel.prepare(data, affine, tf, step_voxels=0.5)
+        image, alpha, _ = kernel.render(scene, camera, mode, early_termination=None)
+        ref = reference.render(data, affine, tf, camera, mode, step_voxels=0.5)
+        assert rmse(image, ref.image) <= TOLERANCE and np.max(np.abs(image - ref.image)) <= 10 * MAX_ABS, mode
+        assert np.ptp(ref.image) > 0.05
+        flat = reference.render(data, affine, tf.envelope(), camera, mode, step_voxels=0.5)
+        assert rmse(flat.image, ref.image) > 10 * TOLERANCE  # (the gradient axis matters here)
+
+
+def test_a_2d_transfer_function_skips_only_space_its_envelope_leaves_empty():
+    from voxel_optics.core.transfer2d import levoy_iso_contours
+
+    data, affine, _ = sphere_scene()
+    tf = levoy_iso_contours(colour_tf(), [0.5], [0.7], thickness=1.0, value_range=(0.0, 1.0), gradient_max=0.3)
+    camera = view(centre_of(data.shape, affine), 60.0)  # (the sphere: 20 mm across)
+    scene = kernel.prepare(data, affine, tf, step_voxels=0.5)
+    skipped = kernel.render(scene, camera, "EMISSION_ABSORPTION", early_termination=None, empty_space_skipping=True)
+    full = kernel.render(scene, camera, "EMISSION_ABSORPTION", early_termination=None, empty_space_skipping=False)
+    assert np.max(np.abs(skipped[0] - full[0])) <= 1e-6 and skipped[2]["samples"] < full[2]["samples"]
+    with pytest.raises(ValueError, match="post-classified"):
+        kernel.render(scene, camera, "EMISSION_ABSORPTION", classification="PREINTEGRATED")
