@@ -23,6 +23,7 @@ from ..nodes.modes import ModeError
 from . import channels as channel_rows
 from . import grid_files, staging
 from . import labels as label_rows
+from . import transfer2d as two_d
 from .paths import cache_dir
 from .scene_camera import core_camera
 from .volume_object import (
@@ -200,6 +201,8 @@ def osl_inputs(obj, path):
     """(values, transfer function) OSL marches for ``obj`` from the values file ``path``: the values with the
     Opacity Scale applied to the TF, as the native materials apply it; a label map renumbered (adapter.labels)."""
     values, tf = core_vdb.read_vdb(path, grid_name="density").data, optical_tf(obj)
+    if two_d.is_2d(obj):  # a 2D transfer function: the shader's thickness table over value × gradient
+        tf = two_d.optical_2d(obj)
     if label_rows.is_label_map(obj):  # renumbered labels sampled nearest, as the engine draws them
         values, index_tf = label_rows.engine_inputs(obj, values)
         tf = index_tf.scaled(obj.data.voxel_optics.opacity_scale)
@@ -279,6 +282,13 @@ def prepare_inputs(context, obj, mode, engine, quality, classification):
     return functools.partial(prepare_grids, *arguments, quality, classification, label_rows.indicator_labels(obj))
 
 
+def check_volume(obj, mode, engine, classification):
+    """A ModeError, before any work, for what the volume's own classification rules out on ``engine``: a
+    multichannel volume's modes and renderers (adapter.channels), a 2D transfer function's (adapter.transfer2d)."""
+    channel_rows.check(obj, mode, engine, classification)
+    two_d.check(obj, engine, classification)
+
+
 def applied_key(mode, engine, quality, classification):
     """What the Mode panel compares with its settings to say whether Apply Mode is still to be pressed."""
     return "|".join((mode, engine, quality, classification))
@@ -302,7 +312,7 @@ def apply_mode(
     backend = get(engine)
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows, prepared)
     backend.check(request)
-    channel_rows.check(obj, mode, engine, classification)
+    check_volume(obj, mode, engine, classification)
     report = backend.apply(context, obj, request)
     obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)
     classify = obj.data.voxel_optics_classify

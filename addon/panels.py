@@ -19,6 +19,7 @@ from ..adapter.classification import LIVE_ENGINES
 from ..adapter.volume_object import active_volume
 from ..core import overlay as core_overlay
 from ..core import transfer as core_transfer
+from ..core import transfer2d as core_2d
 from ..engine.blender import viewport_frame_rate
 
 HISTOGRAM_SIZE = (128, 128)  # square: Blender draws an icon square, so a wide picture sat in an empty box
@@ -308,6 +309,7 @@ def draw_classify(layout, context):
         row.operator("voxel_optics.load_stops", icon="LOOP_BACK")
         for n, line in enumerate(wrapped(_stops_note(settings), context)):
             box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+    draw_boundaries(layout, context, obj)
     box = layout.box()
     box.prop(classify, "tf_file")
     box.prop(classify, "tf_file_name")
@@ -315,6 +317,70 @@ def draw_classify(layout, context):
     op.filepath, op.name = classify.tf_file, classify.tf_file_name
     op.use_window, op.window_min, op.window_max = classify.use_window, classify.window_min, classify.window_max
     layout.prop(settings, "opacity_scale")
+
+
+def histogram2d_icon(obj):
+    """The icon id of the joint histogram (value × gradient magnitude) with the 2D function drawn over it, as
+    :func:`histogram_icon` makes the 1D one (None without a histogram)."""
+    collection = _previews.get("main")
+    classify, settings = obj.data.voxel_optics_classify, obj.data.voxel_optics
+    if collection is None or not classify.histogram2d_json:
+        return None
+    prefix = f"2d|{obj.data.name_full}|"
+    key = prefix + str(hash((classify.histogram2d_json, settings.transfer_2d_json)))
+    preview = collection.get(key)
+    if preview is None:
+        for stale in [k for k in collection if k.startswith(prefix)]:
+            del collection[stale]
+        record = json.loads(classify.histogram2d_json)
+        tf2d = (
+            core_2d.TransferFunction2D.from_dict(json.loads(settings.transfer_2d_json))
+            if settings.transfer_2d_json
+            else None
+        )
+        image = core_2d.picture(
+            np.asarray(record["counts"], float), record["value_range"], record["gradient_max"], tf2d, *HISTOGRAM_SIZE
+        )
+        preview = collection.new(key)
+        preview.image_size = HISTOGRAM_SIZE
+        preview.image_pixels_float = np.ascontiguousarray(image[::-1]).ravel()  # Blender's rows go bottom-up
+    return preview.icon_id
+
+
+def draw_boundaries(layout, context, obj):
+    """The 2D box: the joint histogram (value along, gradient magnitude up: boundaries are its arcs) with the 2D
+    function over it, the iso values, Show Boundaries and Clear 2D."""
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    box = layout.box()
+    box.label(text="Boundaries: value × gradient (2D)", icon="IPO_EASE_IN_OUT")
+    if not classify.histogram2d_json:
+        box.operator("voxel_optics.histogram_2d", icon="SEQ_HISTOGRAM")
+        return
+    icon = None
+    try:
+        icon = histogram2d_icon(obj)
+    except (ValueError, KeyError, TypeError, AttributeError):
+        icon = None
+    if icon:
+        box.template_icon(icon_value=icon, scale=_icon_scale(context))
+    record = json.loads(classify.histogram2d_json)
+    box.label(text=f"gradient 0 … {record['gradient_max']:.4g} {settings.units} per voxel")
+    col = box.column(align=True)
+    col.prop(classify, "boundary_count")
+    for n in range(classify.boundary_count):
+        col.prop(classify, "boundary_values", index=n, text=f"Iso {n + 1}")
+    col.prop(classify, "boundary_opacity", slider=True)
+    col.prop(classify, "boundary_thickness")
+    row = box.row(align=True)
+    row.operator("voxel_optics.apply_boundaries", icon="CHECKMARK")
+    row.operator("voxel_optics.clear_2d", text="", icon="X")
+    note = (
+        f"In use: {json.loads(settings.transfer_2d_json)['metadata'].get('rule', '2D')} (the engine and OSL)"
+        if settings.transfer_2d_json
+        else "Not in use: classified by value alone"
+    )
+    for n, line in enumerate(wrapped(note, context)):
+        box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
 
 
 def _stops_note(settings):

@@ -82,6 +82,10 @@ class VolumeSettings(bpy.types.PropertyGroup):
         name="Label Table",
         description="A label map's labels (core.labels.LabelTable as JSON); empty for an intensity volume",
     )
+    transfer_2d_json: StringProperty(
+        name="2D Transfer Function",
+        description="Opacity over value × gradient magnitude (core.transfer2d as JSON); empty: the 1D function alone",
+    )
     channels_json: StringProperty(
         name="Channels",
         description="A multichannel volume's channels and their grid offsets (adapter.channels); empty for one field",
@@ -298,6 +302,17 @@ class ClassifySettings(bpy.types.PropertyGroup):
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
     labels: CollectionProperty(type=LabelRow)
     active_label: IntProperty(name="Active Label", default=0)
+    histogram2d_json: StringProperty(name="2D Histogram", description="Counts over value × gradient magnitude")
+    boundary_count: IntProperty(name="Boundaries", description="How many iso values", default=1, min=1, max=3)
+    boundary_values: FloatVectorProperty(
+        name="Iso Values", description="The values whose surfaces the 2D function shows", size=3, precision=4
+    )
+    boundary_opacity: FloatProperty(
+        name="Opacity", description="α per reference length on the surfaces", min=0.0, max=1.0, default=0.6
+    )
+    boundary_thickness: FloatProperty(
+        name="Thickness", description="Voxels each side of a surface (Levoy's r)", min=0.1, max=16.0, default=1.5
+    )
     channels: CollectionProperty(type=ChannelRow)
     active_channel: IntProperty(name="Active Channel", default=0)
     channel_blend: EnumProperty(name="Blend", items=CHANNEL_BLEND_ITEMS, default="ADDITIVE", update=_channel_edited)

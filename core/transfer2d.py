@@ -119,6 +119,17 @@ class TransferFunction2D:
         )
         return np.ascontiguousarray(sigma), lo, (nv - 1) / (hi - lo), (ng - 1) / self.gradient_max
 
+    def scaled(self, opacity_scale):
+        """This function with its extinction multiplied by ``opacity_scale`` (the volume's Opacity Scale)."""
+        return TransferFunction2D(
+            self.base.scaled(opacity_scale),
+            self.opacity_table,
+            self.value_range,
+            self.gradient_max,
+            self.name,
+            dict(self.metadata),
+        )
+
     # -- storing
 
     def to_dict(self):
@@ -209,6 +220,23 @@ def histogram2d(data, spacing, bins=(128, 64), value_range=None, gradient_max=No
     g_max = gradient_max or float(np.percentile(g, 99.5)) or 1.0
     counts, v_edges, g_edges = np.histogram2d(values, g, bins=bins, range=[[lo, hi], [0.0, g_max]])
     return counts, v_edges, g_edges
+
+
+def picture(counts, value_range, gradient_max, tf2d=None, width=256, height=128):
+    """The joint histogram ``counts`` (over ``value_range`` × 0 … ``gradient_max``) as an RGBA float image (height,
+    width, 4), row 0 on top (the largest gradients): log counts in grey, and where ``tf2d`` gives opacity its
+    colour over them (α per reference length as the tint's weight); values along x, gradient magnitude up."""
+    grey = log_image(counts)
+    rows = np.linspace(0, grey.shape[0] - 1, height).round().astype(int)
+    cols = np.linspace(0, grey.shape[1] - 1, width).round().astype(int)
+    image = np.ones((height, width, 4), dtype=np.float32)
+    image[..., :3] = 0.12 + 0.6 * grey[rows][:, cols, None]
+    if tf2d is not None:
+        v = np.linspace(value_range[0], value_range[1], width)[None, :]
+        g = np.linspace(gradient_max, 0.0, height)[:, None]
+        alpha = np.clip(tf2d.opacity(v, g), 0.0, 1.0)[..., None]
+        image[..., :3] = (1.0 - alpha) * image[..., :3] + alpha * tf2d.color(np.broadcast_to(v, alpha.shape[:2]))
+    return image
 
 
 def log_image(counts):

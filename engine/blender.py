@@ -28,6 +28,7 @@ from ..core import vdb as core_vdb
 from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
 from ..core.transfer import TransferFunction
+from ..core.transfer2d import TransferFunction2D
 from . import channels as engine_channels
 from . import compile_ahead, kernel
 
@@ -90,9 +91,12 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True, frame=None):
         settings.voxel_size,
         tuple(found_labels.values()) if found_labels else None,
     )
-    key = (grid, settings.label_table_json or settings.transfer_function_json, settings.opacity_scale)
+    classified = settings.label_table_json or settings.transfer_2d_json or settings.transfer_function_json
+    key = (grid, classified, settings.opacity_scale)
     if key not in _prepared:
-        if found_labels is None:
+        if settings.transfer_2d_json and found_labels is None:  # value × gradient magnitude (core.transfer2d)
+            tf = TransferFunction2D.from_dict(json.loads(settings.transfer_2d_json))
+        elif found_labels is None:
             tf = TransferFunction.from_dict(json.loads(settings.transfer_function_json))
         else:
             tf = core_labels.transfer_function(found_labels)

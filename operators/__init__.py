@@ -2,6 +2,7 @@
 
 from ..registration import parts_factory
 from . import (
+    boundaries,
     channels,
     classify,
     cutting_plane,
@@ -15,5 +16,17 @@ from . import (
 )
 
 register, unregister = parts_factory(
-    (import_volume, sample, set_mode, cutting_plane, classify, labels, channels, presentation, render, grid_files)
+    (
+        import_volume,
+        sample,
+        set_mode,
+        cutting_plane,
+        classify,
+        boundaries,
+        labels,
+        channels,
+        presentation,
+        render,
+        grid_files,
+    )
 )

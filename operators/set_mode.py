@@ -9,7 +9,7 @@ from bpy.app.handlers import persistent
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from ..adapter import labels as label_rows
-from ..adapter.backends import ModeRequest, apply_mode, follow_series_osl, prepare_inputs
+from ..adapter.backends import ModeRequest, apply_mode, check_volume, follow_series_osl, prepare_inputs
 from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
 from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
@@ -68,6 +68,7 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
                 f"{obj.name} is a label map: classification must be Post (per sample), found "
                 f"{self.classification.title()}, which would pass through the labels between two"
             )
+        check_volume(obj, self.mode, self.engine, self.classification)  # (before a worker writes any grid)
         work = prepare_inputs(context, obj, self.mode, self.engine, self.quality, self.classification)
         if work is not None and self.in_background and self.in_window(context):
             self._volume_name = obj.name

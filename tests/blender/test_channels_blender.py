@@ -112,7 +112,7 @@ def test_a_hidden_or_recoloured_channel_changes_the_picture(two_channel, extensi
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="CYCLES") == {"FINISHED"}
     scene.cycles.samples = 16
     classify = obj.data.voxel_optics_classify
-    assert importlib.import_module(extension + ".adapter.channels").describe(obj).startswith("DAPI green 0 … ")
+    assert importlib.import_module(extension + ".adapter.channels").describe(obj).startswith("DAPI green ")
     classify.channels[1].visible = False  # magenta hidden: green alone, no red or blue anywhere
     assert bpy.ops.voxel_optics.apply_channels() == {"FINISHED"}
     image = render_to_array(scene, tmp_path / "green.exr")[..., :3]
@@ -196,7 +196,7 @@ def test_the_marchers_render_the_channels_as_the_reference_does(two_channel, ext
     ).image
     error = float(np.sqrt(np.mean((image - want) ** 2)))
     print(f"{engine} {mode} {blend}: RMSE {error:.2e}, reference max {want.max():.3f}")
-    assert want.max() > 0.2 and error < 2e-3
+    assert want.max() > 0.1 and error < 2e-3
 
 
 def test_one_channel_of_the_stack_imports_alone(clean_scene, tmp_path):

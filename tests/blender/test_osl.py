@@ -626,5 +626,7 @@ def test_a_2d_transfer_function_matches_the_reference(volume, mode, tmp_path):
     image, expected = render_both(setup, mode, tmp_path)
     assert np.ptp(expected) > 0.05, "a blank reference image tests nothing"
     assert rmse(image, expected) <= TOLERANCE, f"{volume} {mode} 2D: RMSE {rmse(image, expected):.2e}"
-    flat = Scene(base.name + "-envelope", base.data, base.affine_mm, tf.envelope(), base.camera, 0.5, planes=base.planes)
+    flat = Scene(
+        base.name + "-envelope", base.data, base.affine_mm, tf.envelope(), base.camera, 0.5, planes=base.planes
+    )
     assert rmse(render_both(flat, mode, tmp_path)[1], expected) > 10 * TOLERANCE
