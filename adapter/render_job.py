@@ -29,6 +29,7 @@ from ..nodes.osl_material import OSLBuildError
 from . import channels as channel_rows
 from . import grid_files, grid_rebuild, importing, staging
 from . import overlays as overlay_drawing
+from . import transfer2d as two_d
 from .backends import apply_mode
 from .classification import store_transfer_function
 from .paths import cache_dir
@@ -272,11 +273,31 @@ def _build(context, spec, tf, with_histogram):
         raise SpecError(
             "channels",
             "an input with a channel axis (a multichannel volume)",
-            "a volume of one field",
             source=spec.source,
+            found_text="a volume of one field",
         )
     else:
         store_transfer_function(context, obj, tf, opacity_scale=tf_spec.opacity_scale, rebuild=False)
+        if tf_spec.boundaries is not None:  # a 2D function over the 1D one's colours (adapter.transfer2d)
+            b, volume = tf_spec.boundaries, values_volume(obj)
+            try:
+                two_d.store_boundaries(
+                    obj,
+                    tf,
+                    volume.data,
+                    volume.spacing,
+                    b["iso_values"],
+                    b["opacity"],
+                    b["thickness"],
+                    b.get("gradient_max") or 0.0,
+                )
+            except ValueError as error:
+                raise SpecError(
+                    "transfer_function.boundaries",
+                    "boundaries of the volume's values",
+                    found_text=str(error),
+                    source=spec.source,
+                ) from None
         classify.preset = tf_spec.preset if tf_spec.preset is not None else "CUSTOM"  # (a file or inline points)
         classify.use_window = tf_spec.window is not None and tf_spec.window[0] != "percentile"
         classify.window_min, classify.window_max = tf.value_range
@@ -659,6 +680,9 @@ def spec_from_scene(context, base_dir=None, obj=None):
         series = {"start": data.frame_start, "offset": data.frame_offset, "mode": data.sequence_mode}
         input_spec.time_series = None if series == {"start": 1, "offset": 0, "mode": "CLIP"} else series
     tf_spec = core_spec.TransferSpec.describe(transfer_function(obj), opacity_scale=settings.opacity_scale)
+    found_2d = two_d.transfer_2d(obj)
+    if found_2d is not None and "levoy" in found_2d.metadata:
+        tf_spec.boundaries = dict(found_2d.metadata["levoy"])
     animation = _animation_spec(scene, s)
     camera_spec, planes, plane_objects, boxes = _staged_specs(context, s)
     if s.animation == "SWEEP":

@@ -469,6 +469,10 @@ class TransferSpec:
                    A preset's reference window (HU −1024…3071, [0, 1] or [−1, 1]) maps onto the window
                    (core.transfer.preset); a file's or inline function's control-point span maps onto it.
     opacity_scale  multiplies the extinction (the volume's "Opacity Scale").
+    boundaries     None, or a 2D transfer function over value × gradient magnitude shown on top of the colours
+                   of the above (core.transfer2d.levoy_iso_contours): {"iso_values": 1–3 values, "opacity": α on
+                   the surfaces (0.6), "thickness": voxels either side (1.5), "gradient_max": the table's gradient
+                   axis (absent: the volume's 99.5th percentile)}. The engine and OSL render it.
     """
 
     preset: Optional[str] = None
@@ -477,6 +481,7 @@ class TransferSpec:
     inline: Optional[dict] = None
     window: Optional[tuple] = None
     opacity_scale: float = 1.0
+    boundaries: Optional[dict] = None
 
     @classmethod
     def parse(cls, f):
@@ -526,8 +531,21 @@ class TransferSpec:
                 )
             window = (lo, hi)
         opacity_scale = f.number("opacity_scale", 1.0, lo=0.0)
+        boundaries = None
+        b = f.sub("boundaries")
+        if b is not None:
+            iso = b.raw("iso_values")
+            if not (isinstance(iso, list) and 1 <= len(iso) <= 3 and all(_is_number(v) for v in iso)):
+                raise b.error("iso_values", "a list of 1–3 numbers (data values)", iso)
+            boundaries = {
+                "iso_values": [float(v) for v in iso],
+                "opacity": b.number("opacity", 0.6, lo=0.0, hi=1.0),
+                "thickness": b.number("thickness", 1.5, lo=0.0, lo_open=True),
+                "gradient_max": b.number("gradient_max", None, lo=0.0, lo_open=True),
+            }
+            b.done()
         f.done()
-        return cls(preset, file, name, inline, window, opacity_scale)
+        return cls(preset, file, name, inline, window, opacity_scale, boundaries)
 
     @classmethod
     def describe(cls, tf, opacity_scale=1.0, tolerance=1e-9):
@@ -565,6 +583,8 @@ class TransferSpec:
             d["window"] = {"percentile": list(self.window[1:])} if self.window[0] == "percentile" else list(self.window)
         if self.opacity_scale != 1.0:
             d["opacity_scale"] = self.opacity_scale
+        if self.boundaries is not None:
+            d["boundaries"] = _drop_none(dict(self.boundaries))
         return d
 
     def needs_data(self):
@@ -743,8 +763,8 @@ class ChannelsSpec:
             raise SpecError(
                 "channels.channels",
                 f"one entry per channel of the input ({count})",
-                f"{len(self.channels)} entries",
-                source,
+                source=source,
+                found_text=f"{len(self.channels)} entries",
             )
         tfs = [
             channel_tf(c["color"], c["window"] or channel_window(data[..., n]), c["opacity"])

@@ -191,7 +191,15 @@ def levoy_iso_contours(
         at_zero = (reach == 0) & (np.abs(f_n - v) <= 0.5 * (hi - lo) / (nodes[0] - 1))
         a = a_n * np.where(at_zero, 1.0, np.clip(ramp, 0.0, 1.0))
         clear *= 1.0 - a
-    metadata = {"rule": f"Levoy iso contours at {', '.join(f'{x:.4g}' for x in iso)}, thickness {thickness:g} voxels"}
+    metadata = {
+        "rule": f"Levoy iso contours at {', '.join(f'{x:.4g}' for x in iso)}, thickness {thickness:g} voxels",
+        "levoy": {
+            "iso_values": iso.tolist(),
+            "opacity": float(alpha.max()),
+            "thickness": float(thickness),
+            "gradient_max": g_max,
+        },
+    }
     return TransferFunction2D(base, 1.0 - clear, (lo, hi), g_max, "levoy_iso_contours", metadata)
 
 

@@ -98,3 +98,35 @@ def test_iso_values_outside_the_volume_are_refused_and_change_nothing(head):
     with pytest.raises(RuntimeError, match="expected iso values within the volume's values"):
         bpy.ops.voxel_optics.apply_boundaries()
     assert head.data.voxel_optics.transfer_2d_json == ""
+
+
+def test_a_spec_shows_boundaries_in_batch_and_save_spec_writes_them_back(clean_scene, extension, tmp_path):
+    """transfer_function.boundaries (core.spec): the 2D function on top of the preset's colours, rendered by the
+    engine through the batch command's code (the Render Spec operator); Save Spec writes the boundaries back."""
+    from test_batch import read_pixels, write_spec
+
+    spec = write_spec(
+        tmp_path,
+        input={"path": MRI, "downsample": 4},
+        transfer_function={"preset": "mri_t1_head", "boundaries": {"iso_values": [40.0], "thickness": 2.0}},
+        mode="EMISSION_ABSORPTION",
+        engine="VOXEL_OPTICS",
+        resolution=[32, 32],
+        output={"path": "head.exr"},
+    )
+    assert bpy.ops.voxel_optics.render_spec(filepath=spec) == {"FINISHED"}
+    obj = bpy.context.active_object
+    tf2d = TransferFunction2D.from_dict(json.loads(obj.data.voxel_optics.transfer_2d_json))
+    assert tf2d.metadata["levoy"]["iso_values"] == [40.0] and tf2d.metadata["levoy"]["thickness"] == 2.0
+    assert read_pixels(tmp_path / "head.exr")[..., :3].max() > 0.05
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    saved = json.loads((tmp_path / "saved.json").read_text())["transfer_function"]["boundaries"]
+    assert saved["iso_values"] == [40.0] and saved["thickness"] == 2.0
+    bad = write_spec(
+        tmp_path,
+        input={"path": MRI, "downsample": 4},
+        transfer_function={"preset": "mri_t1_head", "boundaries": {"iso_values": [9999.0]}},
+        engine="VOXEL_OPTICS",
+    )
+    with pytest.raises(RuntimeError, match="transfer_function.boundaries: expected boundaries of the volume's values"):
+        bpy.ops.voxel_optics.render_spec(filepath=bad)

@@ -271,6 +271,18 @@ def test_round_trip_of_a_full_spec(tmp_path):
         ({"channels": {"channels": [{"opacity": 2}]}}, "channels.channels[0].opacity", "[0, 1]", "2"),
         ({"channels": {"channels": [{}], "blend": "MAX"}}, "channels.blend", "ADDITIVE, INDEPENDENT", '"MAX"'),
         ({"input": {"path": "v.tif", "channel": 9}}, "input.channel", "[-1, 7]", "9"),
+        (
+            {"transfer_function": {"preset": "ct_bone", "boundaries": {"iso_values": []}}},
+            "transfer_function.boundaries.iso_values",
+            "1–3 numbers",
+            "[]",
+        ),
+        (
+            {"transfer_function": {"preset": "ct_bone", "boundaries": {"iso_values": [1], "thickness": 0}}},
+            "transfer_function.boundaries.thickness",
+            "> 0",
+            "0",
+        ),
         ({"input": {"path": "v.nii", "fourth_axis": "DEPTH"}}, "input.fourth_axis", "TIME, CHANNELS", '"DEPTH"'),
     ],
 )
@@ -613,3 +625,15 @@ def test_channels_round_trip_and_build_each_channels_transfer_function():
     assert float(chs.tfs[0].opacity_points[:, 1].max()) == 0.3
     with pytest.raises(core_spec.SpecError, match="one entry per channel of the input"):
         spec.channels.channels_for(data[..., :1].repeat(3, axis=-1), ["a", "b", "c"])
+
+
+def test_boundaries_round_trip():
+    d = minimal(transfer_function={"preset": "mri_t1_head", "boundaries": {"iso_values": [30, 90], "opacity": 0.5}})
+    spec = core_spec.RenderSpec.from_dict(d)
+    assert spec.transfer_function.boundaries == {
+        "iso_values": [30.0, 90.0],
+        "opacity": 0.5,
+        "thickness": 1.5,
+        "gradient_max": None,
+    }
+    assert core_spec.RenderSpec.from_dict(spec.to_dict()).transfer_function == spec.transfer_function
