@@ -195,16 +195,22 @@ def draw_labels(layout, context, obj):
     row = layout.row(align=True)
     row.operator("voxel_optics.show_all_labels", icon="HIDE_OFF")
     row.operator("voxel_optics.load_label_table", text="Colours File", icon="IMPORT")
+    _apply_box(layout, context, settings, "voxel_optics.apply_labels", "Apply Labels")
+    layout.prop(settings, "opacity_scale")
+
+
+def _apply_box(layout, context, settings, operator, label):
+    """A box with the rows' Apply button and how edits reach the image: at once in the engine's viewport, else at
+    Apply."""
     box = layout.box()
-    box.operator("voxel_optics.apply_labels", icon="CHECKMARK")
+    box.operator(operator, icon="CHECKMARK")
     note = (
-        "Edits show at once in the Voxel Optics viewport; Apply Labels for the other renderers"
+        f"Edits show at once in the Voxel Optics viewport; {label} for the other renderers"
         if settings.engine in LIVE_ENGINES
-        else "Apply Labels to see edits"
+        else f"{label} to see edits"
     )
     for n, line in enumerate(wrapped(note, context)):
         box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
-    layout.prop(settings, "opacity_scale")
 
 
 class VOXEL_OPTICS_UL_channels(bpy.types.UIList):
@@ -236,15 +242,7 @@ def draw_channels(layout, context, obj):
     row = layout.row(align=True)
     row.prop(classify, "channel_blend", expand=True)
     layout.operator("voxel_optics.auto_channel_windows", icon="SEQ_HISTOGRAM")
-    box = layout.box()
-    box.operator("voxel_optics.apply_channels", icon="CHECKMARK")
-    note = (
-        "Edits show at once in the Voxel Optics viewport; Apply Channels for the other renderers"
-        if settings.engine in LIVE_ENGINES
-        else "Apply Channels to see edits"
-    )
-    for n, line in enumerate(wrapped(note, context)):
-        box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+    _apply_box(layout, context, settings, "voxel_optics.apply_channels", "Apply Channels")
     layout.prop(settings, "opacity_scale")
 
 
