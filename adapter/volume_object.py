@@ -158,7 +158,9 @@ def create_volume_object(
     """Write the .vdb (if not cached), make the Volume datablock and object, link, select; returns (object, report).
 
     ``frames_written``: what :func:`write_frames` returned when the files were written beforehand (in a worker
-    thread: adapter.jobs). A 4D series becomes a VDB sequence whose frame range is the series. On any failure,
+    thread: adapter.jobs). A 4D series becomes a VDB sequence whose frame range is the series; a multichannel
+    volume one file of a grid per channel, classified by ``tf`` when it is a core.channels.Channels (else each
+    channel's automatic colour map and window). On any failure,
     everything made here (datablocks and newly written .vdb files) is removed again.
     """
     data = obj = None
@@ -190,7 +192,8 @@ def create_volume_object(
         label_table = volume.metadata.get("label_table")  # a label map (core.labels): its table, not a preset
         multichannel = None
         if volume.is_multichannel:  # one TF per channel (stored with its rows by adapter.channels below)
-            multichannel = core_channels.default_channels(volume.data, volume.channels) if tf is None else tf
+            given = isinstance(tf, core_channels.Channels)
+            multichannel = tf if given else core_channels.default_channels(volume.data, volume.channels)
             tf = multichannel.tfs[0]
         automatic = tf is None and label_table is None
         if label_table is not None:  # (stored with its rows by adapter.labels once the object exists)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..adapter import channels as channel_rows
+from ..adapter import grid_files
 from ..adapter.volume_object import grid_path
 from ..core import channels as core_channels
 from . import kernel
@@ -42,6 +43,8 @@ def prepared(obj, mode, ready):
     chs = channel_rows.channels(obj)
     core_channels.check_mode(mode, chs.blend)
     path = grid_path(obj)
+    if grid_files.file_problem(path):  # gone or damaged: say which and what to do (Rebuild Grids)
+        raise ValueError(grid_files.describe(obj))
     key = (path, settings.channels_json, settings.opacity_scale, settings.affine_json, settings.voxel_size)
     entry = _prepared.get(key)
     if entry is None:

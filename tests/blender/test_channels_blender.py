@@ -272,3 +272,17 @@ def test_one_transfer_function_for_a_multichannel_volume_is_refused(two_channel)
     with pytest.raises(RuntimeError, match="each with its own colour map"):
         bpy.ops.voxel_optics.apply_preset(preset="grey_ramp")
     assert obj.data.voxel_optics.channels_json == before
+
+
+def test_with_its_grids_gone_the_engine_says_what_to_do(two_channel, extension):
+    """A multichannel volume whose cache file was removed: the engine names the missing file and Rebuild Grids
+    (adapter.grid_files.describe), as for one field, instead of failing in the reader."""
+    import os
+
+    obj, _, _ = two_channel
+    assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS") == {"FINISHED"}
+    os.remove(bpy.path.abspath(obj.data.voxel_optics.values_path))
+    engine_channels = importlib.import_module(extension + ".engine.channels")
+    engine_channels._prepared.clear()
+    with pytest.raises(ValueError, match="Rebuild Grids"):
+        engine_channels.prepared(obj, "EMISSION_ABSORPTION", lambda storage: None)
