@@ -30,28 +30,38 @@ def _cutting_planes(scene):
     return [ob for ob in scene.objects if ob.type == "EMPTY" and ob.voxel_optics_plane.is_cutting_plane]
 
 
-def histogram_icon(obj):
-    """The icon id of a preview picture of the volume's stored histogram with its TF drawn over it (None if none).
-
-    Previews are runtime images (bpy.utils.previews), not datablocks: made here on first draw, kept per
-    (histogram, TF) and dropped when either changes.
-    """
+def _preview_icon(prefix, contents, draw):
+    """The icon id of a runtime preview picture (bpy.utils.previews, not datablocks) of ``draw()`` (an RGBA float
+    image, row 0 on top), made on first draw and kept while ``contents`` (what it shows) stays; the older pictures
+    under ``prefix`` are dropped."""
     collection = _previews.get("main")
-    classify, settings = obj.data.voxel_optics_classify, obj.data.voxel_optics
-    if collection is None or not classify.histogram_json:
+    if collection is None:
         return None
-    prefix = f"{obj.data.name_full}|"
-    key = prefix + str(hash((classify.histogram_json, settings.transfer_function_json)))
+    key = prefix + str(hash(contents))
     preview = collection.get(key)
     if preview is None:
         for stale in [k for k in collection if k.startswith(prefix)]:
             del collection[stale]
-        tf = core_transfer.TransferFunction.from_dict(json.loads(settings.transfer_function_json))
-        image = core_overlay.histogram_image(json.loads(classify.histogram_json), tf, *HISTOGRAM_SIZE)
+        image = draw()
         preview = collection.new(key)
         preview.image_size = HISTOGRAM_SIZE
         preview.image_pixels_float = np.ascontiguousarray(image[::-1]).ravel()  # Blender's rows go bottom-up
     return preview.icon_id
+
+
+def histogram_icon(obj):
+    """The icon id of a preview picture of the volume's stored histogram with its TF drawn over it (None if none),
+    kept per (histogram, TF)."""
+    classify, settings = obj.data.voxel_optics_classify, obj.data.voxel_optics
+    if not classify.histogram_json:
+        return None
+
+    def draw():
+        tf = core_transfer.TransferFunction.from_dict(json.loads(settings.transfer_function_json))
+        return core_overlay.histogram_image(json.loads(classify.histogram_json), tf, *HISTOGRAM_SIZE)
+
+    contents = (classify.histogram_json, settings.transfer_function_json)
+    return _preview_icon(f"{obj.data.name_full}|", contents, draw)
 
 
 SPARK = "▁▂▃▄▅▆▇█"
@@ -320,29 +330,19 @@ def draw_classify(layout, context):
 def histogram2d_icon(obj):
     """The icon id of the joint histogram (value × gradient magnitude) with the 2D function drawn over it, as
     :func:`histogram_icon` makes the 1D one (None without a histogram)."""
-    collection = _previews.get("main")
     classify, settings = obj.data.voxel_optics_classify, obj.data.voxel_optics
-    if collection is None or not classify.histogram2d_json:
+    if not classify.histogram2d_json:
         return None
-    prefix = f"2d|{obj.data.name_full}|"
-    key = prefix + str(hash((classify.histogram2d_json, settings.transfer_2d_json)))
-    preview = collection.get(key)
-    if preview is None:
-        for stale in [k for k in collection if k.startswith(prefix)]:
-            del collection[stale]
+
+    def draw():
         record = json.loads(classify.histogram2d_json)
-        tf2d = (
-            core_2d.TransferFunction2D.from_dict(json.loads(settings.transfer_2d_json))
-            if settings.transfer_2d_json
-            else None
-        )
-        image = core_2d.picture(
-            np.asarray(record["counts"], float), record["value_range"], record["gradient_max"], tf2d, *HISTOGRAM_SIZE
-        )
-        preview = collection.new(key)
-        preview.image_size = HISTOGRAM_SIZE
-        preview.image_pixels_float = np.ascontiguousarray(image[::-1]).ravel()  # Blender's rows go bottom-up
-    return preview.icon_id
+        text = settings.transfer_2d_json
+        tf2d = core_2d.TransferFunction2D.from_dict(json.loads(text)) if text else None
+        counts = np.asarray(record["counts"], float)
+        return core_2d.picture(counts, record["value_range"], record["gradient_max"], tf2d, *HISTOGRAM_SIZE)
+
+    contents = (classify.histogram2d_json, settings.transfer_2d_json)
+    return _preview_icon(f"2d|{obj.data.name_full}|", contents, draw)
 
 
 def draw_boundaries(layout, context, obj):

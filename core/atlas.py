@@ -339,9 +339,7 @@ def write_thickness_2d(tf2d, path):
     """Write a 2D transfer function's optical thickness per reference length −ln(1 − α) (core.transfer2d) as an
     nv × ng 1-channel EXR: column i the value node i, row j the gradient node j, so that a linear texture read at
     texel centres is its bilinear interpolation; returns TableInfo (low … high the value axis, size nv)."""
-    from .optics import extinction_from_opacity
-
-    thickness = extinction_from_opacity(tf2d.opacity_table, 1.0).astype(np.float32)  # (nv, ng)
+    thickness = tf2d.thickness_table.astype(np.float32)  # (nv, ng)
     low, high = tf2d.value_range
     return TableInfo(_write_exr(path, np.ascontiguousarray(thickness.T)[:, :, None]), low, high, thickness.shape[0])
 

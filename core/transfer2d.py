@@ -56,6 +56,7 @@ class TransferFunction2D:
         self.gradient_max = float(self.gradient_max)
         if not self.gradient_max > 0:
             raise ValueError(f"{self.name}: gradient_max must be > 0, found {self.gradient_max}")
+        self.thickness_table = extinction_from_opacity(self.opacity_table, 1.0)  # −ln(1 − α) at the nodes
 
     # -- what a renderer reads
 
@@ -87,7 +88,7 @@ class TransferFunction2D:
         u, w = np.where(bad, 0.0, u), np.where(bad, 0.0, w)
         i, j = np.minimum(u.astype(np.intp), nv - 2), np.minimum(w.astype(np.intp), ng - 2)
         fu, fw = u - i, w - j
-        t = extinction_from_opacity(self.opacity_table, 1.0)
+        t = self.thickness_table
         low = t[i, j] + fw * (t[i, j + 1] - t[i, j])
         high = t[i + 1, j] + fw * (t[i + 1, j + 1] - t[i + 1, j])
         return np.where(bad, 0.0, low + fu * (high - low))
@@ -114,9 +115,7 @@ class TransferFunction2D:
         """(σ table (nv, ng) float32 per scene unit, lo, value scale (nodes per value unit), gradient scale)."""
         lo, hi = self.value_range
         nv, ng = self.opacity_table.shape
-        sigma = (extinction_from_opacity(self.opacity_table, 1.0) / self.reference_length(voxel_size)).astype(
-            np.float32
-        )
+        sigma = (self.thickness_table / self.reference_length(voxel_size)).astype(np.float32)
         return np.ascontiguousarray(sigma), lo, (nv - 1) / (hi - lo), (ng - 1) / self.gradient_max
 
     def scaled(self, opacity_scale):

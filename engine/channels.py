@@ -3,6 +3,7 @@ together where the additive model needs it (kernel.prepare_channels: emission–
 each rendered on its own and combined (core.channels.combine: the projections, Independent emission–absorption),
 as core.reference_channels computes them."""
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,8 +38,6 @@ def prepared(obj, mode, ready):
     """The ChannelScenes ``mode`` needs for ``obj`` (cached while its file, channels and Opacity Scale stay);
     ``ready(storage)`` makes the kernel for a grid storage type ready (engine.blender.ready_kernel). A ValueError
     names what a multichannel volume cannot be rendered in."""
-    import json
-
     settings = obj.data.voxel_optics
     chs = channel_rows.channels(obj)
     core_channels.check_mode(mode, chs.blend)
