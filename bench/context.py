@@ -58,6 +58,8 @@ class Context:
             os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shared", "data", "volumes"
         )
         self._counter = 0
+        self._scene_settings = None
+        """The scene's settings as the session started (scene_settings_snapshot), restored by clean_scene."""
         self.last_cpu_seconds = None
         """CPU seconds (all threads of this process) of the last render_blender or reference call: with other
         work on the machine, wall time rises while this stays; rows record both."""
@@ -89,8 +91,8 @@ class Context:
     # -- scene --------------------------------------------------------------------------------------
 
     def clean_scene(self):
-        """Remove every object and datablock a case may have made; the scene keeps its render settings, which are
-        reset to Blender's defaults (so one case's settings never leak into the next)."""
+        """Remove every object and datablock a case may have made; the scene's settings go back to what they were
+        when the session started (Blender's factory settings), so one case's settings never leak into the next."""
         bpy = self.bpy
         for collection in (
             bpy.data.objects,
@@ -107,10 +109,9 @@ class Context:
                 if not (collection is bpy.data.images and item.name in ("Render Result", "Viewer Node")):
                     collection.remove(item)
         scene = self.scene
-        reset_to_defaults(scene.cycles)
-        reset_to_defaults(scene.eevee)
-        for name in ("filter_size", "use_persistent_data", "film_transparent"):
-            scene.render.property_unset(name)
+        if self._scene_settings is None:
+            self._scene_settings = scene_settings_snapshot(scene)
+        restore_scene_settings(scene, self._scene_settings)
         scene.render.engine = "CYCLES"
         scene.render.resolution_x = scene.render.resolution_y = self.resolution
         scene.render.resolution_percentage = 100
@@ -287,7 +288,8 @@ class Context:
 
 
 def reset_to_defaults(settings):
-    """property_unset every writable property of an RNA struct (scene.cycles, scene.eevee): Blender's defaults."""
+    """property_unset every writable property of an RNA struct defined in Python (scene.cycles): its defaults.
+    (property_unset leaves a C-defined struct such as scene.eevee as it is: see scene_settings_snapshot.)"""
     for prop in settings.bl_rna.properties:
         if prop.identifier == "rna_type" or prop.is_readonly or prop.type in ("POINTER", "COLLECTION"):
             continue
@@ -295,6 +297,64 @@ def reset_to_defaults(settings):
             settings.property_unset(prop.identifier)
         except (TypeError, AttributeError, RuntimeError):
             pass
+
+
+SCENE_SETTINGS = (
+    "render",
+    "render.image_settings",
+    "cycles",
+    "eevee",
+    "view_settings",
+    "display_settings",
+    "voxel_optics",
+)
+"""The scene's settings structs a render or an operator may change (the world is a datablock: clean scenes
+remove it)."""
+
+
+def _struct(scene, path):
+    for name in path.split("."):
+        scene = getattr(scene, name, None)
+    return scene
+
+
+def scene_settings_snapshot(scene):
+    """The writable plain properties (numbers, flags, enums, strings) of the scene's settings structs, as they are
+    now: taken once at the start of a session, restored by restore_scene_settings before each test or case, so
+    that what one leaves behind never reaches the next. (property_unset would not do: on a struct defined in C —
+    scene.eevee, scene.render — it changes nothing.)"""
+    snapshot = {}
+    for path in SCENE_SETTINGS:
+        struct = _struct(scene, path)
+        if struct is None:
+            continue
+        values = {}
+        for prop in struct.bl_rna.properties:
+            if prop.identifier == "rna_type" or prop.is_readonly or prop.type in ("POINTER", "COLLECTION"):
+                continue
+            try:
+                value = getattr(struct, prop.identifier)
+            except AttributeError:
+                continue
+            values[prop.identifier] = tuple(value) if getattr(prop, "array_length", 0) else value
+        snapshot[path] = values
+    return snapshot
+
+
+def restore_scene_settings(scene, snapshot):
+    """Put back what scene_settings_snapshot took (a property that refuses its old value — a context-dependent
+    enum — is left as it is)."""
+    for path, values in snapshot.items():
+        struct = _struct(scene, path)
+        if struct is None:
+            continue
+        for name, value in values.items():
+            try:
+                now = getattr(struct, name)
+                if (tuple(now) != tuple(value)) if isinstance(value, tuple) else (now != value):
+                    setattr(struct, name, value)
+            except (TypeError, AttributeError, ValueError, RuntimeError):
+                pass
 
 
 def srgb_encode(linear):
