@@ -15,7 +15,9 @@ One function per difference, each saying which versions take which path; nothing
 - OSL texture(): t = 0 at the top row before 5.2, at the bottom row from 5.2.
 - Cycles' shift of a volume object: none before 5.1, up to 0.001 object units from 5.1.
 - where Cycles and EEVEE put a grid's voxels: half a voxel along +x, +y and +z from where the grid's transform
-  puts their centres before 5.0; at them from 5.0.
+  puts their centres before 5.0 (the grids are written half a voxel back there); at them from 5.0.
+- a file-path property that takes "//" (relative to the .blend): PATH_SUPPORTS_BLEND_RELATIVE from 4.5 (5.0+ warn
+  on a "//" path without it); no such option in 4.2 (every path took "//").
 - EEVEE with a Volume object: the whole frame opaque in 4.3 (seen on Mesa's software GL; renders go through a
   mesh stand-in there); right elsewhere.
 
@@ -180,6 +182,13 @@ def cycles_volume_offset(obj):
     return obj.matrix_world.to_3x3() @ Vector([value / 0xFFFFFFFF * 0.001 for value in h])
 
 
+def path_options():
+    """The options of a file-path property that may hold a path relative to the .blend ("//render.png"):
+    {'PATH_SUPPORTS_BLEND_RELATIVE'} from 4.5 (without it 5.0+ warn "does not support blend relative '//'
+    prefix" when such a path is set), none in 4.2, which has no such option and takes "//" everywhere."""
+    return {"PATH_SUPPORTS_BLEND_RELATIVE"} if VERSION >= (4, 5, 0) else set()
+
+
 def grid_render_shift_voxels():
     """(x, y, z) voxels by which Cycles and EEVEE render a grid's voxels away from the centres its transform gives
     them: (0.5, 0.5, 0.5) before 5.0, none from 5.0. Measured with a two-channel stack of Gaussian blobs against
@@ -187,8 +196,9 @@ def grid_render_shift_voxels():
     within RMSE 0.0196 of the reference unshifted and 0.0033 with the reference moved by (0.5, 0.5, 0.5) voxel
     (every other half-voxel shift 0.007–0.011), 5.0.1 and 5.3.1 0.0032 unshifted; the same with OpenVDB's own
     writer (4.5) and the built-in one (4.2, and 5.3 with VOXEL_OPTICS_VDB=builtin), so it is Blender's reading,
-    not the file. The engine and the OSL ray-marcher read the values themselves and do not shift. Not yet
-    compensated for in the volume objects the extension makes."""
+    not the file. The engine and the OSL ray-marcher read the values themselves and do not shift. The extension
+    writes every grid's transform that far back (core.vdb.write_vdb's ``render_shift_voxels``, in the cache
+    files' names), so Blender draws each voxel where the engine, OSL and the reference put it."""
     return (0.5, 0.5, 0.5) if VERSION < (5, 0, 0) else (0.0, 0.0, 0.0)
 
 

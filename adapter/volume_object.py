@@ -8,6 +8,7 @@ import os
 import bpy
 import numpy as np
 
+from .. import compat
 from ..core import _deps, cancel
 from ..core import channels as core_channels
 from ..core import labels as core_labels
@@ -48,6 +49,7 @@ def vdb_path_for(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
         scene_units_per_mm=scene_units_per_mm,
         background=volume.outside_value(),
         prune_tolerance=prune_tolerance,
+        render_shift_voxels=compat.grid_render_shift_voxels(),
         **({"extra_grids": _channel_grids(volume)} if volume.is_multichannel else {}),
     )[:16]
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in volume.name)[:40] or "volume"
@@ -113,6 +115,7 @@ def write_frames(volume, cache_dir, scene_units_per_mm, prune_tolerance=0.0):
                     value_offset=offset,
                     prune_tolerance=prune_tolerance,
                     metadata=metadata,
+                    render_shift_voxels=compat.grid_render_shift_voxels(),  # this Blender draws voxels there
                     **channels,
                 )
             written.append(path)
@@ -330,11 +333,13 @@ def prepare_grids(
         labels=labels,
     )
     stem = os.path.splitext(os.path.basename(source))[0]
-    path = os.path.join(cache_dir, f"{stem}-prepared-{core_vdb.prepared_content_hash(prepared)[:16]}.vdb")
+    shift = compat.grid_render_shift_voxels()  # where this Blender draws voxels: written back by it
+    digest = core_vdb.prepared_content_hash(prepared, render_shift_voxels=shift)[:16]
+    path = os.path.join(cache_dir, f"{stem}-prepared-{digest}.vdb")
     wrote = core_vdb.cache_file_problem(path, name_digest(path)) is not None  # absent, or damaged: (re)written
     if wrote:
         try:
-            core_vdb.write_prepared(prepared, path)
+            core_vdb.write_prepared(prepared, path, render_shift_voxels=shift)
         except core_vdb.CacheWriteError as error:
             raise _advised(error) from error
     return prepared, path, wrote

@@ -13,6 +13,7 @@ from bpy.props import (
     StringProperty,
 )
 
+from .. import compat
 from ..core import modes as registry
 from ..core import spec as core_spec
 from ..core import transfer_presets
@@ -32,7 +33,7 @@ class VolumeSettings(bpy.types.PropertyGroup):
     """What Voxel Optics knows of one Volume datablock: its source, values, classification and mode."""
 
     is_voxel_optics: BoolProperty(name="Voxel Optics Volume", default=False)
-    source_path: StringProperty(name="Source", subtype="FILE_PATH")
+    source_path: StringProperty(name="Source", subtype="FILE_PATH", options=compat.path_options())
     import_options_json: StringProperty(
         name="Import Options",
         description="The options the volume was imported with (core.spec.InputSpec's "
@@ -63,6 +64,7 @@ class VolumeSettings(bpy.types.PropertyGroup):
     values_path: StringProperty(
         name="Values File",
         subtype="FILE_PATH",
+        options=compat.path_options(),
         description="The .vdb of the values alone, while a pre-classified one is in use",
     )
     prune_tolerance: FloatProperty(
@@ -295,7 +297,12 @@ class ClassifySettings(bpy.types.PropertyGroup):
     opacity_stops: CollectionProperty(type=OpacityStop)
     active_color_stop: IntProperty(name="Active Colour Stop", default=0)
     active_opacity_stop: IntProperty(name="Active Opacity Stop", default=0)
-    tf_file: StringProperty(name="File", description="3D Slicer .xml/.vp, ParaView .json or .lut", subtype="FILE_PATH")
+    tf_file: StringProperty(
+        name="File",
+        description="3D Slicer .xml/.vp, ParaView .json or .lut",
+        subtype="FILE_PATH",
+        options=compat.path_options(),
+    )
     tf_file_name: StringProperty(name="Name", description="Preset or colour map in the file (empty: the first)")
     histogram_json: StringProperty(name="Histogram", description="core.overlay.histogram() as JSON")
     phase: EnumProperty(name="Phase Function", items=PHASE_ITEMS, default="HENYEY_GREENSTEIN")
@@ -329,6 +336,7 @@ class SceneSettings(bpy.types.PropertyGroup):
     output_path: StringProperty(
         name="Output",
         subtype="FILE_PATH",
+        options=compat.path_options(),
         default="//voxel_optics/render.png",
         description="Image file (.png, .exr, .tif, .jpg); '#' marks the frame number",
     )
@@ -360,7 +368,9 @@ class SceneSettings(bpy.types.PropertyGroup):
     scale_bar: BoolProperty(name="Scale Bar", description="Draw a scale bar into the image")
     scale_bar_length_mm: FloatProperty(name="Length (mm)", default=0.0, min=0.0, description="0: automatic")
     scale_bar_position: EnumProperty(name="Corner", items=CORNER_ITEMS, default="BOTTOM_LEFT")
-    font_path: StringProperty(name="Font", subtype="FILE_PATH", description="Empty: Blender's Inter")
+    font_path: StringProperty(
+        name="Font", subtype="FILE_PATH", options=compat.path_options(), description="Empty: Blender's Inter"
+    )
     animation: EnumProperty(name="Animation", items=ANIMATION_ITEMS, default="STILL")
     turntable_frames: IntProperty(name="Frames", default=36, min=1, max=core_spec.MAX_FRAMES)
     turntable_degrees: FloatProperty(name="Degrees", default=360.0)
@@ -374,7 +384,9 @@ class SceneSettings(bpy.types.PropertyGroup):
         description="Fraction of the volume's extent along the plane's normal",
     )
     sweep_end: FloatProperty(name="To", default=1.0, min=-1.0, max=2.0)
-    spec_path: StringProperty(name="Spec", subtype="FILE_PATH", description="The last spec loaded or saved")
+    spec_path: StringProperty(
+        name="Spec", subtype="FILE_PATH", options=compat.path_options(), description="The last spec loaded or saved"
+    )
 
 
 _CLASSES = (

@@ -70,6 +70,7 @@ _HASHED = (
     "metadata",
     "extra_background",
     "keep_bounds",
+    "render_shift_voxels",
 )
 """The write options a content hash covers."""
 
@@ -89,6 +90,7 @@ def content_hash(volume, **write_options):
     scene_units_per_mm, background, prune_tolerance = o["scene_units_per_mm"], o["background"], o["prune_tolerance"]
     grid_name, extra_grids, active_mask, metadata = o["grid_name"], o["extra_grids"], o["active_mask"], o["metadata"]
     extra_background, keep_bounds, value_offset = o["extra_background"], o["keep_bounds"], o["value_offset"]
+    shift = _render_shift(o["render_shift_voxels"])
     digest = hashlib.blake2b(digest_size=20)
     options = {
         "version": _HASH_VERSION,
@@ -114,6 +116,8 @@ def content_hash(volume, **write_options):
         options["keep_bounds"] = True
     if value_offset:
         options["value_offset"] = float(value_offset)
+    if shift is not None:
+        options["render_shift_voxels"] = shift
     extras = extra_grids or {}
     for name in sorted(extras):
         if isinstance(extras[name], Volume):
@@ -146,6 +150,7 @@ def write_vdb(
     extra_background=None,
     keep_bounds=False,
     value_offset=0.0,
+    render_shift_voxels=None,
 ):
     """Writes the volume as a float32 grid (plus extra_grids, {name: array (nx, ny, nz) or (nx, ny, nz, 3), or
     a Volume with its own shape and affine}).
@@ -161,6 +166,10 @@ def write_vdb(
                      a smaller box EEVEE samples its froxels differently near the box: seen here, RMSE 0.017
                      on the chest CT at 64²). Cycles builds its volume mesh from the active voxels: 8 voxels
                      cost it nothing.
+    render_shift_voxels (x, y, z) index voxels by which the Blender that will read the file draws voxels away from
+                     the centres their transform gives (adapter: compat.grid_render_shift_voxels, half a voxel
+                     before 5.0): every grid's transform is written that far back, so Blender draws each voxel
+                     where the affine puts it; stamped, undone by read_vdb, in the content hash when non-zero.
 
     Returns a report: voxel_count, active_voxel_count, nan_count (non-finite values replaced by
     background), seconds, path, grid_names, content_hash, file_bytes, mem_bytes (grid.memUsage()
@@ -176,7 +185,8 @@ def write_vdb(
         )
     flip = mirrored_axis(volume.affine)
     matrix = scene_matrix(flipped_affine(volume.affine, volume.data.shape, flip), scene_units_per_mm)
-    transform = _transform(openvdb, matrix, volume)
+    shift = _render_shift(render_shift_voxels)
+    transform = _transform(openvdb, matrix, volume, shift)
     if active_mask is not None:
         active_mask = np.asarray(active_mask, dtype=bool)
         if active_mask.shape != volume.data.shape:
@@ -190,16 +200,20 @@ def write_vdb(
     grid.name = grid_name
     grid.transform = transform
     hashed = dict(scene_units_per_mm=scene_units_per_mm, background=background, prune_tolerance=prune_tolerance)
-    hashed["value_offset"] = value_offset
+    hashed.update(value_offset=value_offset, render_shift_voxels=render_shift_voxels)
     hashed.update(grid_name=grid_name, extra_grids=extra_grids, active_mask=active_mask, metadata=metadata)
     digest = content_hash(volume, extra_background=extra_background, keep_bounds=keep_bounds, **hashed)
     stamp = _stamp(volume, scene_units_per_mm, background, digest, nan_count, active_mask, flip, metadata)
     if value_offset:
         stamp["value_offset"] = float(value_offset)  # what read_vdb adds back: the argument, whatever metadata says
+    if shift is not None:
+        stamp["render_shift_voxels"] = json.dumps(shift)  # what read_vdb moves the transform forward by
     for key, value in stamp.items():
         grid[key] = value
     shared_stamp = {
-        key: stamp[key] for key in ("voxel_optics", "shape", "scene_units_per_mm", "affine_mm", "source_name")
+        key: stamp[key]
+        for key in ("voxel_optics", "shape", "scene_units_per_mm", "affine_mm", "source_name", "render_shift_voxels")
+        if key in stamp
     }
     if flip is not None:
         shared_stamp["index_flipped_axis"] = int(flip)
@@ -325,7 +339,7 @@ def _extra_grid_of(
         name,
         _flipped(np.asarray(item.data), own_flip),
         item.data.shape[:3],
-        _transform(openvdb, own_matrix, item),
+        _transform(openvdb, own_matrix, item, _render_shift(json.loads(own.get("render_shift_voxels", "null")))),
         background,
         own,
         None,
@@ -495,7 +509,23 @@ def _flipped(array, axis):
     return array if axis is None else np.flip(array, axis=axis)
 
 
-def _transform(openvdb, matrix, volume):
+def _render_shift(shift):
+    """A render shift as a list of 3 floats, or None for none."""
+    if shift is None:
+        return None
+    shift = [float(v) for v in shift]
+    if len(shift) != 3 or not all(np.isfinite(shift)):
+        raise ValueError(f"render_shift_voxels must be 3 finite numbers, found {shift}")
+    return shift if any(shift) else None
+
+
+def _transform(openvdb, matrix, volume, shift=None):
+    """OpenVDB's linear transform of an index → scene matrix; with ``shift`` (index voxels) one that puts index
+    i where ``matrix`` puts i − shift (Blender, drawing it at i + shift, then draws it where matrix says)."""
+    if shift is not None:
+        back = np.eye(4)
+        back[:3, 3] = -np.asarray(shift)
+        matrix = matrix @ back
     try:
         return openvdb.createLinearTransform(matrix.T.tolist())
     except (ValueError, RuntimeError, ArithmeticError) as exc:
@@ -681,6 +711,11 @@ def _grid_volume(grid, name, path, scene_units_per_mm):
         step[axis] += 1
         matrix[:3, axis] = np.array(transform.indexToWorld(tuple(step))) - origin
     matrix[:3, 3] = origin
+    shift = metadata.get("render_shift_voxels")
+    if shift:  # written half a voxel back for an older Blender's drawing (write_vdb): the affine has it forward
+        forward = np.eye(4)
+        forward[:3, 3] = np.asarray(json.loads(shift), dtype=np.float64)
+        matrix = matrix @ forward
     affine = np.diag([1.0 / scale] * 3 + [1.0]) @ matrix
     flip = metadata.get("index_flipped_axis")
     if flip is not None and start == (0, 0, 0):  # written reversed along that axis (a mirroring affine)

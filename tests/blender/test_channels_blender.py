@@ -58,8 +58,6 @@ def _reference(extension, scene, obj, data, mode="EMISSION_ABSORPTION", engine="
     index_to_scene = np.array(json.loads(settings.affine_json))
     if engine == "CYCLES":
         index_to_scene[:3, 3] += np.array(compat.cycles_volume_offset(obj))
-    if engine in ("CYCLES", "EEVEE"):  # (before 5.0 they draw the voxels half a voxel further on: compat)
-        index_to_scene[:3, 3] += index_to_scene[:3, :3] @ np.array(compat.grid_render_shift_voxels())
     camera = Camera.from_dict(importlib.import_module(extension + ".adapter.scene_camera").core_camera(scene).to_dict())
     reach = (compat.cycles_volume_reach() if engine == "CYCLES" else None) or reference.BLEND_REACH
     return render_channels(
@@ -96,7 +94,7 @@ def test_a_two_channel_stack_imports_as_one_object_with_a_grid_and_a_row_per_cha
 def test_cycles_and_eevee_draw_both_channels_as_the_reference_does(two_channel, extension, engine, tmp_path):
     """One material reads both grids: Σσ_c, Σσ_c·c_c (green and magenta; white where they overlap). Cycles within
     RMSE 0.005 of the reference at 64 samples, EEVEE's froxels within 0.02 (measured: 5.0 and 5.3 0.0032, 0.017;
-    before 5.0 where compat.grid_render_shift_voxels says they draw the voxels)."""
+    4.2 and 4.5 the same, with the grids written half a voxel back for them: compat.grid_render_shift_voxels)."""
     obj, data, _ = two_channel
     scene = bpy.context.scene
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="FINAL") == {"FINISHED"}

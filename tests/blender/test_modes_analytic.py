@@ -328,12 +328,16 @@ LIT_ALBEDO = 0.02  # low: what Cycles scatters more than once adds ~albedo of si
 
 @pytest.mark.parametrize("phase, anisotropy", [("HENYEY_GREENSTEIN", 0.3), ("RAYLEIGH", 0.0)])
 @pytest.mark.parametrize("engine", ["CYCLES", "VOXEL_OPTICS"])
-def test_lit_slab_single_scattering(clean_scene, tmp_path, engine, phase, anisotropy):
+def test_lit_slab_single_scattering(clean_scene, tmp_path, engine, phase, anisotropy, request):
     """A slab 10 mm thick (40 × 40 × 10 voxels of 1 in a grid of 0s, the step TF), a Sun of strength E = 1250 W/m²
     at 35° from the normal, seen from above: core.analytic.slab_single_scattering_reflected. The engine scatters
     once (its LIT is SHADOWS times E·p; measured −0.8 % at the engine's one-voxel step, jittered); Cycles' LIT
     scatters up to four times (volume bounces 4): measured +2.1 % (HG backward, g = 0.3) and +1.1 % (Rayleigh)
-    at albedo 0.02, with the noise of 64 samples (at 0.05: +5.0 % and +2.4 %)."""
+    at albedo 0.02, with the noise of 64 samples (at 0.05: +5.0 % and +2.4 %). Cycles before 5.2 is darker than
+    that (Rayleigh: 4.2 −6.5 %, 4.5 −13.3 %, 5.0 −6.5 %; HG 4.5 −12.6 %; 5.1 not measured; the same with the
+    grids written half a voxel back or not): expected to fail there, strictly, so a fixed Blender is noticed."""
+    if engine == "CYCLES" and bpy.app.version < (5, 2, 0):
+        request.applymarker(pytest.mark.xfail(strict=True, reason="Cycles before 5.2 scatters 6-13 % less light"))
     data = np.zeros((44, 44, 14), np.float32)
     data[2:42, 2:42, 2:12] = 1.0  # (a grid of 1s alone is one constant tile, with no bounds to render)
     tf = step_tf(alpha=0.1, colour=(LIT_ALBEDO,) * 3)

@@ -48,6 +48,40 @@ def test_round_trip_values_affine_and_transform(ov, tmp_path):
     json.dumps(back.metadata)
 
 
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_a_render_shift_moves_every_grids_transform_back_and_read_undoes_it(ov, tmp_path, mirrored):
+    """render_shift_voxels (Blender before 5.0 draws voxel i at index i + ½): every grid's transform puts
+    i + shift where the unshifted file puts i — the value grid, an extra grid on its voxels and one with its own
+    affine (a pyramid level) —, read_vdb gives the affine back, and the cache hash carries the shift."""
+    volume = oblique_volume(np.float32)
+    if mirrored:
+        volume = Volume(volume.data, volume.affine @ np.diag([1.0, 1.0, -1.0, 1.0]), volume.name, "HU", "CT")
+    level = Volume(volume.data[::2, ::2, ::2].copy(), volume.affine @ np.diag([2.0, 2.0, 2.0, 1.0]), "lod", "HU")
+    extras = {"vo_gradient": np.ones(volume.shape, np.float32), "density_lod1": level}
+    shift = (0.5, 0.5, 0.5)
+    plain, moved = tmp_path / "plain.vdb", tmp_path / "moved.vdb"
+    vdb.write_vdb(volume, plain, scene_units_per_mm=0.01, extra_grids=extras)
+    report = vdb.write_vdb(volume, moved, scene_units_per_mm=0.01, extra_grids=extras, render_shift_voxels=shift)
+    plain_grids = {g.name: g for g in ov.readAll(str(plain))[0]}
+    moved_grids = {g.name: g for g in ov.readAll(str(moved))[0]}
+    assert sorted(moved_grids) == sorted(plain_grids) == ["density", "density_lod1", "vo_gradient"]
+    for name, before in plain_grids.items():
+        after = moved_grids[name]
+        for ijk in [(0, 0, 0), (3, 1, 2), (2, 4, 1)]:
+            np.testing.assert_allclose(
+                after.transform.indexToWorld(tuple(np.add(ijk, shift))), before.transform.indexToWorld(ijk), atol=1e-9
+            )
+    for name, want in (("density", volume), ("density_lod1", level)):
+        back = vdb.read_vdb(moved, grid_name=name)
+        np.testing.assert_allclose(back.affine, want.affine, atol=1e-9)
+        np.testing.assert_array_equal(back.data, want.data)
+    assert report["content_hash"] != vdb.content_hash(volume, scene_units_per_mm=0.01, extra_grids=extras)
+    assert vdb.content_hash(volume, render_shift_voxels=(0, 0, 0)) == vdb.content_hash(volume)  # 5.0+: names kept
+    with pytest.raises(ValueError, match="render_shift_voxels must be 3 finite numbers"):
+        vdb.write_vdb(volume, tmp_path / "bad.vdb", render_shift_voxels=(0.5, float("nan"), 0.5))
+    assert not (tmp_path / "bad.vdb").exists()
+
+
 @pytest.mark.parametrize(
     ("dtype", "offset"), [(np.uint16, 5518.0), (np.uint16, 24418.5), (np.int16, -1000.0), (np.uint8, 100.0)]
 )
