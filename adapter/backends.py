@@ -21,7 +21,7 @@ from ..nodes import eevee_proxy, osl_material
 from ..nodes import modes as native
 from ..nodes.modes import ModeError
 from . import channels as channel_rows
-from . import grid_files, staging
+from . import grid_files, labelled, staging
 from . import labels as label_rows
 from . import transfer2d as two_d
 from .paths import cache_dir
@@ -109,6 +109,10 @@ class NativeBackend(Backend):
             staging.build_light_rig(scene, obj, "THREE_POINT")  # key, fill and back, placed from the camera's view
         camera = core_camera(scene) if scene.camera is not None else None
         drawn = label_rows.indicator_labels(obj)  # a label map: its labels from indicator grids
+        colouring = labelled.indicator_request(obj)  # another label map colours it: that one's indicator grids
+        label_source = None
+        if colouring is not None:
+            drawn, label_source = colouring
         multichannel = channel_rows.material_inputs(obj) if channel_rows.is_multichannel(obj) else None
         if multichannel is not None:  # every channel's grid, as imported (no TF-aware sparsity of one field)
             use_values_only(obj)
@@ -124,6 +128,7 @@ class NativeBackend(Backend):
                 classification=request.classification,
                 computed=request.prepared,
                 labels=drawn,
+                label_source=label_source,
             )
         material = native.build_material(
             obj,
@@ -134,8 +139,9 @@ class NativeBackend(Backend):
             phase=request.phase,
             anisotropy=request.anisotropy,
             preclassified=request.classification == "PRE",
-            labels=None if drawn is None else label_rows.indicator_material(obj, prepared),
+            labels=None if drawn is None or colouring is not None else label_rows.indicator_material(obj, prepared),
             channels=multichannel,
+            labelled=None if colouring is None else labelled.material_inputs(obj, tf, prepared),
         )
         if self.name == "EEVEE" and compat.eevee_needs_mesh_proxy():
             eevee_proxy.show_proxy(obj, material)  # 4.3's EEVEE mis-draws Volume objects, not their grids on a mesh
@@ -279,7 +285,8 @@ def prepare_inputs(context, obj, mode, engine, quality, classification):
     camera = core_camera(context.scene) if context.scene.camera is not None else None
     settings = obj.data.voxel_optics
     arguments = (grid_path(obj), transfer_function(obj), mode, cache_dir(context), settings.voxel_size, camera)
-    return functools.partial(prepare_grids, *arguments, quality, classification, label_rows.indicator_labels(obj))
+    drawn, label_source = labelled.indicator_request(obj) or (label_rows.indicator_labels(obj), None)
+    return functools.partial(prepare_grids, *arguments, quality, classification, drawn, label_source)
 
 
 def check_volume(obj, mode, engine, classification):
@@ -287,6 +294,7 @@ def check_volume(obj, mode, engine, classification):
     multichannel volume's modes and renderers (adapter.channels), a 2D transfer function's (adapter.transfer2d)."""
     channel_rows.check(obj, mode, engine, classification)
     two_d.check(obj, engine, classification)
+    labelled.check(obj, mode, engine, classification)
 
 
 def applied_key(mode, engine, quality, classification):

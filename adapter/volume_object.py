@@ -310,11 +310,21 @@ _PREPARE_CACHES = {}  # values file → core.prepare cache (pyramid, cell ranges
 
 
 def prepare_grids(
-    source, tf, mode, cache_dir, voxel_size, camera=None, quality="STANDARD", classification="POST", labels=None
+    source,
+    tf,
+    mode,
+    cache_dir,
+    voxel_size,
+    camera=None,
+    quality="STANDARD",
+    classification="POST",
+    labels=None,
+    label_source=None,
 ):
     """The bpy-free part of :func:`use_prepared` (a worker thread may run it: adapter.jobs): the grids ``mode``
     needs under ``tf`` from the values file ``source`` (core.prepare: TF-aware sparsity, level of detail from
-    ``camera``, gradient/light/pre-classified grids only on demand, a label map's indicator grids for ``labels``),
+    ``camera``, gradient/light/pre-classified grids only on demand, a label map's indicator grids for ``labels`` —
+    read from the values file ``label_source`` when another label map colours this volume, adapter.labelled),
     written into ``cache_dir`` unless a whole copy is there; (PreparedGrids, its file, whether this call wrote it).
     Stops at a checkpoint when cancelled."""
     volume = core_vdb.read_vdb(source, grid_name="density")  # read_vdb adds the stamped offset back
@@ -331,6 +341,7 @@ def prepare_grids(
         scene_units_per_mm=scale,
         cache=_PREPARE_CACHES.setdefault(source, {}),
         labels=labels,
+        label_data=None if label_source is None else core_vdb.read_vdb(label_source, grid_name="density").data,
     )
     stem = os.path.splitext(os.path.basename(source))[0]
     shift = compat.grid_render_shift_voxels()  # where this Blender draws voxels: written back by it
@@ -346,7 +357,16 @@ def prepare_grids(
 
 
 def use_prepared(
-    obj, tf, mode, cache_dir, camera=None, quality="STANDARD", classification="POST", computed=None, labels=None
+    obj,
+    tf,
+    mode,
+    cache_dir,
+    camera=None,
+    quality="STANDARD",
+    classification="POST",
+    computed=None,
+    labels=None,
+    label_source=None,
 ):
     """Point `obj` at the grids `mode` needs under `tf` (:func:`prepare_grids`, or ``computed``: what it returned
     in a worker thread); returns prepare's report.
@@ -358,7 +378,7 @@ def use_prepared(
         use_values_only(obj)
         return {"prepared": False, "why": "a 4D sequence renders its imported frames"}
     prepared, path, _ = computed or prepare_grids(
-        grid_path(obj), tf, mode, cache_dir, settings.voxel_size, camera, quality, classification, labels
+        grid_path(obj), tf, mode, cache_dir, settings.voxel_size, camera, quality, classification, labels, label_source
     )
     if bpy.path.abspath(obj.data.filepath) != path:
         obj.data.filepath = path

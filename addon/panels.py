@@ -318,6 +318,7 @@ def draw_classify(layout, context):
         for n, line in enumerate(wrapped(_stops_note(settings), context)):
             box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
     draw_boundaries(layout, context, obj)
+    draw_label_colours(layout, context, obj)
     box = layout.box()
     box.prop(classify, "tf_file")
     box.prop(classify, "tf_file_name")
@@ -378,6 +379,28 @@ def draw_boundaries(layout, context, obj):
         else "Not in use: classified by value alone"
     )
     for n, line in enumerate(wrapped(note, context)):
+        box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
+
+
+def draw_label_colours(layout, context, obj):
+    """The Label Colours box: a label map on this volume's voxels colours it (core.labelled), its strength, what
+    becomes of the unlabelled voxels; Colour by Labels and ×, and what is in use."""
+    from ..adapter import labelled
+
+    settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
+    box = layout.box()
+    box.label(text="Label Colours", icon="GROUP_VCOL")
+    box.prop(classify, "label_source", text="")
+    col = box.column(align=True)
+    col.active = classify.label_source is not None
+    col.prop(classify, "label_strength", slider=True)
+    col.prop(classify, "label_unlabelled", expand=True)
+    row = box.row(align=True)
+    row.enabled = classify.label_source is not None
+    row.operator("voxel_optics.colour_by_labels", icon="CHECKMARK")
+    row.operator("voxel_optics.clear_label_colours", text="", icon="X")
+    note = labelled.describe(obj) if settings.label_colouring_json else "Not in use: the volume's own colours"
+    for n, line in enumerate(wrapped(note[:1].upper() + note[1:], context)):
         box.label(text=line, icon="INFO" if n == 0 else "BLANK1")
 
 

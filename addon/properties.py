@@ -84,6 +84,11 @@ class VolumeSettings(bpy.types.PropertyGroup):
         name="Label Table",
         description="A label map's labels (core.labels.LabelTable as JSON); empty for an intensity volume",
     )
+    label_colouring_json: StringProperty(
+        name="Label Colours",
+        description="The label map that colours this intensity volume (adapter.labelled, JSON: source, strength, "
+        "unlabelled); empty: its own colours",
+    )
     transfer_2d_json: StringProperty(
         name="2D Transfer Function",
         description="Opacity over value × gradient magnitude (core.transfer2d as JSON); empty: the 1D function alone",
@@ -271,6 +276,22 @@ class ChannelRow(bpy.types.PropertyGroup):
     )
 
 
+def _is_label_map(self, obj):
+    """A label map volume other than the one whose settings these are (the Classify panel's Colour by Labels)."""
+    return (
+        obj.type == "VOLUME"
+        and obj.data != self.id_data
+        and obj.data.voxel_optics.is_voxel_optics
+        and bool(obj.data.voxel_optics.label_table_json)
+    )
+
+
+UNLABELLED_ITEMS = [
+    ("SHOW", "Show", "Voxels no label claims keep the volume's own colours"),
+    ("HIDE", "Hide", "Only the labelled voxels are drawn"),
+]
+
+
 class ClassifySettings(bpy.types.PropertyGroup):
     """Editing state of a volume's transfer function: preset and window, editable stops, histogram, LIT phase."""
 
@@ -323,6 +344,20 @@ class ClassifySettings(bpy.types.PropertyGroup):
     channels: CollectionProperty(type=ChannelRow)
     active_channel: IntProperty(name="Active Channel", default=0)
     channel_blend: EnumProperty(name="Blend", items=CHANNEL_BLEND_ITEMS, default="ADDITIVE", update=_channel_edited)
+    label_source: PointerProperty(
+        name="Label Map",
+        type=bpy.types.Object,
+        poll=_is_label_map,
+        description="A label map on this volume's voxels whose labels colour it (the intensity keeps the opacity)",
+    )
+    label_strength: FloatProperty(
+        name="Strength",
+        description="1: the labels' colours alone; 0: the volume's own (the labels still cut hidden regions away)",
+        min=0.0,
+        max=1.0,
+        default=1.0,
+    )
+    label_unlabelled: EnumProperty(name="Unlabelled", items=UNLABELLED_ITEMS, default="SHOW")
 
 
 def _is_cutting_plane(self, obj):

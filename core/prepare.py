@@ -286,6 +286,7 @@ def prepare(
     max_error="auto",
     cache=None,
     labels=None,
+    label_data=None,
 ):
     """The grids a render of ``mode`` needs, on the level of detail ``camera`` needs; a :class:`PreparedGrids`.
 
@@ -316,8 +317,14 @@ def prepare(
     labels          (value, index) of the labels of a label map to draw from indicator grids, for renderers that
                     interpolate every grid (Cycles, EEVEE): core.labels.indicator_grids, one per group of labels far
                     apart, named core.labels.indicator_name(group).
+    label_data      the label map those labels are read from when it is not ``volume`` itself: the segmentation
+                    of an intensity volume that its labels colour (core.labelled), on its voxels; level 0 then.
     """
-    use_lod = use_lod and volume.modality != "LABELS"
+    use_lod = use_lod and volume.modality != "LABELS" and label_data is None  # (labels are not low-passed)
+    if label_data is not None and np.shape(label_data)[:3] != volume.data.shape[:3]:
+        raise ValueError(
+            f"label_data must be shaped as the volume {volume.data.shape[:3]}, found {np.shape(label_data)}"
+        )
     started = time.perf_counter()
     mode, classification = _mode(mode), _classification(classification)
     if volume.data.ndim != 3:
@@ -349,7 +356,8 @@ def prepare(
         spacing = np.linalg.norm(level_grid.affine[:3, :3], axis=0)
         dilate = max(int(dilate), int(np.ceil(step_voxels * float(np.mean(spacing)) / float(spacing.min()) - 1e-9)))
     asked = (mode, classification, camera, cutting_planes, crop, iso_value, light_direction)
-    request = _Request(*asked, step_voxels, use_sparsity, dilate, tuple((int(v), int(i)) for v, i in labels or ()))
+    drawn = tuple((int(v), int(i)) for v, i in labels or ())
+    request = _Request(*asked, step_voxels, use_sparsity, dilate, drawn, label_data)
     cancel.checkpoint(0.6, "finding the visible voxels")
     kept = _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background)
     mask, background, sparsity_report = kept
@@ -480,6 +488,7 @@ class _Request:
     use_sparsity: bool
     dilate: int
     labels: tuple = ()
+    label_data: object = field(default=None, compare=False)  # (an array: not part of equality or the hash)
 
 
 def _active_voxels(volume, level_grid, level_tf, index_to_scene, cache, request, background):
@@ -542,5 +551,6 @@ def _grids(needs, level_grid, index_to_scene, level_tf, mask, background, reques
             extinction[~mask] = 0.0
         grids["emission"], grids["extinction"] = emission, extinction
     if request.labels:
-        grids.update(core_labels.indicator_grids(data, request.labels, mask))
+        source = data if request.label_data is None else request.label_data
+        grids.update(core_labels.indicator_grids(source, request.labels, mask))
     return grids

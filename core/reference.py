@@ -81,6 +81,8 @@ from .camera import Camera
 from .channels import Channels
 from .composite import ShadingParams
 from .geometry import plane_point_normal, unit_vector
+from .labelled import MODES as LABELLED_MODES
+from .labelled import is_labelled
 from .transfer import max_opacity_over
 from .transfer2d import is_2d
 
@@ -184,6 +186,25 @@ class _Post2DClassifier(_PostClassifier):
     def empty_macrocells(self, data, size):
         cells = march.Macrocells(data, size)
         return cells, max_opacity_over(self.envelope, cells.minimum, cells.maximum) <= 0.0
+
+
+class _LabelledClassifier(_PostClassifier):
+    """Post-classification of an intensity coloured by its label map (core.labelled): σ and colour at the sample's
+    value, the nearest voxel's label recolouring it or cutting it away."""
+
+    def light_depth(self, batch):
+        return self.tf.classify(batch.values, batch.points, self.voxel_size)[0] * batch.lengths
+
+    def segment(self, batch):
+        sigma, color = self.tf.classify(batch.values, batch.points, self.voxel_size)
+        depth = sigma * batch.lengths
+        opacity = composite.opacity_of_depth(depth)
+        return color * opacity[:, None], depth, opacity
+
+    def emission(self, batch):
+        sigma, color = self.tf.classify(batch.values, batch.points, self.voxel_size)
+        depth = sigma * batch.lengths
+        return color * depth[:, None], depth
 
 
 class _PreClassifier:
@@ -390,6 +411,11 @@ class _Renderer:
             raise ValueError("mode 'ISOSURFACE' needs iso_value (a data value)")
         if not step_voxels > 0:
             raise ValueError(f"step_voxels must be > 0, found {step_voxels}")
+        if is_labelled(tf) and (classification != "POST" or mode not in LABELLED_MODES):
+            raise ValueError(
+                f"labels colour a volume post-classified in {', '.join(LABELLED_MODES)}; found {mode} "
+                f"({classification})"
+            )
         if is_2d(tf) and classification != "POST" and mode in OPTICAL_MODES:
             raise ValueError(f"a 2D transfer function is post-classified, found classification {classification!r}")
         self.mode, self.tf, self.shading, self.iso_value = mode, tf, shading, iso_value
@@ -414,6 +440,8 @@ class _Renderer:
                 self.classifier = _PreintegratedClassifier(
                     tf, self.voxel_size, self.value_field, self.step, value_range, preintegration_table_size
                 )
+            elif is_labelled(tf):
+                self.classifier = _LabelledClassifier(tf, self.voxel_size, self.value_field)
             elif is_2d(tf):
                 self.classifier = _Post2DClassifier(tf, self.voxel_size, self.value_field, self.gradient_to_world)
             else:
@@ -695,7 +723,8 @@ def render(
                     shape/sample()/gradient() in index space (core.march.AnalyticField).
     index_to_world  4×4 index → scene matrix (Blender's object matrix: diag(s, s, s, 1) @ affine).
     tf              core.transfer.TransferFunction (a multichannel volume's core.channels.Channels:
-                    core.reference_channels.render_channels).
+                    core.reference_channels.render_channels; an intensity coloured by its label map:
+                    core.labelled.LabelledTransferFunction, post-classified in its MODES).
     camera          core.camera.Camera (its resolution is the image size).
     mode            one of MODES.
     step_voxels     step Δ in voxels (× voxel_size scene units).

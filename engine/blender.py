@@ -18,6 +18,7 @@ import numpy as np
 
 from ..adapter import channels as channel_rows
 from ..adapter import grid_files
+from ..adapter import labelled as label_colours
 from ..adapter import labels as label_rows
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
@@ -84,12 +85,21 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True, frame=None):
     if path is None:
         return None  # a time series that shows nothing at this frame (Sequence Mode Clip)
     found_labels = label_rows.table(obj)  # a label map: renumbered labels, sampled nearest (adapter.labels)
+    colour_source = label_colours.source(obj)  # another label map colours this intensity (adapter.labelled)
+    colouring = None
+    if colour_source is not None:
+        colouring = (
+            grid_files.frame_values_path(colour_source, bpy.context.scene.frame_current if frame is None else frame),
+            colour_source.data.voxel_optics.label_table_json,
+            settings.label_colouring_json,
+        )
     grid = (
         path,
         settings.value_offset,
         settings.affine_json,
         settings.voxel_size,
         tuple(found_labels.values()) if found_labels else None,
+        colouring,
     )
     classified = settings.label_table_json or settings.transfer_2d_json or settings.transfer_function_json
     key = (grid, classified, settings.opacity_scale)
@@ -112,7 +122,14 @@ def prepared_scene(obj, status=None, cancelled=None, wait=True, frame=None):
             sampling = "LINEAR"
             if found_labels is not None:
                 data, sampling = core_labels.indexed(data, found_labels)[0], "NEAREST"
-            scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size, sampling=sampling)
+            if colouring is not None:  # the label map's values, on this volume's voxels
+                if colouring[0] is None or grid_files.file_problem(colouring[0]):
+                    raise EngineError(grid_files.describe(colour_source))
+                label_data = core_vdb.read_vdb(colouring[0], grid_name="density").data
+                labelled = label_colours.engine_tf(obj, tf, label_data)
+                scene = kernel.prepare_labelled(data, index_to_scene, labelled, voxel_size=settings.voxel_size)
+            else:
+                scene = kernel.prepare(data, index_to_scene, tf, voxel_size=settings.voxel_size, sampling=sampling)
         for old in [k for k in _prepared if k[0] == grid] + list(_prepared)[: max(0, len(_prepared) - 3)]:
             _prepared.pop(old, None)  # this grid's older tables, and all but the newest three other volumes'
         _prepared[key] = scene  # (a scene of several volumes keeps each prepared: at most four, memory bounded)

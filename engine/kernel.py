@@ -82,6 +82,7 @@ from ..core import modes, preintegrate
 from ..core.camera import Camera
 from ..core.composite import ShadingParams
 from ..core.geometry import plane_point_normal, unit_vector
+from ..core.labelled import MODES as LABELLED_MODES
 from ..core.reference import (
     DEFAULT_TERMINATION_OPACITY,
     LIT_ONLY,
@@ -180,6 +181,8 @@ class KernelScene:
     channels        a multichannel volume's visible channels (:func:`prepare_channels`): (C, n) float32, each row
                     laid out as ``data``; channel_offsets (C,); channel_tables (lo (C,), scale (C,), colour
                     (C, n, 3), σ (C, n)). None for one field.
+    labels          an intensity coloured by its label map (:func:`prepare_labelled`): each voxel's label index,
+                    float32 laid out as ``data``; label_tables (colour (L, 3), keep (L,), weight (L,)). None for none.
     """
 
     data: np.ndarray
@@ -207,6 +210,8 @@ class KernelScene:
     channels: np.ndarray = None
     channel_offsets: np.ndarray = None
     channel_tables: tuple = None
+    labels: np.ndarray = None
+    label_tables: tuple = None
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
@@ -560,6 +565,23 @@ def prepare(
     return scene
 
 
+def prepare_labelled(volume_data, index_to_world, labelled, voxel_size=None, step_voxels=1.0, **options):
+    """A :class:`KernelScene` of an intensity volume coloured by its label map (core.labelled.
+    LabelledTransferFunction ``labelled``, whose indices lie on ``volume_data``'s voxels): post-classified in
+    core.labelled.MODES; skipping by the intensity's transfer function (a label cut away only removes opacity)."""
+    data = np.asarray(volume_data)
+    if labelled.indices.shape != data.shape[:3]:
+        raise ValueError(f"the labels must be shaped as the volume {data.shape[:3]}, found {labelled.indices.shape}")
+    scene = prepare(data, index_to_world, labelled.tf, voxel_size, step_voxels, **options)
+    scene.tf = labelled  # (what the engine classifies with; the tables are the intensity's)
+    scene.labels = to_bricks(np.ascontiguousarray(labelled.indices, dtype=np.float32))
+    weight = labelled.strength * labelled.labelled.astype(np.float64)
+    scene.label_tables = tuple(
+        np.ascontiguousarray(a, dtype=np.float64) for a in (labelled.colours, labelled.keep, weight)
+    )
+    return scene
+
+
 CHANNEL_MODES = ("EMISSION_ABSORPTION", "EMISSION", "XRAY")
 """The modes the kernel marches a multichannel volume's channels together in (post-classified, no skipping: the
 macrocells hold one field's range); the projections are each channel's own render (engine/blender.py)."""
@@ -684,7 +706,10 @@ def _grid(scene):
     channels, offsets = scene.channels, scene.channel_offsets
     if channels is None:
         channels, offsets = _dummies()["channels"], _dummies()["channel_offsets"]
-    return jit.Grid(scene.data, *scene.addresses, float(scene.value_offset), int(scene.nearest), channels, offsets)
+    labels = _dummies()["labels"] if scene.labels is None else scene.labels
+    return jit.Grid(
+        scene.data, *scene.addresses, float(scene.value_offset), int(scene.nearest), channels, offsets, labels
+    )
 
 
 _DUMMY = {}
@@ -699,6 +724,8 @@ def _dummies():
         _DUMMY["channels"] = np.zeros((0, 1), dtype=np.float32)
         _DUMMY["channel_offsets"] = np.zeros(0)
         _DUMMY["table2d"] = (np.zeros((2, 2), dtype=np.float32), 0.0, 1.0, 1.0)
+        _DUMMY["labels"] = np.zeros(1, dtype=np.float32)
+        _DUMMY["label_tables"] = (np.zeros((1, 3)), np.ones(1), np.zeros(1))
         _DUMMY["channel_tables"] = (
             np.zeros(0),
             np.zeros(0),
@@ -731,6 +758,8 @@ def _tables(scene, step, classification):
     values.update(channel_lo=lo, channel_scale=scale, channel_color=color, channel_sigma=sigma)
     table2d, lo2d, scale2d, gscale2d = scene.tf.table(scene.voxel_size) if is_2d(scene.tf) else dummies["table2d"]
     values.update(opacity2d=table2d, lo2d=lo2d, scale2d=scale2d, gscale2d=gscale2d, voxel_size=scene.voxel_size)
+    colours, keep, weight = dummies["label_tables"] if scene.labels is None else scene.label_tables
+    values.update(label_color=colours, label_keep=keep, label_weight=weight)
     leap = scene.cell_leap
     if classification == "PREINTEGRATED":
         pre = scene.preintegration(step)
@@ -896,6 +925,10 @@ def render(
     if is_2d(scene.tf) and classification_used != "POST":
         raise ValueError(
             f"a 2D transfer function (value × gradient magnitude) is post-classified: 'POST', found {classification!r}"
+        )
+    if scene.labels is not None and (mode not in LABELLED_MODES or classification_used != "POST"):
+        raise ValueError(
+            f"labels colour a volume post-classified in {', '.join(LABELLED_MODES)}; found {mode!r}, {classification!r}"
         )
     if scene.nearest and classification_used != "POST":
         raise ValueError(

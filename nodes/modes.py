@@ -54,6 +54,7 @@ def build_material(
     preclassified=False,
     labels=None,
     channels=None,
+    labelled=None,
 ):
     """Create or rebuild the object's material for `mode` on `engine`; `planes` are (empty, kind, inverted).
 
@@ -63,6 +64,8 @@ def build_material(
     (transfer.build_label_group) instead of ``tf``'s table over the values (whose reference length they share).
     channels: (core.channels.Channels, grid offsets, grid names) of a multichannel volume: every channel's grid
     classified by its own TF and summed (transfer.build_channels_group); ``tf`` is the first channel's.
+    labelled: (intensity TF, TF over the label indices, indicator groups, strength, keep of the unlabelled): an
+    intensity coloured by another label map's indicator grids (transfer.build_labelled_group, core.labelled).
     """
     if mode not in NATIVE_MODES:
         raise ModeError(
@@ -76,7 +79,7 @@ def build_material(
     sigma, colour = (
         _preclassified_chain(tree, settings, planes)
         if preclassified
-        else _classification_chain(tree, settings, tf, engine, planes, labels, channels)
+        else _classification_chain(tree, settings, tf, engine, planes, labels, channels, labelled)
     )
     _optical_model(tree, mode, sigma, colour, phase, anisotropy)
     if obj.data.materials:
@@ -111,7 +114,7 @@ def _preclassified_chain(tree, settings, planes):
     return sigma, colour
 
 
-def _classification_chain(tree, settings, tf, engine, planes, labels=None, channels=None):
+def _classification_chain(tree, settings, tf, engine, planes, labels=None, channels=None, labelled=None):
     """(σ socket, colour socket): the grid's value + offset through the TF group (or a label map's indicator
     group) and VO Extinction, masked."""
     links = tree.links
@@ -120,6 +123,8 @@ def _classification_chain(tree, settings, tf, engine, planes, labels=None, chann
     owner = settings.id_data.name
     if channels is not None:
         tf_node.node_tree = transfer.build_channels_group(*channels, engine, owner)
+    elif labelled is not None:
+        tf_node.node_tree = transfer.build_labelled_group(*labelled, engine, owner)
     elif labels is not None:
         tf_node.node_tree = transfer.build_label_group(*labels, engine, owner)
     else:

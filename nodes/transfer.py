@@ -172,6 +172,80 @@ def build_label_group(index_tf, groups, engine, owner):
     return tree
 
 
+def _math(tree, operation, a, b, location, vector=False):
+    """A Math (or Vector Math) node ``operation`` of a and b (each a socket or a number); its output socket."""
+    node = tree.nodes.new("ShaderNodeVectorMath" if vector else "ShaderNodeMath")
+    node.operation = operation
+    node.location = location
+    inputs = (node.inputs[0], node.inputs["Scale"] if vector and operation == "SCALE" else node.inputs[1])
+    for socket, value in zip(inputs, (a, b)):
+        if isinstance(value, (int, float)):
+            socket.default_value = value
+        else:
+            tree.links.new(value, socket)
+    return node.outputs["Vector" if vector else 0]
+
+
+def build_labelled_group(intensity_tf, index_tf, groups, strength, unlabelled_keep, engine, owner):
+    """Create or rebuild `VO TF <owner>` for an intensity coloured by a label map (core.labelled) in Cycles and
+    EEVEE; returns the node group.
+
+    The ``Value`` through the intensity's LUT group gives c_I and τ_I. Each of the ``groups`` indicator grids
+    (core.labels.indicator_grids of the label map, in this volume's prepared file) claims a point where its x
+    exceeds ½, and its y then names the label exactly: ``index_tf`` (core.labelled.index_tf) gives that label's
+    colour and its keep (thickness 1 shown, 0 hidden). Out: τ = τ_I · keep (keep = ``unlabelled_keep`` where no
+    group claims the point) and c = c_I · (1 − k·claimed) + k · c_label, k = ``strength``."""
+    from ..core.labels import indicator_name
+
+    intensity_lut = build_transfer_group(intensity_tf, engine, owner=f"{owner} intensity")
+    label_lut = build_transfer_group(index_tf, engine, owner=f"{owner} labels")
+    tree = _tf_group(group_name(owner))
+    nodes, links = tree.nodes, tree.links
+    group_in = nodes.new("NodeGroupInput")
+    group_in.location = (-800, 300)
+    group_out = nodes.new("NodeGroupOutput")
+    intensity = nodes.new("ShaderNodeGroup")
+    intensity.node_tree = intensity_lut
+    intensity.location = (-600, 300)
+    links.new(group_in.outputs["Value"], intensity.inputs["Value"])
+    claimed = keep = colour = None
+    for group in range(groups):
+        y = -group * 240
+        indicator = nodes.new("ShaderNodeAttribute")
+        indicator.attribute_name = indicator_name(group)
+        indicator.location = (-800, y)
+        parts = nodes.new("ShaderNodeSeparateXYZ")
+        parts.location = (-600, y)
+        links.new(indicator.outputs["Vector"], parts.inputs[0])
+        inside = _math(tree, "GREATER_THAN", parts.outputs["X"], 0.5, (-400, y))
+        lut = nodes.new("ShaderNodeGroup")
+        lut.node_tree = label_lut
+        lut.location = (-400, y - 100)
+        links.new(parts.outputs["Y"], lut.inputs["Value"])
+        own_keep = _math(tree, "MULTIPLY", inside, lut.outputs["Thickness"], (-200, y))
+        own_colour = _math(tree, "SCALE", lut.outputs["Color"], inside, (-200, y - 100), vector=True)
+        claimed = _summed(tree, claimed, inside, "ShaderNodeMath", (0, y + 60))
+        keep = _summed(tree, keep, own_keep, "ShaderNodeMath", (0, y))
+        colour = _summed(tree, colour, own_colour, "ShaderNodeVectorMath", (0, y - 100))
+    if claimed is None:  # no label has voxels: the unlabelled rule everywhere
+        kept = unlabelled_keep
+        tinted = intensity.outputs["Color"]
+    else:
+        rest = _math(tree, "SUBTRACT", 1.0, claimed, (200, 200))
+        kept = _math(tree, "MULTIPLY_ADD", rest, float(unlabelled_keep), (400, 200))
+        links.new(keep, kept.node.inputs[2])
+        own = _math(tree, "MULTIPLY_ADD", claimed, -float(strength), (200, 100))
+        own.node.inputs[2].default_value = 1.0
+        base = _math(tree, "SCALE", intensity.outputs["Color"], own, (400, 100), vector=True)
+        label = _math(tree, "SCALE", colour, float(strength), (400, 0), vector=True)
+        tinted = _math(tree, "ADD", base, label, (600, 50), vector=True)
+    thickness = _math(tree, "MULTIPLY", intensity.outputs["Thickness"], kept, (800, 200))
+    group_out.location = (1000, 100)
+    links.new(thickness, group_out.inputs["Thickness"])
+    links.new(tinted, group_out.inputs["Color"])
+    return tree
+
+
 def build_channels_group(channels, offsets, grid_names, engine, owner):
     """Create or rebuild `VO TF <owner>` for a multichannel volume in Cycles and EEVEE; returns the node group.
 

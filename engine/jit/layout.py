@@ -127,12 +127,13 @@ View = _record(
 )
 Grid = _record(
     "Grid",
-    ["values:a", "ax:a", "ay:a", "az:a", "offset", "nearest:i", "channels:a", "channel_offsets:a"],
+    ["values:a", "ax:a", "ay:a", "az:a", "offset", "nearest:i", "channels:a", "channel_offsets:a", "labels:a"],
     "The stored grid in bricks (kernel.to_bricks) and its address tables (kernel.address_tables): voxel "
     "(i, j, k) is values[ax[i + 1] + ay[j + 1] + az[k + 1]]; value = stored + offset; nearest 1: sampled at the "
     "nearest voxel (label maps), else trilinearly. A multichannel volume (core.channels): channels (C, n) float32, "
     "each row a visible channel laid out as values, value = channels[c, …] + channel_offsets[c]; (0, 1) for one "
-    "field.",
+    "field. An intensity coloured by its label map (core.labelled): labels float32 (n,), each voxel's label index "
+    "laid out as values, sampled nearest; (1,) for none.",
 )
 Cells = _record(
     "Cells",
@@ -164,6 +165,9 @@ Tables = _record(
         "scale2d",
         "gscale2d",
         "voxel_size",
+        "label_color:a",
+        "label_keep:a",
+        "label_weight:a",
     ],
     "The transfer function's tables (colour, σ, one step's premultiplied RGBA; node i at lo + i/scale); what "
     "full pre-integration reads, all on one sampling of the transfer function (core.preintegrate."
@@ -172,7 +176,8 @@ Tables = _record(
     "shorter than a step; a multichannel volume's tables per channel (colour (C, n, 3), σ (C, n), node i of "
     "channel c at channel_lo[c] + i/channel_scale[c]); a 2D transfer function's σ (nv, ng) per scene unit, node "
     "(i, j) at value lo2d + i/scale2d and gradient magnitude j/gscale2d (value units per voxel: |∇f| in scene "
-    "units × voxel_size).",
+    "units × voxel_size); a label map's colour (L, 3), keep (L,: 1 drawn, 0 cut away) and colour weight (L,: the "
+    "strength k where the label recolours, 0 where the intensity's colour stays) per label index (core.labelled).",
 )
 Ray = namedtuple("Ray", "ox oy oz dx dy dz rx ry rz wx wy wz t0 t1 u", module=__name__)
 Ray.__doc__ = (

@@ -103,6 +103,16 @@ def _value_at(grid, st):
 
 
 @njit(inline="always", **_JIT)
+def _label_at(grid, st):
+    """The label index (Grid.labels) of the voxel nearest to stencil ``st`` (core.labelled.index_at)."""
+    ix, iy, iz, fx, fy, fz = st
+    x = grid.ax[ix + 1 + (1 if fx >= 0.5 else 0)]
+    y = grid.ay[iy + 1 + (1 if fy >= 0.5 else 0)]
+    z = grid.az[iz + 1 + (1 if fz >= 0.5 else 0)]
+    return int(grid.labels[x + y + z])
+
+
+@njit(inline="always", **_JIT)
 def _value(grid, x, y, z):
     """The grid's trilinear value at index point (x, y, z), clamp-to-edge (core.march.trilinear)."""
     return _value_at(grid, _stencil(grid, x, y, z))

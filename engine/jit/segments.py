@@ -5,7 +5,16 @@ import math
 from numba import njit
 
 from .layout import *  # noqa: F403  (the kernel's constants and records)
-from .sampling import _gradient_magnitude, _interpolate_row, _lut1, _lut_pos, _lut_rgb, _sigma_2d, _tf_pos
+from .sampling import (
+    _gradient_magnitude,
+    _interpolate_row,
+    _label_at,
+    _lut1,
+    _lut_pos,
+    _lut_rgb,
+    _sigma_2d,
+    _tf_pos,
+)
 
 # -- classification of one segment ------------------------------------------------------------------
 
@@ -197,6 +206,27 @@ def _segment_2d(settings, shading, grid, tables, st, v, length):
         return r * tau, gr * tau, b * tau, 0.0, tau
     a = -math.expm1(-tau)
     return r * a, gr * a, b * a, a, 0.0
+
+
+@njit(inline="always", **_JIT)
+def _labelled_segment(settings, grid, tables, st, v, length):
+    """A post-classified segment of an intensity coloured by its label map (core.labelled): σ and colour at the
+    sample's value v, σ times the nearest voxel's label's keep, the colour mixed toward the label's by its weight;
+    (C rgb, opacity, optical depth) as :func:`_post_segment` gives them."""
+    label = _label_at(grid, st)
+    i, f = _tf_pos(tables, v)
+    tau = _lut1(tables.sigma, i, f) * length * tables.label_keep[label]
+    if settings.mode == M_XRAY:
+        return 0.0, 0.0, 0.0, 0.0, tau
+    r0, g0, b0 = _lut_rgb(tables.color, i, f)
+    w = tables.label_weight[label]
+    r = r0 + w * (tables.label_color[label, 0] - r0)
+    g = g0 + w * (tables.label_color[label, 1] - g0)
+    b = b0 + w * (tables.label_color[label, 2] - b0)
+    if settings.mode == M_EMISSION:
+        return r * tau, g * tau, b * tau, 0.0, tau
+    a = -math.expm1(-tau)
+    return r * a, g * a, b * a, a, 0.0
 
 
 @njit(inline="always", **_JIT)

@@ -10,7 +10,7 @@ from numba import njit, prange
 from .layout import *  # noqa: F403  (the kernel's constants and records)
 from .rays import _affine, _camera_ray, _cell_exit, _clip, _dda_exit, _dda_inside, _dda_next, _dda_start, _phase
 from .sampling import _interpolate, _lighting, _lights, _lut_rgb, _stencil, _tf_pos, _value_at, _value_on_ray
-from .segments import _channels_segment, _segment, _segment_2d
+from .segments import _channels_segment, _labelled_segment, _segment, _segment_2d
 
 # -- MIP/MINIP's walk ------------------------------------------------------------------------------------------
 
@@ -308,6 +308,8 @@ def _trace(settings, shading, grid, cells, tables, light, ray, scratch):
             if valid and (vf == vf or not ends):
                 if grid.channels.shape[0] > 0:  # a multichannel volume: its channels' sum (post-classified)
                     r, g, b, a, tau = _channels_segment(settings, grid, tables, st, seg)
+                elif grid.labels.shape[0] > 1:  # coloured by a label map (post-classified)
+                    r, g, b, a, tau = _labelled_segment(settings, grid, tables, st, v, seg)
                 elif settings.tf2d != 0:  # a 2D transfer function: σ over value × gradient magnitude
                     r, g, b, a, tau = _segment_2d(settings, shading, grid, tables, st, v, seg)
                 else:

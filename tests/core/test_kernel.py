@@ -715,6 +715,57 @@ def test_a_multichannel_scene_refuses_what_the_kernel_does_not_march_together():
         kernel.prepare_channels(data, affine, chs)
 
 
+# -- an intensity coloured by its label map --------------------------------------------------------------------
+
+
+def labelled_scene(hidden=(), unlabelled="SHOW", strength=1.0):
+    """A sphere of linear profile coloured by three labels (x thirds; the middle one green), its top unlabelled."""
+    from voxel_optics.core.labelled import LabelledTransferFunction
+    from voxel_optics.core.labels import Label, LabelTable
+
+    data, affine = analytic.sphere_volume(n=20, spacing_mm=1.0, radius_mm=7.0, profile="LINEAR")
+    labels = np.ones(data.shape, dtype=np.int32)
+    labels[7:13], labels[13:] = 2, 3
+    labels[:, :, 14:] = 0
+    colours = {1: (1.0, 0.0, 0.0), 2: (0.0, 1.0, 0.0), 3: (0.0, 0.0, 1.0)}
+    table = LabelTable({v: Label(v, f"l{v}", c, 0.8, v not in hidden) for v, c in colours.items()}, "test")
+    tf = LabelledTransferFunction.from_table(colour_tf(0.0, 1.0, peak=0.5), labels, table, strength, unlabelled)
+    return data.astype(np.float32), affine, tf
+
+
+@pytest.mark.parametrize("mode", ("EMISSION_ABSORPTION", "EMISSION", "XRAY", "SHADED", "SHADOWS"))
+def test_labels_colour_an_intensity_as_the_reference_does(mode):
+    """core.labelled's model (nearest label, keep, colour weight) against the reference, with skipping on; a hidden
+    label, hidden unlabelled voxels and a half strength change the image as they change the reference's."""
+    first = None
+    for options in ({}, {"hidden": (2,), "unlabelled": "HIDE", "strength": 0.5}):
+        data, affine, tf = labelled_scene(**options)
+        camera = view(centre_of(data.shape, affine), 60.0)
+        light = {"light_direction": (-0.3, -0.2, -1.0)} if mode == "SHADOWS" else {}
+        scene = kernel.prepare_labelled(data, affine, tf, step_voxels=0.5)
+        image, alpha, stats = kernel.render(scene, camera, mode, early_termination=None, **light)
+        ref = reference.render(data, affine, tf, camera, mode, step_voxels=0.5, **light)
+        assert rmse(image, ref.image) <= TOLERANCE and rmse(alpha, ref.alpha) <= TOLERANCE, options
+        assert np.max(np.abs(image - ref.image)) <= MAX_ABS, options
+        assert np.ptp(ref.image) > 0.05
+        if first is None:
+            first = ref.image
+        else:
+            assert rmse(first, ref.image) > 0.01  # the options change the picture
+
+
+def test_a_labelled_scene_refuses_projections_and_pre_integration():
+    data, affine, tf = labelled_scene()
+    scene = kernel.prepare_labelled(data, affine, tf)
+    camera = view(centre_of(data.shape, affine), 60.0)
+    with pytest.raises(ValueError, match="labels colour a volume post-classified in"):
+        kernel.render(scene, camera, "MIP")
+    with pytest.raises(ValueError, match="labels colour a volume post-classified in"):
+        kernel.render(scene, camera, "EMISSION_ABSORPTION", classification="PREINTEGRATED")
+    with pytest.raises(ValueError, match="shaped as the volume"):
+        kernel.prepare_labelled(data[:-1], affine, tf)
+
+
 # -- 2D transfer functions ----------------------------------------------------------------------------------------
 
 
