@@ -394,7 +394,9 @@ def draw_label_colours(layout, context, obj):
     col = box.column(align=True)
     col.active = classify.label_source is not None
     col.prop(classify, "label_strength", slider=True)
-    col.prop(classify, "label_unlabelled", expand=True)
+    row = col.row(align=True)
+    row.label(text="Unlabelled")
+    row.prop(classify, "label_unlabelled", expand=True)
     row = box.row(align=True)
     row.enabled = classify.label_source is not None
     row.operator("voxel_optics.colour_by_labels", icon="CHECKMARK")

@@ -73,6 +73,12 @@ def arguments():
         help="seconds to wait for the engine's first viewport image (its kernel compiles first)",
     )
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds before the walk gives up")
+    parser.add_argument(
+        "--label-map",
+        default="",
+        help="a segmentation of the volume: the classify step imports it too and colours the volume by it (the "
+        "Classify panel's Label Colours box, screenshot ui_classify_labels.png)",
+    )
     return parser.parse_args(argv)
 
 
@@ -304,7 +310,12 @@ def show_only(key):
 # -- the walk ------------------------------------------------------------------------------------------
 
 
+WALKED = []  # the name of the volume the walk imported first (a label map may join it)
+
+
 def volume_object():
+    if WALKED and WALKED[0] in bpy.context.scene.objects:
+        return bpy.context.scene.objects[WALKED[0]]
     return next(
         (ob for ob in bpy.context.scene.objects if ob.type == "VOLUME" and ob.data.voxel_optics.is_voxel_optics), None
     )
@@ -351,6 +362,16 @@ def step(name, panel, action, probe=None):
     LOG["steps"].append(entry)
     entry.update((yield from action()) or {})
     entry["panels_drawn"] = yield from show_only(panel)
+    # A header click over the sidebar's see-through part may select what lies under it (the camera's frame, over a
+    # volume that fills the view); the walk itself makes only volumes and planes active: the volume again, as a user
+    # would click it in the outliner.
+    obj, active = volume_object(), bpy.context.view_layer.objects.active
+    if obj is not None and (active is None or active.type not in ("VOLUME", "EMPTY")):
+        entry["reselected"] = active.name if active else ""
+        for other in bpy.context.selected_objects:
+            other.select_set(False)
+        bpy.context.view_layer.objects.active = obj
+        obj.select_set(True)
     redraw()
     yield 1.0
     entry["state"] = scene_state()
@@ -502,6 +523,7 @@ def do_import():
     obj = volume_object()
     if obj is None:
         raise RuntimeError(f"voxel_optics.import_volume returned {result} but made no volume")
+    WALKED.append(obj.name)
     bpy.context.view_layer.objects.active = obj
     obj.select_set(True)
     look_from(ARGS.azimuth, ARGS.elevation)  # a user turns the view to the face
@@ -536,7 +558,47 @@ def do_classify():
     result = call("voxel_optics.apply_preset")  # (as the button: the panel's settings)
     histogram = call("voxel_optics.compute_histogram")
     yield SETTLE
-    return {"operator": "voxel_optics.apply_preset", "result": result, "histogram_result": histogram}
+    entry = {"operator": "voxel_optics.apply_preset", "result": result, "histogram_result": histogram}
+    if ARGS.label_map:
+        entry["label_colours"] = yield from colour_by_label_map()
+    return entry
+
+
+def colour_by_label_map():
+    """Import --label-map beside the volume (hidden), pick it in the Label Colours box, then its button."""
+    obj = volume_object()
+    before = set(bpy.context.scene.objects)
+    imported = call("voxel_optics.import_volume", filepath=os.path.abspath(ARGS.label_map))
+    label_obj = next(ob for ob in bpy.context.scene.objects if ob not in before)
+    label_obj.hide_viewport = label_obj.hide_render = True
+    label_obj.select_set(False)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    obj.data.voxel_optics_classify.label_source = label_obj  # the box's object field
+    result = call("voxel_optics.colour_by_labels")  # (as the button: the panel's settings)
+    yield SETTLE
+    return {"import_result": imported, "result": result, "in_use": obj.data.voxel_optics.label_colouring_json}
+
+
+def label_colours_probe():
+    """The wheel probe, then the sidebar scrolled down to the Label Colours box: screenshot classify_labels."""
+    entry = yield from wheel_probe()
+    if not ARGS.label_map:
+        return entry
+    sidebar = sidebar_region()
+    x, screen_y = screen_point(sidebar, sidebar.width // 2, sidebar.height // 2)
+    xdotool("mousemove", x, screen_y)
+    for _ in range(30):
+        xdotool("click", "5")
+        yield 0.05
+    yield 1.0
+    entry["label_colours_screenshot"] = screenshot("classify_labels")
+    for _ in range(30):
+        xdotool("click", "4")
+        yield 0.05
+    park_mouse()
+    yield SETTLE
+    return entry
 
 
 def do_mode():
@@ -619,7 +681,7 @@ def walk():
     park_mouse()
     yield from open_sidebar()
     yield from step("import", "import", do_import)
-    yield from step("classify", "classify", do_classify, probe=wheel_probe)
+    yield from step("classify", "classify", do_classify, probe=label_colours_probe)
     yield from step("mode", "mode", do_mode, probe=stop_edit_probe)
     yield from step("cut", "cut", do_cut)
     yield from step("render", "render", do_render)

@@ -5,7 +5,8 @@ OpenImageIO and numpy), so the host needs neither. tests/binary/conftest.py's im
 
 Per image: width, height, channels, min/max/mean/std of the colour, of the middle half (where the orbit camera puts
 the volume, away from legends and scale bars) and of the crop if given, the share of those pixels that differ
-from the image's corner colour (the background) by more than 2 %, and the alpha's mean where there is one.
+from the image's corner colour (the background) by more than 2 %, the share of those whose red or blue exceeds their
+green (``not_green``: colours other than a green colour map's), and the alpha's mean where there is one.
 """
 
 import json
@@ -19,12 +20,14 @@ def region_stats(rgb, background, alpha=None):
     differs = np.abs(rgb - background).max(axis=-1) > 0.02
     if alpha is not None:
         differs |= alpha > 0.02
+    seen = rgb[differs]
     return {
         "mean": float(rgb.mean()),
         "std": float(rgb.std()),
         "min": float(rgb.min()),
         "max": float(rgb.max()),
         "coverage": float(differs.mean()),
+        "not_green": float((seen[:, [0, 2]].max(axis=-1) > seen[:, 1] + 0.02).mean()) if len(seen) else 0.0,
     }
 
 
