@@ -8,6 +8,7 @@ render_spec_file(context, path)     all three, for `blender -c voxel_optics rend
 spec_from_scene(context)            the UI state as a RenderSpec (voxel_optics.save_spec, voxel_optics.render)
 """
 
+import dataclasses
 import json
 import math
 import os
@@ -27,7 +28,8 @@ from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
 from . import channels as channel_rows
-from . import grid_files, grid_rebuild, importing, staging
+from . import grid_files, grid_rebuild, importing, labelled, staging
+from . import labels as label_rows
 from . import overlays as overlay_drawing
 from . import transfer2d as two_d
 from .backends import apply_mode
@@ -163,6 +165,51 @@ def _import(context, spec):
         data = obj.data
         data.frame_start, data.frame_offset, data.sequence_mode = series["start"], series["offset"], series["mode"]
     return obj
+
+
+def _colour_by_labels(context, spec, obj):
+    """The spec's label_colours: its label map imported beside the input with the input's scale, crop and
+    downsampling (so that it lies on the same voxels), hidden, its ``hidden`` labels hidden, colouring the input
+    (adapter.labelled); a SpecError naming the field when it cannot."""
+    wanted = spec.label_colours
+    options = importing.ImportOptions.of_spec(spec.input)
+    options.labels, options.channel = "LABELS", -1
+    options.label_table = spec.resolve(wanted.label_table) if wanted.label_table else ""
+    path = spec.resolve(wanted.path)
+    try:
+        label_obj, _, _ = importing.import_file(context, path, options)
+    except importing.IMPORT_ERRORS as error:
+        raise SpecError(
+            "label_colours.path",
+            "a label map Voxel Optics can import",
+            found_text=f"{wanted.path!r}: {error}",
+            source=spec.source,
+        ) from None
+    label_obj.hide_render = label_obj.hide_viewport = True
+    table = label_rows.table(label_obj)
+    for value in wanted.hidden:
+        if value not in table:
+            raise SpecError(
+                "label_colours.hidden",
+                f"label values of {wanted.path!r} ({', '.join(str(v) for v in table.values()[:12])}…)",
+                value,
+                spec.source,
+            )
+        table = table.with_label(dataclasses.replace(table[value], visible=False))
+    label_rows.store_table(label_obj, table)
+    try:
+        labelled.store(obj, label_obj, wanted.strength, wanted.unlabelled)
+    except labelled.LabelColourError as error:
+        raise SpecError(
+            "label_colours.path", "a label map on the input's voxels", found_text=str(error), source=spec.source
+        ) from None
+    classify = obj.data.voxel_optics_classify
+    classify.label_source, classify.label_strength, classify.label_unlabelled = (
+        label_obj,
+        wanted.strength,
+        wanted.unlabelled,
+    )
+    context.view_layer.objects.active = obj
 
 
 def _series_report(obj, frame):
@@ -305,6 +352,8 @@ def _build(context, spec, tf, with_histogram):
             classify.tf_file, classify.tf_file_name = spec.resolve(tf_spec.file), tf_spec.name or ""
     if with_histogram and data is not None:
         store_histogram(obj, data)
+    if spec.label_colours is not None:
+        _colour_by_labels(context, spec, obj)
     planes = _add_planes(context, spec, obj)
     _add_boxes(context, spec, obj)
     _set(scene.render, RENDER_BASELINE)  # the frame the camera is fitted to (prepare_render sets it again)
@@ -698,6 +747,7 @@ def spec_from_scene(context, base_dir=None, obj=None):
         channels=(
             core_spec.ChannelsSpec.describe(channel_rows.channels(obj)) if channel_rows.is_multichannel(obj) else None
         ),
+        label_colours=_label_colours_spec(obj, base_dir),
         mode=settings.mode,
         engine=settings.engine,
         classification=settings.classification,
@@ -718,6 +768,23 @@ def spec_from_scene(context, base_dir=None, obj=None):
         base_dir=base_dir,
     )
     return core_spec.RenderSpec.from_dict(spec.to_dict(), base_dir)  # validated as a loaded spec would be
+
+
+def _label_colours_spec(obj, base_dir):
+    """The label map colouring ``obj`` as a spec's label_colours (its file, table file, strength, hidden labels)."""
+    found = labelled.colouring(obj)
+    if found is None:
+        return None
+    label_obj = labelled.source(obj)
+    options = json.loads(label_obj.data.voxel_optics.import_options_json or "{}")
+    table = label_rows.table(label_obj)
+    return core_spec.LabelColoursSpec(
+        path=_abspath(label_obj.data.voxel_optics.source_path, base_dir),
+        label_table=_abspath(options["label_table"], base_dir) if options.get("label_table") else "",
+        strength=core_spec.float32_decimal(found["strength"]),
+        unlabelled=found["unlabelled"],
+        hidden=[v for v in table.values() if v != 0 and not table[v].visible],
+    )
 
 
 def _animation_spec(scene, s):

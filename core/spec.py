@@ -774,6 +774,46 @@ class ChannelsSpec:
 
 
 @dataclass
+class LabelColoursSpec:
+    """A label map on the input's voxels that colours it (core.labelled): imported beside it as a label map, hidden.
+
+    path         the segmentation's file (relative to the spec's folder).
+    label_table  a 3D Slicer .ctbl or ITK-SNAP label file naming and colouring its labels ("": default colours).
+    strength     1: the labels' colours alone … 0: the input's own (hidden labels still cut away).
+    unlabelled   SHOW (the voxels no label claims keep the input's colours) or HIDE.
+    hidden       label values to cut away.
+    """
+
+    path: str
+    label_table: str = ""
+    strength: float = 1.0
+    unlabelled: str = "SHOW"
+    hidden: list = field(default_factory=list)
+
+    @classmethod
+    def parse(cls, f):
+        from .labelled import UNLABELLED
+
+        path = f.string("path", required=True, nonempty=True)
+        table = f.string("label_table", "")
+        strength = f.number("strength", 1.0, lo=0.0, hi=1.0)
+        unlabelled = f.choice("unlabelled", UNLABELLED, "SHOW")
+        hidden = f.raw("hidden", [])
+        if not isinstance(hidden, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in hidden):
+            raise f.error("hidden", "a list of label values (whole numbers) to hide", hidden)
+        f.done()
+        return cls(path, table, strength, unlabelled, list(hidden))
+
+    def to_dict(self):
+        d = {"path": self.path, "strength": self.strength, "unlabelled": self.unlabelled}
+        if self.label_table:
+            d["label_table"] = self.label_table
+        if self.hidden:
+            d["hidden"] = list(self.hidden)
+        return d
+
+
+@dataclass
 class CameraSpec:
     """Orbit (around the volume's bounding sphere, as "Camera to Volume") or an explicit camera-to-scene matrix.
 
@@ -1122,6 +1162,7 @@ class RenderSpec:
     input: InputSpec
     transfer_function: TransferSpec = field(default_factory=lambda: TransferSpec(preset="grey_ramp"))
     channels: Optional[ChannelsSpec] = None
+    label_colours: Optional[LabelColoursSpec] = None
     mode: str = "EMISSION_ABSORPTION"
     engine: str = "CYCLES"
     classification: str = "POST"
@@ -1159,6 +1200,9 @@ class RenderSpec:
         channels = f.sub("channels")
         if channels is not None:
             spec.channels = ChannelsSpec.parse(channels)
+        label_colours = f.sub("label_colours")
+        if label_colours is not None:
+            spec.label_colours = LabelColoursSpec.parse(label_colours)
         _read_rendering(f, spec)
         _read_staging(f, spec, source)
         animation = f.sub("animation")
@@ -1212,6 +1256,7 @@ class RenderSpec:
             "input": self.input.to_dict(),
             "transfer_function": self.transfer_function.to_dict(),
             **({"channels": self.channels.to_dict()} if self.channels is not None else {}),
+            **({"label_colours": self.label_colours.to_dict()} if self.label_colours is not None else {}),
             "mode": self.mode,
             "engine": self.engine,
             "quality": self.quality,
@@ -1258,6 +1303,11 @@ class RenderSpec:
         spec.input.path = move(self.input.path)
         spec.input.label_table = move(self.input.label_table) if self.input.label_table else ""
         spec.transfer_function.file = move(self.transfer_function.file)
+        if spec.label_colours is not None:
+            spec.label_colours.path = move(self.label_colours.path)
+            spec.label_colours.label_table = (
+                move(self.label_colours.label_table) if self.label_colours.label_table else ""
+            )
         spec.output = move(self.output)
         spec.overlays.font = move(self.overlays.font)
         spec.base_dir = base_dir
@@ -1318,6 +1368,15 @@ class RenderSpec:
                 found_text=f"{path!r}, which does not exist",
                 source=self.source,
             )
+        for key in ("path", "label_table"):
+            named = getattr(self.label_colours, key, "") if self.label_colours is not None else ""
+            if named and not os.path.isfile(self.resolve(named)):
+                raise SpecError(
+                    f"label_colours.{key}",
+                    "an existing label map file" if key == "path" else "an existing label table file",
+                    found_text=f"{self.resolve(named)!r}, which does not exist",
+                    source=self.source,
+                )
         if self.transfer_function.file is not None:
             tf_path = self.resolve(self.transfer_function.file)
             if not os.path.isfile(tf_path):

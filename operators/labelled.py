@@ -50,7 +50,10 @@ class VOXEL_OPTICS_OT_colour_by_labels(OnVolume, bpy.types.Operator):
             self.strength,
             self.unlabelled,
         )
-        return finished(self, f"{obj.name}: {labelled.describe(obj)}")
+        hidden = not (label_obj.hide_render and label_obj.hide_viewport)
+        label_obj.hide_render = label_obj.hide_viewport = True  # (drawn through this volume now, not on its own)
+        note = f"; {label_obj.name} hidden" if hidden else ""
+        return finished(self, f"{obj.name}: {labelled.describe(obj)}{note}")
 
 
 class VOXEL_OPTICS_OT_clear_label_colours(OnVolume, bpy.types.Operator):

@@ -155,3 +155,50 @@ def test_modes_that_cannot_draw_label_colours_are_refused(nuclei, mode, engine, 
     with pytest.raises(RuntimeError, match=said):
         bpy.ops.voxel_optics.set_mode(mode=mode, engine=engine)
     assert (obj.data.voxel_optics.mode, obj.data.voxel_optics.engine) == ("EMISSION_ABSORPTION", "VOXEL_OPTICS")
+
+
+def test_a_spec_colours_its_input_by_a_label_map_in_batch_and_save_spec_writes_it_back(
+    clean_scene, extension, tmp_path
+):
+    """label_colours (core.spec): the segmentation imported beside the input on its voxels, hidden, label 3 cut
+    away, rendered by the engine through the batch command's code; Save Spec writes it back; a label map on other
+    voxels is refused naming the field, and neither volume is left behind."""
+    from test_batch import read_pixels, write_spec
+
+    colours = {"path": NUCLEI_LABELS, "strength": 0.5, "hidden": [3]}
+    spec = write_spec(
+        tmp_path,
+        input={"path": NUCLEI},
+        transfer_function={"preset": "microscopy_green"},
+        label_colours=colours,
+        engine="VOXEL_OPTICS",
+        resolution=[32, 24],
+        output={"path": "nuclei.exr"},
+    )
+    assert bpy.ops.voxel_optics.render_spec(filepath=spec) == {"FINISHED"}
+    obj = bpy.context.active_object
+    found = json.loads(obj.data.voxel_optics.label_colouring_json)
+    assert found["strength"] == 0.5 and found["unlabelled"] == "SHOW"
+    label_obj = bpy.data.objects[found["source"]]
+    assert (
+        label_obj.hide_render
+        and not labels.LabelTable.from_json(json.loads(label_obj.data.voxel_optics.label_table_json))[3].visible
+    )
+    image = read_pixels(tmp_path / "nuclei.exr")[..., :3]
+    covered = image.max(axis=-1) > 0.02
+    tinted = image[..., [0, 2]].max(axis=-1) > 0.05  # (the green map alone has r = b = 0)
+    assert covered.mean() > 0.02 and float(tinted[covered].mean()) > 0.1, (covered.mean(), tinted[covered].mean())
+    assert bpy.ops.voxel_optics.save_spec(filepath=str(tmp_path / "saved.json")) == {"FINISHED"}
+    saved = json.loads((tmp_path / "saved.json").read_text())["label_colours"]
+    assert saved["strength"] == 0.5 and saved["hidden"] == [3]
+    assert os.path.samefile(os.path.join(tmp_path, saved["path"]), NUCLEI_LABELS)
+    bad = write_spec(
+        tmp_path,
+        input={"path": NUCLEI, "downsample": 2},
+        transfer_function={"preset": "microscopy_green"},
+        label_colours={"path": NUCLEI_LABELS, "label_table": ""},
+        engine="VOXEL_OPTICS",
+    )
+    with pytest.raises(RuntimeError, match="label_colours.path: expected a label map on the input's voxels"):
+        bpy.ops.voxel_optics.render_spec(filepath=bad)
+    assert not [ob.name for ob in bpy.context.scene.objects if ob.type == "VOLUME"]  # neither volume left behind
