@@ -128,48 +128,42 @@ def build_label_group(index_tf, groups, engine, owner):
     (core.labels.transfer_function over the indices, a LUT group of its own); 0 where no group does. At most one
     group claims a point and y is exact there, so no colour between two labels is drawn. The ``Value`` input is
     unused, kept so that a material links this group as it links a LUT group."""
-    from ..core.labels import indicator_name
-
     lut_tree = build_transfer_group(index_tf, engine, owner=f"{owner} labels")
     tree = _tf_group(group_name(owner))
-    nodes, links = tree.nodes, tree.links
-    nodes.new("NodeGroupInput").location = (-600, 200)
-    group_out = nodes.new("NodeGroupOutput")
+    tree.nodes.new("NodeGroupInput").location = (-800, 200)
+    group_out = tree.nodes.new("NodeGroupOutput")
     colour_sum = thickness_sum = None
     for group in range(groups):
-        y = -group * 220
-        indicator = nodes.new("ShaderNodeAttribute")
-        indicator.attribute_name = indicator_name(group)
-        indicator.location = (-600, y)
-        parts = nodes.new("ShaderNodeSeparateXYZ")
-        parts.location = (-400, y)
-        links.new(indicator.outputs["Vector"], parts.inputs[0])
-        inside = nodes.new("ShaderNodeMath")
-        inside.operation = "GREATER_THAN"
-        inside.inputs[1].default_value = 0.5
-        inside.location = (-200, y)
-        links.new(parts.outputs["X"], inside.inputs[0])
-        lut = nodes.new("ShaderNodeGroup")
-        lut.node_tree = lut_tree
-        lut.location = (-200, y - 100)
-        links.new(parts.outputs["Y"], lut.inputs["Value"])
-        own_thickness = nodes.new("ShaderNodeMath")
-        own_thickness.operation = "MULTIPLY"
-        own_thickness.location = (0, y)
-        links.new(inside.outputs[0], own_thickness.inputs[0])
-        links.new(lut.outputs["Thickness"], own_thickness.inputs[1])
-        own_colour = nodes.new("ShaderNodeVectorMath")
-        own_colour.operation = "SCALE"
-        own_colour.location = (0, y - 100)
-        links.new(lut.outputs["Color"], own_colour.inputs[0])
-        links.new(inside.outputs[0], own_colour.inputs["Scale"])
-        thickness_sum = _summed(tree, thickness_sum, own_thickness.outputs[0], "ShaderNodeMath", (200, y))
-        colour_sum = _summed(tree, colour_sum, own_colour.outputs["Vector"], "ShaderNodeVectorMath", (200, y - 100))
-    group_out.location = (400, 0)
+        y = -group * 240
+        inside, lut = _claimed_label(tree, group, lut_tree, y)
+        own_thickness = _math(tree, "MULTIPLY", inside, lut.outputs["Thickness"], (-200, y))
+        own_colour = _math(tree, "SCALE", lut.outputs["Color"], inside, (-200, y - 100), vector=True)
+        thickness_sum = _summed(tree, thickness_sum, own_thickness, "ShaderNodeMath", (0, y))
+        colour_sum = _summed(tree, colour_sum, own_colour, "ShaderNodeVectorMath", (0, y - 100))
+    group_out.location = (200, 0)
     if thickness_sum is not None:
-        links.new(thickness_sum, group_out.inputs["Thickness"])
-        links.new(colour_sum, group_out.inputs["Color"])
+        tree.links.new(thickness_sum, group_out.inputs["Thickness"])
+        tree.links.new(colour_sum, group_out.inputs["Color"])
     return tree
+
+
+def _claimed_label(tree, group, lut_tree, y):
+    """(1 where indicator grid ``group`` claims the point — its x above ½ — else 0, the LUT group ``lut_tree`` read
+    at its y: the label's index there) for :func:`build_label_group` and :func:`build_labelled_group`."""
+    from ..core.labels import indicator_name
+
+    indicator = tree.nodes.new("ShaderNodeAttribute")
+    indicator.attribute_name = indicator_name(group)
+    indicator.location = (-800, y)
+    parts = tree.nodes.new("ShaderNodeSeparateXYZ")
+    parts.location = (-600, y)
+    tree.links.new(indicator.outputs["Vector"], parts.inputs[0])
+    inside = _math(tree, "GREATER_THAN", parts.outputs["X"], 0.5, (-400, y))
+    lut = tree.nodes.new("ShaderNodeGroup")
+    lut.node_tree = lut_tree
+    lut.location = (-400, y - 100)
+    tree.links.new(parts.outputs["Y"], lut.inputs["Value"])
+    return inside, lut
 
 
 def _math(tree, operation, a, b, location, vector=False):
@@ -195,8 +189,6 @@ def build_labelled_group(intensity_tf, index_tf, groups, strength, unlabelled_ke
     exceeds ½, and its y then names the label exactly: ``index_tf`` (core.labelled.index_tf) gives that label's
     colour and its keep (thickness 1 shown, 0 hidden). Out: τ = τ_I · keep (keep = ``unlabelled_keep`` where no
     group claims the point) and c = c_I · (1 − k·claimed) + k · c_label, k = ``strength``."""
-    from ..core.labels import indicator_name
-
     intensity_lut = build_transfer_group(intensity_tf, engine, owner=f"{owner} intensity")
     label_lut = build_transfer_group(index_tf, engine, owner=f"{owner} labels")
     tree = _tf_group(group_name(owner))
@@ -211,17 +203,7 @@ def build_labelled_group(intensity_tf, index_tf, groups, strength, unlabelled_ke
     claimed = keep = colour = None
     for group in range(groups):
         y = -group * 240
-        indicator = nodes.new("ShaderNodeAttribute")
-        indicator.attribute_name = indicator_name(group)
-        indicator.location = (-800, y)
-        parts = nodes.new("ShaderNodeSeparateXYZ")
-        parts.location = (-600, y)
-        links.new(indicator.outputs["Vector"], parts.inputs[0])
-        inside = _math(tree, "GREATER_THAN", parts.outputs["X"], 0.5, (-400, y))
-        lut = nodes.new("ShaderNodeGroup")
-        lut.node_tree = label_lut
-        lut.location = (-400, y - 100)
-        links.new(parts.outputs["Y"], lut.inputs["Value"])
+        inside, lut = _claimed_label(tree, group, label_lut, y)
         own_keep = _math(tree, "MULTIPLY", inside, lut.outputs["Thickness"], (-200, y))
         own_colour = _math(tree, "SCALE", lut.outputs["Color"], inside, (-200, y - 100), vector=True)
         claimed = _summed(tree, claimed, inside, "ShaderNodeMath", (0, y + 60))
