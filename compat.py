@@ -198,7 +198,10 @@ def grid_render_shift_voxels():
     writer (4.5) and the built-in one (4.2, and 5.3 with VOXEL_OPTICS_VDB=builtin), so it is Blender's reading,
     not the file. The engine and the OSL ray-marcher read the values themselves and do not shift. The extension
     writes every grid's transform that far back (core.vdb.write_vdb's ``render_shift_voxels``, in the cache
-    files' names), so Blender draws each voxel where the engine, OSL and the reference put it."""
+    files' names), so Blender draws each voxel where the engine, OSL and the reference put it: the matrix's
+    images against 5.3's then went from 0.17 to 0.096 (Cycles) and 0.11 to 1e-3 (EEVEE) on 4.2 and 4.5, and from
+    0.19 to 0.096 and 0.06 to 1e-3 in Debian's 4.3.2 (relative RMSE, tests/binary/test_smoke_in_binary.py), so 4.3
+    draws them there too."""
     return (0.5, 0.5, 0.5) if VERSION < (5, 0, 0) else (0.0, 0.0, 0.0)
 
 
