@@ -13,6 +13,7 @@ import json
 import bpy
 
 from ..core import labelled as core_labelled
+from ..core import labels as core_labels
 from ..nodes.modes import ModeError
 from . import labels as label_rows
 
@@ -104,6 +105,12 @@ def check(obj, mode, engine, classification):
             f"label colours are post-classified (each sample's nearest label); found classification {classification!r}"
         )
     check_pair(obj, label_obj)
+    count = len(core_labelled.indicator_pairs(label_rows.table(label_obj)))
+    if engine in ("CYCLES", "EEVEE") and count > core_labels.MAX_INDICATOR_LABELS:
+        raise ModeError(
+            f"Cycles and EEVEE draw label colours from indicator grids, at most {core_labels.MAX_INDICATOR_LABELS} "
+            f"labels; {label_obj.name!r} has {count} (the Voxel Optics engine draws them all)"
+        )
 
 
 def engine_tf(obj, tf, label_data):

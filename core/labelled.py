@@ -112,8 +112,10 @@ class LabelledTransferFunction:
     def to_dict(self):
         return self.tf.to_dict()
 
-    def __getattr__(self, name):  # opacity tables, luts, metadata…: the intensity's (skipping stays exact:
-        if name.startswith("__"):  # a cut-away label only removes opacity)
+    def __getattr__(self, name):
+        """Anything else (opacity tables, LUTs, metadata) is the intensity's: skipping by its opacity stays exact,
+        as a label only removes opacity. (Only called for names the instance lacks; none before ``tf`` is set.)"""
+        if name.startswith("_") or name == "tf":
             raise AttributeError(name)
         return getattr(self.tf, name)
 

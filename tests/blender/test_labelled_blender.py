@@ -146,10 +146,14 @@ def test_bad_label_colours_are_refused_and_change_nothing(nuclei, extension, cas
     [
         ("MIP", "VOXEL_OPTICS", "label colours colour a volume in EMISSION_ABSORPTION"),
         ("EMISSION_ABSORPTION", "OSL", "the OSL ray-marcher does not draw label colours"),
+        ("EMISSION_ABSORPTION", "CYCLES", "at most 19 labels; 'microscopy_nuclei_labels' has 20"),
     ],
 )
-def test_modes_that_cannot_draw_label_colours_are_refused(nuclei, mode, engine, said):
+def test_modes_that_cannot_draw_label_colours_are_refused(nuclei, extension, mode, engine, said, monkeypatch):
+    import importlib
+
     obj, label_obj = nuclei
+    monkeypatch.setattr(importlib.import_module(f"{extension}.core.labels"), "MAX_INDICATOR_LABELS", 19)
     assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine="VOXEL_OPTICS") == {"FINISHED"}
     assert bpy.ops.voxel_optics.colour_by_labels(label_map=label_obj.name) == {"FINISHED"}
     with pytest.raises(RuntimeError, match=said):
