@@ -82,6 +82,20 @@ def store(obj, label_obj, strength=1.0, unlabelled="SHOW"):
     obj.data.voxel_optics.label_colouring_json = json.dumps(record)
 
 
+def adopt(obj, label_obj):
+    """After a successful :func:`store`: the Classify panel's Label Colours fields show what is in use, and the
+    label map is hidden (drawn through ``obj`` now, not on its own); True when it was visible before."""
+    found, classify = colouring(obj), obj.data.voxel_optics_classify
+    classify.label_source, classify.label_strength, classify.label_unlabelled = (
+        label_obj,
+        found["strength"],
+        found["unlabelled"],
+    )
+    was_shown = not (label_obj.hide_render and label_obj.hide_viewport)
+    label_obj.hide_render = label_obj.hide_viewport = True
+    return was_shown
+
+
 def clear(obj):
     obj.data.voxel_optics.label_colouring_json = ""
 

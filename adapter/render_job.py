@@ -185,7 +185,6 @@ def _colour_by_labels(context, spec, obj):
             found_text=f"{wanted.path!r}: {error}",
             source=spec.source,
         ) from None
-    label_obj.hide_render = label_obj.hide_viewport = True
     table = label_rows.table(label_obj)
     for value in wanted.hidden:
         if value not in table:
@@ -203,12 +202,7 @@ def _colour_by_labels(context, spec, obj):
         raise SpecError(
             "label_colours.path", "a label map on the input's voxels", found_text=str(error), source=spec.source
         ) from None
-    classify = obj.data.voxel_optics_classify
-    classify.label_source, classify.label_strength, classify.label_unlabelled = (
-        label_obj,
-        wanted.strength,
-        wanted.unlabelled,
-    )
+    labelled.adopt(obj, label_obj)
     context.view_layer.objects.active = obj
 
 

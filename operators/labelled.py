@@ -45,14 +45,7 @@ class VOXEL_OPTICS_OT_colour_by_labels(OnVolume, bpy.types.Operator):
         except BaseException:
             settings.label_colouring_json = before
             raise
-        classify.label_source, classify.label_strength, classify.label_unlabelled = (
-            label_obj,
-            self.strength,
-            self.unlabelled,
-        )
-        hidden = not (label_obj.hide_render and label_obj.hide_viewport)
-        label_obj.hide_render = label_obj.hide_viewport = True  # (drawn through this volume now, not on its own)
-        note = f"; {label_obj.name} hidden" if hidden else ""
+        note = f"; {label_obj.name} hidden" if labelled.adopt(obj, label_obj) else ""
         return finished(self, f"{obj.name}: {labelled.describe(obj)}{note}")
 
 
