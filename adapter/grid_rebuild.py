@@ -9,7 +9,7 @@ import bpy
 
 from ..core import spec as core_spec
 from ..core import vdb as core_vdb
-from . import importing
+from . import importing, ome_zarr
 from .classification import rebuild_material
 from .grid_files import describe, file_problem, is_sample, problems, source_available, values_paths
 from .volume_object import frame_paths, voxel_optics_volumes, write_frames
@@ -53,7 +53,10 @@ def _rebuild_values(context, obj, paths, found):
     else:
         recorded = importing.recorded_options(obj)
         options = importing.ImportOptions.of_spec(core_spec.InputSpec(path=source, **recorded))
-        volume = importing.read_source(source, options)
+        held = ome_zarr.loaded(obj)  # an OME-Zarr: the level and the planes it was read at, not the import's
+        if held is not None:
+            options.level = held["level"]
+        volume = importing.read_source(source, options, held["planes"] if held else None)
         scale = options.scene_scale(volume)
     expected = frame_paths(volume, os.path.dirname(paths[0]), scale, prune)
     if [os.path.basename(p) for p in expected] != [os.path.basename(p) for p in paths]:

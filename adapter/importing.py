@@ -61,6 +61,8 @@ class ImportOptions:
     label_table: str = ""
     channel: int = -1
     fourth_axis: str = "TIME"
+    level: int = -1
+    timepoint: int = -1
 
     @classmethod
     def of_operator(cls, operator):
@@ -91,7 +93,13 @@ class ImportOptions:
             )
         if self.series_uid:
             options["series_uid"] = self.series_uid
-        if self.channel >= 0 or self.fourth_axis != "TIME":
+        if core_io.is_ome_zarr(path):  # read lazily: one level (the camera's: adapter.ome_zarr), the crop's chunks
+            options.update(level=self.level, max_voxels=self.max_voxels or None)
+            if self.channel >= 0:
+                options["channel"] = self.channel
+            if self.timepoint >= 0:
+                options["timepoint"] = self.timepoint
+        elif self.channel >= 0 or self.fourth_axis != "TIME":
             kind = core_io.detect(path) if os.path.isfile(path) else ""
             if self.channel >= 0 and kind == "tiff":
                 options["channel"] = self.channel
@@ -114,6 +122,8 @@ class ImportOptions:
             "label_table": os.path.abspath(self.label_table) if self.label_table else "",
             "channel": self.channel,
             "fourth_axis": self.fourth_axis,
+            "level": self.level,
+            "timepoint": self.timepoint,
         }
         if self.use_crop:
             options["crop"] = [[int(lo), int(hi)] for lo, hi in zip(self.crop_min, self.crop_max)]
@@ -127,8 +137,17 @@ class ImportOptions:
             }
         return options
 
+    def crop(self):
+        """The crop box as core.io.read takes it (end 0: to the end), or None."""
+        if not self.use_crop:
+            return None
+        return tuple((int(lo), int(hi)) for lo, hi in zip(self.crop_min, self.crop_max))
+
     def level_of_detail(self, volume):
-        """Apply the crop box, then the downsample factor (or the one that meets max_voxels)."""
+        """Apply the crop box, then the downsample factor (or the one that meets max_voxels); an OME-Zarr's reader
+        has done both (a pyramid level, the crop's chunks)."""
+        if "pyramid" in volume.metadata:
+            return volume
         crop = None
         if self.use_crop:
             crop = tuple((lo, hi if hi > 0 else n) for lo, hi, n in zip(self.crop_min, self.crop_max, volume.shape))
@@ -184,6 +203,8 @@ def import_file(context, path, options, converted=None):
         )
         obj.data.voxel_optics.import_options_json = json.dumps(options.recorded(path))
         obj.data.voxel_optics.import_warnings_json = json.dumps(volume.metadata.get("warnings", []))
+        if "pyramid" in volume.metadata:  # an OME-Zarr: the level read (adapter.ome_zarr chooses it from the camera)
+            obj.data.voxel_optics.pyramid_json = json.dumps(dict(volume.metadata["pyramid"], planes=[]))
         progress.step(f"made {obj.name}")
     return obj, report, volume
 
@@ -200,10 +221,15 @@ def recorded_options(obj):
     return options
 
 
-def read_source(path, options):
+def read_source(path, options, planes=None):
     """The volume a file gives with ``options`` (ImportOptions): read, taken as a label map or not (core.labels:
-    the options' labels and label_table), then cropped and downsampled (a label map by picking voxels)."""
-    volume = core_io.read(path, **options.reader_options(path))
+    the options' labels and label_table), then cropped and downsampled (a label map by picking voxels).
+    ``planes``: cutting planes (point, normal in the file's millimetres) behind which an OME-Zarr's chunks stay
+    unread (adapter.ome_zarr)."""
+    reader_options = options.reader_options(path)
+    if "level" in reader_options:  # an OME-Zarr: its reader crops and picks the pyramid level itself
+        reader_options.update(crop=options.crop(), downsample=options.downsample, planes=planes or None)
+    volume = core_io.read(path, **reader_options)
     return options.level_of_detail(core_labels.as_label_map(volume, options.labels, options.label_table))
 
 

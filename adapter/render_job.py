@@ -28,7 +28,7 @@ from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
 from ..nodes.osl_material import OSLBuildError
 from . import channels as channel_rows
-from . import grid_files, grid_rebuild, importing, labelled, staging
+from . import grid_files, grid_rebuild, importing, labelled, ome_zarr, staging
 from . import labels as label_rows
 from . import overlays as overlay_drawing
 from . import transfer2d as two_d
@@ -356,6 +356,13 @@ def _build(context, spec, tf, with_histogram):
     settings = obj.data.voxel_optics
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
     settings.classification = spec.classification
+    if ome_zarr.is_pyramid_volume(obj):  # the level this camera needs, the chunks these planes leave (not a sweep's)
+        try:
+            ome_zarr.match_camera(context, obj, use_planes=spec.animation.kind != "SWEEP", rebuild=False)
+        except ValueError as error:
+            raise SpecError(
+                "input.level", "a pyramid level the camera can choose", found_text=str(error), source=spec.source
+            ) from None
     context.view_layer.objects.active = obj
     staging.build_light_rig(scene, obj, spec.light_rig, camera)
     animation = spec.animation

@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 
 from .. import compat
-from ..adapter import grid_files
+from ..adapter import grid_files, ome_zarr
 from ..adapter.backends import applied_key
 from ..adapter.backends import get as get_backend
 from ..adapter.classification import LIVE_ENGINES
@@ -125,6 +125,18 @@ def draw_import(layout, context):
     settings = obj.data.voxel_optics
     layout.label(text=f"{obj.name}: {settings.value_min:.4g} … {settings.value_max:.4g} {settings.units}")
     draw_notes(layout, context, obj)
+    draw_pyramid(layout, obj)
+
+
+def draw_pyramid(layout, obj):
+    """An OME-Zarr volume: the level it holds, the chunks read, and Match Level to Camera (adapter.ome_zarr)."""
+    lines = ome_zarr.describe(obj)
+    if not lines:
+        return
+    col = layout.column(align=True)
+    for n, line in enumerate(lines):
+        col.label(text=line, icon="MOD_MULTIRES" if n == 0 else "BLANK1")
+    col.operator("voxel_optics.match_pyramid_level", icon="CAMERA_DATA")
 
 
 def draw_notes(layout, context, obj):
@@ -162,6 +174,7 @@ def draw_source(layout, context):
     col.label(text=f"{settings.value_min:.4g} … {settings.value_max:.4g} {settings.units} ({settings.modality})")
     if context.object is not None and context.object.data == context.volume:
         draw_notes(layout, context, context.object)
+        draw_pyramid(layout, context.object)
     for n, line in enumerate(
         wrapped("Import, cutting planes and rendering: the 3D View's sidebar (N) › Voxel Optics", context)
     ):

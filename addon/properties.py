@@ -39,6 +39,11 @@ class VolumeSettings(bpy.types.PropertyGroup):
         description="The options the volume was imported with (core.spec.InputSpec's "
         "fields but path, JSON; empty for a sample volume): what Save Spec writes into the spec's input",
     )
+    pyramid_json: StringProperty(
+        name="Pyramid Level",
+        description="An OME-Zarr volume: the pyramid level read, why, the region, the chunks read and the cutting "
+        "planes whose cut-away chunks were left unread (JSON; adapter/ome_zarr.py); empty for other files",
+    )
     import_warnings_json: StringProperty(
         name="Import Warnings",
         description="What the reader found and worked around (NaN or infinite voxels, a missing spacing), JSON list",

@@ -280,6 +280,10 @@ class InputSpec:
     channel             a file with a channel axis (TIFF, OME-TIFF): −1 (the default) imports every channel as one
                         multichannel volume (core.channels), N channel N alone.
     fourth_axis         a 4D NIfTI's 4th axis: TIME (a time series, the default) or CHANNELS.
+    level               an OME-Zarr's pyramid level: −1 (the default) the level the camera needs, at most max_voxels
+                        (else core.io.ome_zarr.DEFAULT_MAX_VOXELS); N level N. crop is in level 0's voxels.
+    timepoint           an OME-Zarr's time point: −1 (the default) all of them as a time series (time point 0 when
+                        it has channels too), N time point N.
     """
 
     path: str
@@ -295,6 +299,8 @@ class InputSpec:
     time_series: Optional[dict] = None
     channel: int = -1
     fourth_axis: str = "TIME"
+    level: int = -1
+    timepoint: int = -1
 
     @property
     def sample(self):
@@ -340,6 +346,10 @@ class InputSpec:
             options["channel"] = self.channel
         if self.fourth_axis != "TIME":
             options["fourth_axis"] = self.fourth_axis
+        if self.level != -1:
+            options["level"] = self.level
+        if self.timepoint != -1:
+            options["timepoint"] = self.timepoint
         return options
 
     @classmethod
@@ -411,6 +421,8 @@ class InputSpec:
             series_fields.done()
         channel = f.integer("channel", -1, lo=-1, hi=MAX_CHANNELS - 1)
         fourth_axis = f.choice("fourth_axis", FOURTH_AXES, "TIME")
+        level = f.integer("level", -1, lo=-1)
+        timepoint = f.integer("timepoint", -1, lo=-1)
         f.done()
         return cls(
             path,
@@ -426,6 +438,8 @@ class InputSpec:
             time_series,
             int(channel),
             fourth_axis,
+            int(level),
+            int(timepoint),
         )
 
     def to_dict(self):
@@ -452,6 +466,10 @@ class InputSpec:
             d["channel"] = self.channel
         if self.fourth_axis != "TIME":
             d["fourth_axis"] = self.fourth_axis
+        if self.level != -1:
+            d["level"] = self.level
+        if self.timepoint != -1:
+            d["timepoint"] = self.timepoint
         return d
 
 

@@ -11,6 +11,7 @@ from . import (
     labelled,
     labels,
     presentation,
+    pyramid_level,
     render,
     sample,
     set_mode,
@@ -30,5 +31,6 @@ register, unregister = parts_factory(
         presentation,
         render,
         grid_files,
+        pyramid_level,
     )
 )

@@ -17,6 +17,7 @@ from bpy.props import (
 )
 from bpy_extras.io_utils import ImportHelper
 
+from ..adapter import ome_zarr
 from ..adapter.importing import IMPORT_ERRORS, UNIT_ITEMS, ImportOptions, import_file, read_and_convert
 from ..adapter.paths import cache_dir
 from ..adapter.staging import frame_camera
@@ -36,7 +37,7 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
     background_errors = IMPORT_ERRORS
 
     filter_glob: StringProperty(
-        default="*.nii;*.nii.gz;*.nrrd;*.nhdr;*.dcm;*.tif;*.tiff;*.raw;*.npy;*.npz;*.mrc;*.map;*.ccp4;*.dx;*.dx.gz;*.vdb",
+        default="*.nii;*.nii.gz;*.nrrd;*.nhdr;*.dcm;*.tif;*.tiff;*.raw;*.npy;*.npz;*.mrc;*.map;*.ccp4;*.dx;*.dx.gz;*.vdb;zarr.json;.zattrs;.zgroup",
         options={"HIDDEN"},
     )
     directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
@@ -107,6 +108,21 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
         min=-1,
         max=MAX_CHANNELS - 1,
     )
+    level: IntProperty(
+        name="Pyramid Level",
+        description="An OME-Zarr's resolution level: −1 the level the camera needs (at most Max Voxels, else 128 M "
+        "voxels), N level N (0 the finest). Crop indices are level 0's voxels",
+        default=-1,
+        min=-1,
+        max=32,
+    )
+    timepoint: IntProperty(
+        name="Time Point",
+        description="An OME-Zarr with a time axis: −1 every time point as a time series (time point 0 when it has "
+        "channels too), N time point N",
+        default=-1,
+        min=-1,
+    )
     fourth_axis: EnumProperty(
         name="4th Axis",
         items=[
@@ -144,6 +160,11 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
             layout.prop(self, "series_uid", text="Series UID")
         if kind == "tiff":
             layout.prop(self, "channel")
+        if kind == "ome_zarr":
+            col = layout.column(heading="OME-Zarr")
+            col.prop(self, "level", text="Level")
+            col.prop(self, "channel")
+            col.prop(self, "timepoint")
         if kind == "nifti":
             layout.prop(self, "fourth_axis")
         layout.prop(self, "prune_tolerance")
@@ -176,6 +197,14 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
             return core_io.series.pattern_of([os.path.join(folder, name) for name in names])
         return bpy.path.abspath(self.filepath)
 
+    def _match_camera(self, context, obj):
+        """Read the level the scene camera needs (the import read the finest within the budget); a warning, the
+        volume kept as read, when it cannot."""
+        try:
+            ome_zarr.match_camera(context, obj)
+        except (ValueError, *IMPORT_ERRORS) as error:
+            self.report({"WARNING"}, f"{obj.name}: kept the level read ({error})")
+
     def execute(self, context):
         try:
             path = self.source_path()
@@ -206,6 +235,8 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
             if voxel_optics_volumes(context.scene) == [obj]:  # the first volume: F12 shows it, framed
                 frame_camera(context.scene, obj)
             _frame_view(context)
+            if ome_zarr.is_pyramid_volume(obj):  # an OME-Zarr: the pyramid level this camera needs
+                self._match_camera(context, obj)
         except IMPORT_ERRORS as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -228,6 +259,9 @@ class VOXEL_OPTICS_OT_import_volume(InBackground, bpy.types.Operator, ImportHelp
                 f"{chosen} ({volume.shape}); others: "
                 + ", ".join(f"{o['series_uid']} ({o['images']} images, {o['description']!r})" for o in others),
             )
+        held = ome_zarr.loaded(obj)
+        if held is not None:
+            self.report({"INFO"}, f"{obj.name}: " + "; ".join(ome_zarr.describe(obj)))
         classify = obj.data.voxel_optics_classify
         chose = f"; transfer function {classify.automatic_choice} ({classify.automatic_rule})"
         chose = chose if classify.preset == "AUTOMATIC" and classify.automatic_rule else ""

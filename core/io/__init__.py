@@ -17,6 +17,10 @@ was expected and what was found.
 | MRC/CCP4 (.mrc, .map, .ccp4) | mrc | mrcfile |
 | OpenDX (.dx, .dx.gz) | opendx | own parser (numpy) |
 | OpenVDB (.vdb) | core.vdb | openvdb (Blender's) |
+| OME-Zarr (NGFF 0.4/0.5, Zarr 2/3 folders) | ome_zarr, zarr_array | own reader (numcodecs for blosc, zstd, lz4) |
+
+OME-Zarr is read lazily: one pyramid level, only the chunks of the crop box (``crop`` and ``downsample`` go to
+the reader, which picks the level, instead of being applied after reading).
 """
 
 import importlib
@@ -41,10 +45,11 @@ from .mrc import is_mrc
 from .nifti import is_nifti
 from .nrrd import NRRD_MAGIC
 from .numpy_io import NPY_MAGIC, ZIP_MAGIC
+from .ome_zarr import ZARR_FILES, is_ome_zarr
 from .opendx import looks_like_dx
 from .tiff import TIFF_EXTENSIONS, is_tiff
 
-__all__ = ["FORMATS", "Format", "VolumeReadError", "detect", "read"]
+__all__ = ["FORMATS", "Format", "VolumeReadError", "detect", "is_ome_zarr", "read"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,13 @@ FORMATS = {
         ),
         Format("opendx", "OpenDX", (".dx", ".dx.gz"), ".opendx"),
         Format(
+            "ome_zarr",
+            "OME-Zarr",
+            (".zarr", ".ome.zarr"),
+            ".ome_zarr",
+            options=("level", "channel", "timepoint", "max_voxels", "planes"),
+        ),
+        Format(
             "vdb", "OpenVDB", (".vdb",), "..vdb", function="read_vdb_file", options=("grid_name", "scene_units_per_mm")
         ),
     )
@@ -97,6 +109,8 @@ _STRICT = os.environ.get("VOXEL_OPTICS_STRICT_READERS") == "1"
 def detect(path):
     """The FORMATS name of a file or folder, from its magic bytes, else its extension."""
     path = os.fspath(path)
+    if is_ome_zarr(path):  # a Zarr folder, or one of its metadata files
+        return "ome_zarr"
     if os.path.isdir(path):
         return _detect_folder(path)
     check_file(path)
@@ -141,7 +155,7 @@ _PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os
 
 
 def _detect_folder(path):
-    """'dicom' for a folder (tree) with DICOM files, 'tiff' for one of TIFF slices."""
+    """'dicom' for a folder (tree) with DICOM files, 'tiff' for one of TIFF slices (a Zarr folder: see detect)."""
     names = sorted(os.listdir(path))
     if any(file_is_dicom(os.path.join(root, name)) for root, _, files in os.walk(path) for name in files):
         return "dicom"
@@ -149,7 +163,7 @@ def _detect_folder(path):
         return "tiff"
     raise VolumeReadError(
         path,
-        "a folder with a DICOM series or numbered TIFF slices",
+        "a folder with a DICOM series, numbered TIFF slices or an OME-Zarr image (" + ", ".join(ZARR_FILES) + ")",
         f"{len(names)} entries and no readable series" + (f" (e.g. {names[:3]})" if names else ""),
     )
 
@@ -176,6 +190,9 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
             f"the {fmt.label} reader takes no option {', '.join(unexpected)} "
             f"(it takes: {', '.join(fmt.options) or 'none'})"
         )
+    lazy = fmt.name == "ome_zarr"  # the reader itself crops and picks the pyramid level of the downsample factor
+    if lazy:
+        options.update(crop=crop, downsample=downsample)
     limit = max_volume_bytes()  # a bad $VOXEL_OPTICS_MAX_VOLUME_BYTES is said as such, not as a bad file
     try:
         with cancel.phase(0.0, 0.9, "reading"):  # (Cancelled is no Exception: it passes the handlers below)
@@ -193,7 +210,7 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
         raise VolumeReadError(path, f"a {fmt.label} file its reader can parse", f"{type(exc).__name__}: {exc}") from exc
     volume = check_values_and_spacing(volume, path)
     volume.metadata.update({"path": os.path.abspath(path), "format": fmt.name})
-    if crop is not None or downsample != 1:
+    if not lazy and (crop is not None or downsample != 1):
         volume = crop_and_downsample(volume, crop, downsample)
         volume.metadata["value_range"] = list(value_range(volume.data))
     volume.metadata["shape"] = [int(n) for n in volume.data.shape]

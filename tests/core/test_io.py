@@ -882,7 +882,7 @@ def test_bad_crop_and_downsample():
 
 
 def test_formats_registry_lists_every_family():
-    assert set(io.FORMATS) == {"nifti", "dicom", "nrrd", "tiff", "raw", "numpy", "mrc", "opendx", "vdb"}
+    assert set(io.FORMATS) == {"nifti", "dicom", "nrrd", "tiff", "raw", "numpy", "mrc", "opendx", "vdb", "ome_zarr"}
     for fmt in io.FORMATS.values():
         assert callable(fmt.reader()) and fmt.extensions
     assert issubclass(VolumeReadError, ValueError)
