@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PIP_QUIET := --quiet --disable-pip-version-check
 
-.PHONY: venv build validate repo lint test test-core test-blender test-matrix test-binary fuzz fuzz-short demo bench clean
+.PHONY: venv build validate repo lint test test-core test-blender test-matrix test-binary fuzz fuzz-short demo bench bench-large clean
 
 venv: $(STAMP)
 
@@ -68,6 +68,11 @@ bench: build
 	$(PY) -m pip install $(PIP_QUIET) -r deps/bench.txt
 	$(PY) -m pip install $(PIP_QUIET) --no-deps -r deps/bench-vtk.txt
 	$(PY) -m bench
+
+# Opt-in: an OME-Zarr larger than this machine's memory (33.6 GiB raw; ~ 10 GiB on disk, made and deleted by the
+# bench; bench/cases/large_zarr.py), rendered with its peak memory measured.
+bench-large: build
+	$(PY) -m bench --only large_zarr
 
 clean:
 	rm -rf dist out wheels

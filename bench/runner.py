@@ -175,7 +175,11 @@ def main(argv=None):
     if unknown:
         print(f"unknown case(s) {', '.join(unknown)}; cases are {', '.join(cases)}", file=sys.stderr)
         return 2
-    selected = {n: m for n, m in cases.items() if (not only or n in only) and n not in skip}
+    selected = {  # an OPT_IN case (the large OME-Zarr: `make bench-large`) runs only when named
+        n: m
+        for n, m in cases.items()
+        if (n in only or (not only and not getattr(m, "OPT_IN", False))) and n not in skip
+    }
     results_dir = args.results or (os.path.join(RESULTS, "quick") if args.quick else RESULTS)
     work_dir = tempfile.mkdtemp(prefix="voxel-optics-bench-")
     started = time.perf_counter()

@@ -87,6 +87,19 @@ def test_level_zero_imports_true_to_size_and_place_and_renders_as_the_nifti(
     image = _engine_render(zarr_obj, tmp_path, "zarr")
     assert reference[..., :3].max() > 0.05, "the head is drawn"
     assert np.sqrt(np.mean((image - reference) ** 2)) < 1e-5
+    for engine in ("CYCLES", "EEVEE"):  # Blender's own renderers load the same grid as from the NIfTI
+        images = []
+        for shown, hidden in ((nifti, zarr_obj), (zarr_obj, nifti)):
+            shown.hide_render, hidden.hide_render = False, True
+            bpy.context.view_layer.objects.active = shown
+            assert bpy.ops.voxel_optics.set_mode(mode="EMISSION_ABSORPTION", engine=engine, quality="DRAFT") == {
+                "FINISHED"
+            }
+            scene.cycles.samples = 4
+            images.append(render_to_array(scene, tmp_path / f"{engine}_{shown.name}.exr"))
+        assert images[0][..., :3].max() > 0.05, engine
+        bound = {"CYCLES": 3e-3, "EEVEE": 1e-4}[engine]  # Cycles: its noise differs per object (measured 0.0012)
+        assert np.sqrt(np.mean((images[0] - images[1]) ** 2)) < bound, engine
 
 
 def test_the_level_follows_the_camera(clean_scene, extension, head_zarr, tmp_path):
