@@ -113,6 +113,7 @@ def match_camera(context, obj, quality=None, use_planes=True, rebuild=True):
     planes_json = [[list(map(float, p)), list(map(float, n))] for p, n in planes]
     result = {"level": level, "previous": held["level"], "rule": facts["rule"], "changed": False}
     if level == held["level"] and planes_json == held.get("planes", []):
+        settings.pyramid_json = json.dumps(dict(held, rule=facts["rule"]))  # (why it holds this level now)
         return result
     options.level = level
     volume = importing.read_source(source, options, planes)
@@ -156,14 +157,19 @@ _SWAPPED = ("values_path", "value_offset", "grid_offset", "voxel_size", "affine_
 
 
 def describe(obj):
-    """Lines for the panel: the level held, its shape and voxel size, the chunks read; [] for other volumes."""
+    """Lines for the panel: the level held and the voxels read of it, the chunks read (and how many were empty or
+    cut away); [] for other volumes."""
     held = loaded(obj)
     if held is None:
         return []
-    level = held["levels"][held["level"]]
+    shape = held["levels"][held["level"]]["shape"]
+    read = [hi - lo for lo, hi in held["region"]]
+    of = "" if read == shape else f" of {' × '.join(map(str, shape))}"
     lines = [
-        f"Level {held['level']} of {len(held['levels'])}: {' × '.join(str(n) for n in level['shape'])} voxels",
-        f"{held['chunks_read']} of {held['chunks_in_level']} chunks read, {held['chunks_skipped']} cut away",
+        f"Level {held['level']} of {len(held['levels'])}: {' × '.join(map(str, read))} voxels{of}",
+        f"{held['chunks_read']} of {held['chunks_in_level']} chunks read"
+        + (f", {held['chunks_missing']} empty" if held.get("chunks_missing") else "")
+        + (f", {held['chunks_skipped']} cut away" if held["chunks_skipped"] else ""),
     ]
     return lines
 

@@ -336,6 +336,7 @@ def volume_state(obj):
         "transfer_function": tf.get("name"),
         "histogram": bool(classify.histogram_json),
         "material": obj.active_material.name if obj.active_material else None,
+        "pyramid": json.loads(settings.pyramid_json) if settings.pyramid_json else None,  # an OME-Zarr's level
     }
 
 

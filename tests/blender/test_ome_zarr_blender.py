@@ -168,6 +168,24 @@ def test_a_render_spec_reads_the_level_its_camera_needs(clean_scene, extension, 
     assert image[..., :3].max() > 0.05
 
 
+def test_channels_and_time_points_import_as_one_volume(clean_scene, extension, tmp_path):
+    head = np.transpose(core_io.read(MRI, downsample=4).data, (2, 1, 0))  # z, y, x: 46 × 55 × 46 at 4 mm
+    common = {"units": "millimeter", "levels": 2, "version": "0.4", "chunks": (1, 16, 16, 16)}
+    channels = str(tmp_path / "channels.ome.zarr")
+    both = np.stack([head, 255 - head])
+    ome_zarr_writer.write(channels, both, "czyx", scale=(1, 4, 4, 4), channel_names=["T1", "inverse"], **common)
+    obj = _import(channels, level=0)
+    rows = importlib.import_module(extension + ".adapter.channels")
+    assert rows.is_multichannel(obj) and list(rows.channels(obj).names) == ["T1", "inverse"]
+    values = rows.values(obj, importlib.import_module(extension + ".adapter.volume_object").grid_path(obj))
+    assert np.array_equal(values[..., 1], np.transpose(255 - head, (2, 1, 0)))
+    series = str(tmp_path / "series.ome.zarr")
+    ome_zarr_writer.write(series, np.stack([head, head // 2, head // 4]), "tzyx", scale=(1, 4, 4, 4), **common)
+    obj = _import(series, level=0)
+    assert obj.data.is_sequence and obj.data.frame_duration == 3
+    assert json.loads(obj.data.voxel_optics.pyramid_json)["level"] == 0
+
+
 def test_a_broken_store_is_refused_and_nothing_changes(clean_scene, extension, head_zarr, tmp_path):
     path, _ = head_zarr
     broken = str(tmp_path / "broken.ome.zarr")
