@@ -137,6 +137,18 @@ class ImportOptions:
             }
         return options
 
+    def streams(self, path):
+        """Whether a TIFF file is cropped and downsampled while it is read (core.io.tiff): when the options are
+        known before reading — no max_voxels, whose factor needs the shape — and it cannot become a label map,
+        whose downsampling picks voxels rather than averaging them."""
+        if not (self.use_crop or self.downsample != 1) or self.max_voxels or not os.path.isfile(path):
+            return False
+        if self.labels == "LABELS" or (
+            self.labels == "AUTO" and core_labels.LABEL_NAME.search(os.path.basename(path).lower())
+        ):
+            return False
+        return core_io.detect(path) == "tiff"
+
     def crop(self):
         """The crop box as core.io.read takes it (end 0: to the end), or None."""
         if not self.use_crop:
@@ -146,7 +158,7 @@ class ImportOptions:
     def level_of_detail(self, volume):
         """Apply the crop box, then the downsample factor (or the one that meets max_voxels); an OME-Zarr's reader
         has done both (a pyramid level, the crop's chunks)."""
-        if "pyramid" in volume.metadata:
+        if volume.metadata.get("cropped_by_reader"):  # (an OME-Zarr's level, a TIFF stack's pages)
             return volume
         crop = None
         if self.use_crop:
@@ -229,6 +241,8 @@ def read_source(path, options, planes=None):
     reader_options = options.reader_options(path)
     if "level" in reader_options:  # an OME-Zarr: its reader crops and picks the pyramid level itself
         reader_options.update(crop=options.crop(), downsample=options.downsample, planes=planes or None)
+    elif options.streams(path):  # a TIFF stack read page by page, only the pages the crop keeps
+        reader_options.update(crop=options.crop(), downsample=options.downsample)
     volume = core_io.read(path, **reader_options)
     return options.level_of_detail(core_labels.as_label_map(volume, options.labels, options.label_table))
 

@@ -101,6 +101,8 @@ FORMATS = {
     )
 }
 
+READERS_THAT_CROP = ("ome_zarr", "tiff")
+"""Readers that take ``crop`` and ``downsample`` themselves and read only what they keep."""
 HEAD_BYTES = 4096
 _STRICT = os.environ.get("VOXEL_OPTICS_STRICT_READERS") == "1"
 """Set by the tests: a TypeError, AttributeError or NameError inside a reader is a bug of ours, not a bad file."""
@@ -190,8 +192,8 @@ def read(path, format_name=None, crop=None, downsample=1, **options):
             f"the {fmt.label} reader takes no option {', '.join(unexpected)} "
             f"(it takes: {', '.join(fmt.options) or 'none'})"
         )
-    lazy = fmt.name == "ome_zarr"  # the reader itself crops and picks the pyramid level of the downsample factor
-    if lazy:
+    lazy = fmt.name in READERS_THAT_CROP and (crop is not None or downsample != 1 or fmt.name == "ome_zarr")
+    if lazy:  # the reader crops and downsamples while it reads (an OME-Zarr's level, a TIFF stack's pages)
         options.update(crop=crop, downsample=downsample)
     limit = max_volume_bytes()  # a bad $VOXEL_OPTICS_MAX_VOLUME_BYTES is said as such, not as a bad file
     try:

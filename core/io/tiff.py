@@ -21,10 +21,12 @@ from ..channels import MAX_CHANNELS
 from ..volume import Volume
 from ._common import (
     VolumeReadError,
+    _block_mean_slab,
     check_array,
     check_claimed_size,
     check_file,
     check_spacing,
+    crop_and_downsample,
     diagonal_affine,
     mm_per_unit,
     natural_key,
@@ -42,10 +44,15 @@ def is_tiff(head):
     return head[:4] in TIFF_MAGICS
 
 
-def read(path, spacing=None, channel=None):
-    """A multi-page TIFF file, or a folder of 2D TIFF slices, as a Volume (spacing in mm overrides the file's)."""
+def read(path, spacing=None, channel=None, crop=None, downsample=1):
+    """A multi-page TIFF file, or a folder of 2D TIFF slices, as a Volume (spacing in mm overrides the file's),
+    cropped to ``crop`` and block-mean downsampled by ``downsample`` (core.io._common.crop_and_downsample's
+    meaning). A stack of one page per slice is read page by page — only the pages in the crop, ``downsample`` pages
+    at a time — so that its crop of a file larger than memory needs only the result's memory (tifffile's own Zarr
+    store would need zarr-python, which Blender 4.2–5.0's numpy cannot run); other files are read whole first."""
     import tifffile
 
+    streamed = None
     if os.path.isdir(path):
         data, file_spacing, source, extra = _read_folder(path, tifffile)
     else:
@@ -55,7 +62,16 @@ def read(path, spacing=None, channel=None):
         if not is_tiff(head):
             raise VolumeReadError(path, "a TIFF header (II*\\0 or MM\\0*)", f"first bytes {head!r}")
         check_structure(path)
-        data, file_spacing, source, extra = _read_file(path, tifffile, channel)
+        lazy = crop is not None or downsample != 1
+        data, file_spacing, source, extra, streamed = _read_file(
+            path, tifffile, channel, crop if lazy else None, downsample
+        )
+    if streamed is None and (crop is not None or downsample != 1):
+        whole = Volume(data=check_array(data, path), affine=diagonal_affine(file_spacing), metadata={"path": path})
+        if crop is not None:  # (an end of 0: to the end, as the import's crop box says)
+            crop = tuple((int(lo), int(hi) or n) for (lo, hi), n in zip(crop, whole.shape))
+        cut = crop_and_downsample(whole, crop, downsample)
+        data, streamed = cut.data, {"crop": cut.metadata.get("crop"), "downsample": int(downsample), "pages": None}
     data = check_array(data, path)
     if spacing is not None:
         file_spacing, source = check_spacing(spacing, path), "option"
@@ -71,9 +87,20 @@ def read(path, spacing=None, channel=None):
         metadata["channel_count"] = len(names)
     elif data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
+    affine = diagonal_affine(file_spacing)
+    if streamed is not None:  # the affine crop_and_downsample gives: the crop's start, then the blocks' centres
+        start = [lo for lo, _ in streamed["crop"]] if streamed["crop"] else [0, 0, 0]
+        factor = streamed["downsample"]
+        affine[:3, 3] += affine[:3, :3] @ (np.asarray(start, dtype=np.float64) + (factor - 1) / 2.0)
+        affine[:3, :3] *= factor
+        metadata.update(cropped_by_reader=True, downsample=factor)
+        if streamed["crop"]:
+            metadata["crop"] = streamed["crop"]
+        if streamed["pages"] is not None:
+            metadata["pages_read"] = streamed["pages"]
     return Volume(
         data=data,
-        affine=diagonal_affine(file_spacing),
+        affine=affine,
         name=stem(path),
         units="a.u.",
         modality="MICROSCOPY",
@@ -135,15 +162,20 @@ def _check_segments(path, tif):
             )
 
 
-def _read_file(path, tifffile, channel):
-    """(array (x, y, z[, t]), spacing mm, spacing source, metadata) of one TIFF file."""
+def _read_file(path, tifffile, channel, crop=None, downsample=1):
+    """(array (x, y, z[, t]), spacing mm, spacing source, metadata, what was streamed or None) of one TIFF file;
+    with ``crop`` or ``downsample``, a stack of one page per slice is streamed (:func:`_stream_pages`)."""
+    streamed = None
     try:
         with tifffile.TiffFile(path) as tif:
             series = tif.series[0]
             axes = series.axes
-            check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
             _check_segments(path, tif)
-            stack = series.asarray()
+            if (crop is not None or downsample != 1) and _streamable(series):
+                stack, streamed = _stream_pages(path, series, crop, downsample)
+            else:
+                check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
+                stack = series.asarray()
             spacing, source = _file_spacing(tif)
             extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}
             if "C" in axes and channel is None and series.shape[axes.index("C")] > 1:  # kept as channels
@@ -152,7 +184,41 @@ def _read_file(path, tifffile, channel):
         raise
     except (tifffile.TiffFileError, OSError, ValueError, IndexError, KeyError) as exc:
         raise VolumeReadError(path, "a complete, readable TIFF", f"{type(exc).__name__}: {exc}") from exc
-    return _to_xyz(stack, axes, path, channel), spacing, source, extra
+    if streamed is not None:
+        return stack, spacing, source, extra, streamed
+    return _to_xyz(stack, axes, path, channel), spacing, source, extra, None
+
+
+def _streamable(series):
+    """A 3D stack of one grey page per slice (Z, Y, X), the layout of large microscopy and CT stacks."""
+    return series.axes in ("ZYX", "IYX", "QYX") and len(series.pages) == series.shape[0] and len(series.shape) == 3
+
+
+def _stream_pages(path, series, crop, factor):
+    """(the stack (x, y, z) cropped to ``crop`` and block-mean downsampled by ``factor``, what was read), reading a
+    block of ``factor`` pages at a time and only the pages in the crop: what crop_and_downsample gives of the whole
+    stack, in the result's memory and one block's."""
+    nz, ny, nx = series.shape
+    bounds = []
+    for axis, (given, n) in enumerate(zip(crop or (None, None, None), (nx, ny, nz))):
+        start, stop = (0, n) if given is None else (int(given[0]), int(given[1]) or n)
+        if not 0 <= start < stop <= n:
+            raise VolumeReadError(path, f"crop on axis {axis} within 0…{n} with start < stop", f"({start}, {stop})")
+        bounds.append((start, stop))
+    factor = int(factor)
+    if factor < 1:
+        raise VolumeReadError(path, "downsample as an integer factor ≥ 1", repr(factor))
+    (x0, x1), (y0, y1), (z0, z1) = bounds
+    out_shape = [-(-(hi - lo) // factor) for lo, hi in bounds]
+    check_claimed_size(path, out_shape, series.dtype.itemsize, None, "the crop and downsampling of the TIFF's stack")
+    slabs = []
+    for start in range(z0, z1, factor):
+        cancel.checkpoint((start - z0) / (z1 - z0), f"reading pages {start + 1}…{min(start + factor, z1)} of {nz}")
+        pages = np.stack([series.pages[z].asarray()[y0:y1, x0:x1] for z in range(start, min(start + factor, z1))])
+        block = np.transpose(pages, (2, 1, 0))
+        slabs.append(_block_mean_slab(block, factor) if factor > 1 else block)
+    info = {"crop": [list(b) for b in bounds] if crop is not None else None, "downsample": factor, "pages": z1 - z0}
+    return np.concatenate(slabs, axis=2), info
 
 
 def _to_xyz(stack, axes, path, channel):

@@ -12,6 +12,7 @@ import pytest
 
 from voxel_optics.core import io
 from voxel_optics.core.io import VolumeReadError
+from voxel_optics.core.io._common import crop_and_downsample
 from voxel_optics.core.volume import Volume
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -593,6 +594,43 @@ def test_multichannel_tiff_reads_every_channel_as_one_volume(tmp_path):
     tifffile.imwrite(str(tmp_path / "hyper.tif"), stack.astype(np.uint8), imagej=True, metadata={"axes": "ZCYX"})
     hyper = io.read(tmp_path / "hyper.tif")
     assert hyper.data.shape == (7, 6, 5, 2) and hyper.channels == ("channel 1", "channel 2")
+
+
+@pytest.mark.parametrize(
+    "crop, factor", [(((3, 40), (0, 0), (10, 30)), 1), (None, 3), (((5, 44), (2, 31), (7, 64)), 4)]
+)
+def test_a_tiff_stack_is_cropped_and_downsampled_page_by_page(tmp_path, crop, factor):
+    """A stack of one page per slice is read only where the crop keeps it, a block of pages at a time: the same
+    values and affine as the whole stack read and then cropped and downsampled, in a fraction of its memory."""
+    import tifffile
+
+    stack = np.random.default_rng(3).integers(0, 4000, size=(64, 200, 220), dtype=np.uint16)  # z, y, x
+    path = str(tmp_path / "stack.tif")
+    tifffile.imwrite(path, stack, imagej=True, resolution=(2.0, 2.0), metadata={"axes": "ZYX", "spacing": 1.5, "unit": "um"})
+    whole = io.read(path)
+    cut = None if crop is None else tuple((lo, hi or n) for (lo, hi), n in zip(crop, whole.shape))
+    expected = crop_and_downsample(whole, cut, factor)
+    tracemalloc.start()
+    try:
+        streamed = io.read(path, crop=crop, downsample=factor)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    np.testing.assert_array_equal(streamed.data, expected.data)
+    np.testing.assert_allclose(streamed.affine, expected.affine, rtol=1e-12)
+    assert streamed.metadata["pages_read"] == (64 if crop is None else crop[2][1] - crop[2][0])
+    if crop is not None:
+        assert peak < 0.5 * stack.nbytes, peak  # (the whole stack read first would take it all, and more)
+
+
+def test_a_hyperstack_is_read_whole_then_cropped(tmp_path):
+    import tifffile
+
+    stack = np.arange(5 * 2 * 6 * 7, dtype=np.uint16).reshape(5, 2, 6, 7)  # z, c, y, x
+    tifffile.imwrite(str(tmp_path / "hyper.tif"), stack, imagej=True, metadata={"axes": "ZCYX"})
+    volume = io.read(tmp_path / "hyper.tif", crop=((1, 0), (0, 4), (2, 5)))
+    assert volume.data.shape == (6, 4, 3, 2) and "pages_read" not in volume.metadata
+    np.testing.assert_array_equal(volume.data[..., 1], np.transpose(stack[2:5, 1, 0:4, 1:7], (2, 1, 0)))
 
 
 def test_multichannel_time_series_tiff_asks_for_one_channel(tmp_path):
