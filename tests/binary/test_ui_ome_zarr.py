@@ -13,6 +13,7 @@ from binary_env import OUT, ROOT, SHARED_DATA, image_stats, run_in_root
 
 zarr = pytest.importorskip("zarr")
 import ome_zarr_writer  # noqa: E402  (tools/)
+
 from voxel_optics.core import io as core_io  # noqa: E402
 
 MRI = os.path.join(SHARED_DATA, "volumes", "mri_head_colin27.nii.gz")

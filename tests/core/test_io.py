@@ -606,7 +606,9 @@ def test_a_tiff_stack_is_cropped_and_downsampled_page_by_page(tmp_path, crop, fa
 
     stack = np.random.default_rng(3).integers(0, 4000, size=(64, 200, 220), dtype=np.uint16)  # z, y, x
     path = str(tmp_path / "stack.tif")
-    tifffile.imwrite(path, stack, imagej=True, resolution=(2.0, 2.0), metadata={"axes": "ZYX", "spacing": 1.5, "unit": "um"})
+    tifffile.imwrite(
+        path, stack, imagej=True, resolution=(2.0, 2.0), metadata={"axes": "ZYX", "spacing": 1.5, "unit": "um"}
+    )
     whole = io.read(path)
     cut = None if crop is None else tuple((lo, hi or n) for (lo, hi), n in zip(crop, whole.shape))
     expected = crop_and_downsample(whole, cut, factor)
