@@ -20,6 +20,7 @@ from ..core.io import ome_zarr as core_ome_zarr
 from . import importing
 from .classification import rebuild_material
 from .paths import cache_dir
+from .progress import Progress
 from .scene_camera import core_camera
 from .volume_object import cutting_planes, grid_facts, store_histogram, write_frames
 
@@ -116,9 +117,12 @@ def match_camera(context, obj, quality=None, use_planes=True, rebuild=True):
         settings.pyramid_json = json.dumps(dict(held, rule=facts["rule"]))  # (why it holds this level now)
         return result
     options.level = level
-    volume = importing.read_source(source, options, planes)
     scale = grid_facts(obj)["scene_units_per_mm"]
-    path, written, report = write_frames(volume, cache_dir(context), scale, settings.prune_tolerance)
+    with Progress(context, f"{obj.name}: reading level {level}", 2) as progress:
+        volume = importing.read_source(source, options, planes)
+        progress.step(f"read {volume.shape} ({volume.metadata['pyramid']['chunks_read']} chunks)")
+        path, written, report = write_frames(volume, cache_dir(context), scale, settings.prune_tolerance)
+        progress.step("converted to OpenVDB")
     data, classify = obj.data, obj.data.voxel_optics_classify
     before = {name: getattr(settings, name) for name in _SWAPPED} | {"filepath": data.filepath}
     histogram = classify.histogram_json

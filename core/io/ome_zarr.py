@@ -70,6 +70,8 @@ class Pyramid:
         self.path = root_of(path)
         try:
             self._parse()
+        except VolumeReadError:
+            raise
         except ZarrError as exc:
             raise VolumeReadError(self.path, "an OME-Zarr image its reader can parse", str(exc)) from None
         except (KeyError, TypeError, IndexError, ValueError) as exc:

@@ -170,11 +170,13 @@ def _read_file(path, tifffile, channel, crop=None, downsample=1):
         with tifffile.TiffFile(path) as tif:
             series = tif.series[0]
             axes = series.axes
+            streaming = (crop is not None or downsample != 1) and _streamable(series)
+            if not streaming:  # (a streamed crop claims only what it keeps: _stream_pages checks that)
+                check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
             _check_segments(path, tif)
-            if (crop is not None or downsample != 1) and _streamable(series):
+            if streaming:
                 stack, streamed = _stream_pages(path, series, crop, downsample)
             else:
-                check_claimed_size(path, series.shape, series.dtype.itemsize, None, "the TIFF's tags")
                 stack = series.asarray()
             spacing, source = _file_spacing(tif)
             extra = {"tiff_axes": axes, "page_count": len(tif.pages), "compression": _compression(tif.pages[0])}

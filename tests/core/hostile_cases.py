@@ -21,6 +21,38 @@ def _io():
     return io
 
 
+def _ome_zarr(folder, unit="micrometer", level_path="0", chunk=None):
+    """A one-level NGFF 0.5 image of 4³ uint8 voxels in one gzip chunk (written by hand: no zarr-python)."""
+    root = os.path.join(folder, "image.ome.zarr")
+    os.makedirs(os.path.join(root, "0", "c", "0", "0"), exist_ok=True)
+    axes = [{"name": a, "type": "space", "unit": unit} for a in "zyx"]
+    datasets = [{"path": level_path, "coordinateTransformations": [{"type": "scale", "scale": [1.0, 1.0, 1.0]}]}]
+    group = {
+        "zarr_format": 3,
+        "node_type": "group",
+        "attributes": {"ome": {"version": "0.5", "multiscales": [{"axes": axes, "datasets": datasets}]}},
+    }
+    array = {
+        "zarr_format": 3,
+        "node_type": "array",
+        "shape": [4, 4, 4],
+        "data_type": "uint8",
+        "chunk_grid": {"name": "regular", "configuration": {"chunk_shape": [4, 4, 4]}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "fill_value": 0,
+        "codecs": [
+            {"name": "bytes", "configuration": {"endian": "little"}},
+            {"name": "gzip", "configuration": {"level": 1}},
+        ],
+    }
+    for path, meta in ((os.path.join(root, "zarr.json"), group), (os.path.join(root, "0", "zarr.json"), array)):
+        with open(path, "w") as handle:
+            json.dump(meta, handle)
+    with open(os.path.join(root, "0", "c", "0", "0", "0"), "wb") as handle:
+        handle.write(gzip.compress(bytes(range(64))) if chunk is None else chunk)
+    return root
+
+
 def _read(path, **options):
     return lambda: _io().read(path, **options)
 
@@ -228,6 +260,17 @@ CASES = [
         "27",
     ),
     ("a folder of files that are not DICOM", lambda d: _read(_dicom_junk(d)), "DICOM"),
+    ("an OME-Zarr in furlongs", lambda d: _read(_ome_zarr(d, unit="furlong")), "expected a length unit among"),
+    (
+        "an OME-Zarr whose level is missing",
+        lambda d: _read(_ome_zarr(d, level_path="gone")),
+        "expected a Zarr node (zarr.json, or .zarray / .zgroup), found none",
+    ),
+    (
+        "an OME-Zarr chunk that does not decode",
+        lambda d: _read(_ome_zarr(d, chunk=b"not gzip")),
+        "values, found one that does not decode",
+    ),
     ("a corrupt .vdb", lambda d: _read(_file(d, "bad.vdb", b" BDV" + bytes(60))), "OpenVDB"),
     ("a .vdb whose voxels span 200 000³", lambda d: _read(_vdb_tiles(d)), "active box"),
     ("a reader option it does not take", lambda d: _read(_nifti(d, "a.nii"), array_name="v"), "takes no option"),
