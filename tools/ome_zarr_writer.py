@@ -4,7 +4,7 @@ Zarr format 2, NGFF 0.5 on Zarr format 3 (optionally sharded), a pyramid of leve
 The tests write their stores with it, so that the extension's own reader (core/io/ome_zarr.py) is checked against
 the reference implementation's files; the large bench writes a store larger than memory with :func:`write_by_chunks`.
 
-    python tools/ome_zarr_writer.py INPUT OUTPUT.ome.zarr [--version 0.5] [--levels 4]   # any file core.io reads
+    python tools/ome_zarr_writer.py INPUT OUTPUT.ome.zarr [--version 0.5] [--levels 4]   # an axis-aligned volume
 """
 
 import argparse
@@ -12,8 +12,6 @@ import os
 import sys
 
 import numpy as np
-
-UNIT_OF_MM = {"micrometer": 1e-3, "millimeter": 1.0, "nanometer": 1e-6}
 
 
 def _compressor(name, zarr_format):
@@ -121,6 +119,28 @@ def write(
     return pyramid
 
 
+def write_volume(path, volume, version="0.5", levels=3, chunks=(64, 64, 64), shards=None, name=None):
+    """A core.volume.Volume with an axis-aligned affine as an OME-Zarr in millimetres, true to its place: its
+    x, y, z as the store's z, y, x, its spacing as the scale and its first voxel's centre as the translation."""
+    if not np.allclose(volume.affine[:3, :3], np.diag(np.diag(volume.affine)[:3])) or np.any(
+        np.diag(volume.affine)[:3] <= 0
+    ):
+        raise ValueError(f"an axis-aligned affine of positive spacings, found {volume.affine[:3, :3].tolist()}")
+    return write(
+        path,
+        np.transpose(volume.data, (2, 1, 0)),
+        "zyx",
+        scale=tuple(np.diag(volume.affine)[:3][::-1]),
+        units="millimeter",
+        levels=levels,
+        version=version,
+        chunks=chunks,
+        shards=shards,
+        translation=tuple(volume.affine[:3, 3][::-1]),
+        name=name or volume.name,
+    )
+
+
 def write_by_chunks(
     path,
     shapes,
@@ -191,19 +211,8 @@ def main(argv=None):
     from voxel_optics.core import io as core_io
 
     volume = core_io.read(args.input)
-    data = np.transpose(volume.data, (2, 1, 0))  # x, y, z → the store's z, y, x
-    spacing = volume.spacing[::-1] / UNIT_OF_MM["micrometer"]
-    write(
-        args.output,
-        data,
-        "zyx",
-        spacing,
-        levels=args.levels,
-        version=args.version,
-        chunks=(args.chunks,) * 3,
-        name=volume.name,
-    )
-    print(f"{args.output}: {data.shape} in {args.levels} levels (NGFF {args.version})")
+    write_volume(args.output, volume, args.version, args.levels, (args.chunks,) * 3)
+    print(f"{args.output}: {volume.shape} (x, y, z) in {args.levels} levels (NGFF {args.version})")
 
 
 if __name__ == "__main__":

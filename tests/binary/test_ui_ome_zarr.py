@@ -6,7 +6,6 @@ import json
 import os
 import shutil
 
-import numpy as np
 import pytest
 
 from binary_env import OUT, ROOT, SHARED_DATA, image_stats, run_in_root
@@ -24,21 +23,8 @@ def walk(blender_env):
     folder = os.path.join(OUT, "ui_zarr")
     shutil.rmtree(folder, ignore_errors=True)
     os.makedirs(folder)
-    volume = core_io.read(MRI)
     store = os.path.join(folder, "head.ome.zarr")
-    spacing = np.diag(volume.affine)[:3]
-    ome_zarr_writer.write(
-        store,
-        np.transpose(volume.data, (2, 1, 0)),
-        "zyx",
-        scale=tuple(spacing[::-1]),
-        units="millimeter",
-        levels=3,
-        version="0.4",
-        chunks=(32, 32, 32),
-        translation=tuple(volume.affine[:3, 3][::-1]),
-        name="head",
-    )
+    ome_zarr_writer.write_volume(store, core_io.read(MRI), "0.4", levels=3, chunks=(32, 32, 32), name="head")
     command = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", "blender", "--window-geometry", "0", "0"]
     command += ["1600", "1000", "--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--"]
     command += ["--volume", os.path.relpath(store, ROOT), "--out", folder, "--timeout", "1400"]

@@ -27,20 +27,7 @@ def head_zarr(tmp_path_factory):
     """The MRI head at 2 mm (91 × 109 × 91) as NGFF 0.5 (Zarr 3, sharded): 3 levels, chunks of 16³, in mm."""
     volume = core_io.read(MRI, downsample=2)
     path = str(tmp_path_factory.mktemp("zarr") / "head.ome.zarr")
-    spacing = np.diag(volume.affine)[:3]
-    ome_zarr_writer.write(
-        path,
-        np.transpose(volume.data, (2, 1, 0)),
-        "zyx",
-        scale=tuple(spacing[::-1]),
-        units="millimeter",
-        levels=3,
-        version="0.5",
-        chunks=(16, 16, 16),
-        shards=(32, 32, 32),
-        translation=tuple(volume.affine[:3, 3][::-1]),
-        name="head",
-    )
+    ome_zarr_writer.write_volume(path, volume, "0.5", levels=3, chunks=(16, 16, 16), shards=(32, 32, 32), name="head")
     return path, volume
 
 
