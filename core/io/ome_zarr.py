@@ -18,7 +18,7 @@ chunks are not part of OME-NGFF, so every chunk in the region and on a kept side
 The axes become the Volume's: x, y, z as i, j, k (the arrays' z, y, x reversed), a ``c`` axis of more than one
 channel a multichannel volume (one channel with ``channel``; names from ``omero``), a ``t`` axis of more than
 one time point a time series (one time point with ``timepoint``; when there are channels too, time point 0 unless
-``timepoint`` says which, with a warning).
+``timepoint`` says which, with a warning). An NGFF label image (``image-label``) is a label map (core.labels).
 """
 
 import math
@@ -57,10 +57,6 @@ class Level:
     @property
     def mean_spacing(self):
         return float(np.mean(self.spacing))
-
-    @property
-    def voxels(self):
-        return math.prod(self.shape)
 
 
 class Pyramid:
@@ -132,10 +128,7 @@ class Pyramid:
             f"C{i}" for i in range(len(names), count)
         )
         self.timepoints = self.levels[0].array.shape[self.axes.index("t")] if "t" in self.axes else 1
-
-    def describe(self):
-        """One line per level: its shape and voxel size."""
-        return [f"level {lv.number}: {lv.shape}, {', '.join(f'{s:g}' for s in lv.spacing)} mm" for lv in self.levels]
+        self.is_label_image = "image-label" in ome  # NGFF's labels/<name>: a segmentation (core.labels)
 
 
 def _axes(multiscale, path):
@@ -359,5 +352,11 @@ def read(path, level=None, crop=None, max_voxels=None, downsample=1, channel=Non
     elif data.ndim == 4:
         metadata["frame_count"] = int(data.shape[3])
     return Volume(
-        data=data, affine=affine, name=pyramid.name, units="a.u.", modality="MICROSCOPY", metadata=metadata, **kwargs
+        data=data,
+        affine=affine,
+        name=pyramid.name,
+        units="a.u.",
+        modality="LABELS" if pyramid.is_label_image else "MICROSCOPY",
+        metadata=metadata,
+        **kwargs,
     )

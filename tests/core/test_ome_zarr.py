@@ -215,6 +215,17 @@ def test_time_becomes_a_series_and_time_with_channels_one_time_point(tmp_path):
     assert np.array_equal(core_io.read(path, level=0, timepoint=2).data[..., 0], np.transpose(VALUES // 4, (2, 1, 0)))
 
 
+def test_an_ngff_label_image_reads_as_a_label_map(tmp_path):
+    from voxel_optics.core import labels
+
+    segmentation = (VALUES // 1000).astype(np.uint8)  # labels 0 … 3
+    path, _ = _image(tmp_path, "0.5", data=segmentation, levels=1)
+    _edit(path, "zarr.json", lambda meta: meta["attributes"]["ome"].update({"image-label": {"version": "0.5"}}))
+    volume = labels.as_label_map(core_io.read(path))
+    assert volume.modality == "LABELS" and "label_table" in volume.metadata
+    assert volume.data.dtype == np.uint8
+
+
 def test_a_metadata_file_opens_its_image_and_the_format_is_detected(tmp_path):
     path, _ = _image(tmp_path, "0.5")
     assert core_io.detect(path) == "ome_zarr" and core_io.detect(os.path.join(path, "zarr.json")) == "ome_zarr"
