@@ -65,9 +65,9 @@ def node_metadata(folder):
             raise ZarrError(
                 f"{v3}: expected zarr_format 3, found {meta.get('zarr_format') if isinstance(meta, dict) else meta!r}"
             )
-        return 3, meta, meta.get("attributes") or {}
+        return 3, meta, _attributes(meta.get("attributes") or {}, v3)
     attributes_path = os.path.join(folder, ".zattrs")
-    attributes = _json(attributes_path) if os.path.isfile(attributes_path) else {}
+    attributes = _attributes(_json(attributes_path), attributes_path) if os.path.isfile(attributes_path) else {}
     for name in (".zarray", ".zgroup"):
         path = os.path.join(folder, name)
         if os.path.isfile(path):
@@ -77,6 +77,12 @@ def node_metadata(folder):
             meta = dict(meta, node_type="array" if name == ".zarray" else "group")
             return 2, meta, attributes
     raise ZarrError(f"{folder}: expected a Zarr node (zarr.json, or .zarray / .zgroup), found none")
+
+
+def _attributes(value, path):
+    if not isinstance(value, dict):
+        raise ZarrError(f"{path}: expected attributes as a JSON object, found {type(value).__name__}")
+    return value
 
 
 def _numcodecs(codec_id):
@@ -105,8 +111,9 @@ def _bytes_decoder(config):
     numcodecs = _numcodecs(name)
     if name in NUMCODECS_IDS:
         codec = {"blosc": numcodecs.Blosc, "zstd": numcodecs.Zstd, "lz4": numcodecs.LZ4}.get(name)
-        if codec is not None:
-            return lambda data: bytes(codec().decode(data))
+        if codec is not None:  # (their frames say how they were made: the default instance decodes any)
+            instance = codec()
+            return lambda data: bytes(instance.decode(data))
     try:
         codec = numcodecs.get_codec(dict(config.get("configuration") or {}, id=name) if "name" in config else config)
     except (ValueError, TypeError, KeyError) as exc:
