@@ -92,6 +92,21 @@ def run_in_root(name, command, env=None, timeout=600, check=False):
     return result
 
 
+def walk_ui(name, folder, volume, *walk_args, env=None, timeout=1500, screen=(1600, 1000)):
+    """tools/ui_walk.py on ``volume`` in Debian's Blender under Xvfb, its screenshots and log in ``folder`` (which
+    must exist); {"result", "log", "folder", "steps": {step name: entry}} (the log's "ok" is the caller's to check)."""
+    width, height = map(str, screen)
+    command = ["xvfb-run", "-a", "-s", f"-screen 0 {width}x{height}x24", "blender", "--window-geometry", "0", "0"]
+    command += [width, height, "--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--"]
+    command += ["--volume", os.path.relpath(volume, ROOT), *walk_args, "--out", folder, "--timeout", str(timeout - 100)]
+    result = run_in_root(name, command, env=env, timeout=timeout)
+    log_path = os.path.join(folder, "ui_walk.json")
+    assert os.path.isfile(log_path), result.describe()
+    with open(log_path) as handle:
+        log = json.load(handle)
+    return {"result": result, "log": log, "folder": folder, "steps": {s["step"]: s for s in log["steps"]}}
+
+
 def image_stats(paths):
     """Pixel statistics of image files (PNG, EXR, …), read inside the root by Debian's OpenImageIO."""
     result = run_in_root(f"image_stats_{len(TIMINGS)}", ["python3", IMAGE_STATS, *paths], timeout=300, check=True)

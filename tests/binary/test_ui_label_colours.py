@@ -10,7 +10,7 @@ import shutil
 
 import pytest
 
-from binary_env import OUT, ROOT, SHARED_DATA, image_stats, run_in_root
+from binary_env import OUT, ROOT, SHARED_DATA, image_stats, walk_ui
 
 VOLUMES = os.path.join(SHARED_DATA, "volumes")
 
@@ -20,18 +20,11 @@ def walk(blender_env):
     folder = os.path.join(OUT, "ui_labels")
     shutil.rmtree(folder, ignore_errors=True)
     os.makedirs(folder)
-    volume = os.path.relpath(os.path.join(VOLUMES, "microscopy_nuclei.tif"), ROOT)
     labels = os.path.relpath(os.path.join(VOLUMES, "microscopy_nuclei_labels.tif"), ROOT)
-    command = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", "blender", "--window-geometry", "0", "0"]
-    command += ["1600", "1000", "--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--", "--volume", volume]
-    command += ["--label-map", labels, "--preset", "microscopy_green", "--elevation", "60", "--out", folder]
-    command += ["--timeout", "1400"]
-    result = run_in_root("ui_walk_labels", command, env=blender_env, timeout=1500)
-    log_path = os.path.join(folder, "ui_walk.json")
-    assert os.path.isfile(log_path), result.describe()
-    log = json.load(open(log_path))
-    assert log["ok"], (log["error"], result.describe())
-    return {"log": log, "folder": folder, "steps": {s["step"]: s for s in log["steps"]}}
+    options = ["--label-map", labels, "--preset", "microscopy_green", "--elevation", "60"]
+    walk = walk_ui("ui_walk_labels", folder, os.path.join(VOLUMES, "microscopy_nuclei.tif"), *options, env=blender_env)
+    assert walk["log"]["ok"], (walk["log"]["error"], walk["result"].describe())
+    return walk
 
 
 def test_the_label_map_colours_the_nuclei_from_the_classify_panel(walk):

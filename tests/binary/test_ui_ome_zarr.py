@@ -2,13 +2,12 @@
 head written as an NGFF 0.4 pyramid by zarr-python; the import reads the level the framed camera needs, the sidebar
 says which (ui_import.png, looked at; not a golden picture), and the engine's viewport and render draw it."""
 
-import json
 import os
 import shutil
 
 import pytest
 
-from binary_env import OUT, ROOT, SHARED_DATA, image_stats, run_in_root
+from binary_env import OUT, SHARED_DATA, image_stats, walk_ui
 
 zarr = pytest.importorskip("zarr")
 import ome_zarr_writer  # noqa: E402  (tools/)
@@ -25,15 +24,9 @@ def walk(blender_env):
     os.makedirs(folder)
     store = os.path.join(folder, "head.ome.zarr")
     ome_zarr_writer.write_volume(store, core_io.read(MRI), "0.4", levels=3, chunks=(32, 32, 32), name="head")
-    command = ["xvfb-run", "-a", "-s", "-screen 0 1600x1000x24", "blender", "--window-geometry", "0", "0"]
-    command += ["1600", "1000", "--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--"]
-    command += ["--volume", os.path.relpath(store, ROOT), "--out", folder, "--timeout", "1400"]
-    result = run_in_root("ui_walk_zarr", command, env=blender_env, timeout=1500)
-    log_path = os.path.join(folder, "ui_walk.json")
-    assert os.path.isfile(log_path), result.describe()
-    log = json.load(open(log_path))
-    assert log["ok"], (log["error"], result.describe())
-    return {"log": log, "folder": folder, "steps": {s["step"]: s for s in log["steps"]}}
+    walk = walk_ui("ui_walk_zarr", folder, store, env=blender_env)
+    assert walk["log"]["ok"], (walk["log"]["error"], walk["result"].describe())
+    return walk
 
 
 def test_the_import_reads_the_level_the_framed_camera_needs(walk):

@@ -15,7 +15,7 @@ import shutil
 
 import pytest
 
-from binary_env import OUT, ROOT, SHARED_DATA, image_diff, image_stats, package_versions, run_in_root
+from binary_env import OUT, ROOT, SHARED_DATA, image_diff, image_stats, package_versions, run_in_root, walk_ui
 
 VOLUME = os.path.join(SHARED_DATA, "volumes", "mri_head_colin27.nii.gz")
 SCREEN = (1600, 1000)
@@ -35,16 +35,7 @@ def walk(blender_env):
     folder = os.path.join(OUT, "ui")
     shutil.rmtree(folder, ignore_errors=True)
     os.makedirs(folder)
-    width, height = map(str, SCREEN)
-    command = ["xvfb-run", "-a", "-s", f"-screen 0 {width}x{height}x24"]
-    command += ["blender", "--window-geometry", "0", "0", width, height]
-    command += ["--python", os.path.join(ROOT, "tools", "ui_walk.py"), "--", "--volume", os.path.relpath(VOLUME, ROOT)]
-    command += ["--out", folder, "--timeout", str(WALK_TIMEOUT - 60)]
-    result = run_in_root("ui_walk", command, env=blender_env, timeout=WALK_TIMEOUT)
-    log_path = os.path.join(folder, "ui_walk.json")
-    assert os.path.isfile(log_path), result.describe()
-    log = json.load(open(log_path))
-    return {"result": result, "log": log, "folder": folder, "steps": {s["step"]: s for s in log["steps"]}}
+    return walk_ui("ui_walk", folder, VOLUME, env=blender_env, timeout=WALK_TIMEOUT, screen=SCREEN)
 
 
 def test_walk_completed(walk):
