@@ -52,7 +52,7 @@ def read(path, series_uid=None):
         if not file_is_dicom(path):
             raise VolumeReadError(path, "a DICOM file ('DICM' at byte 128)", "no DICOM preamble")
         first = _read_header(path, pydicom)
-        if int(first.get("NumberOfFrames", 1) or 1) > 1:
+        if _number(first, "NumberOfFrames", 1, path) > 1:
             return _read_multiframe(path, pydicom)
         where = os.path.dirname(path) or "."
         files = [os.path.join(where, name) for name in sorted(os.listdir(where))]
@@ -76,13 +76,46 @@ def read(path, series_uid=None):
             where, f"a series with SeriesInstanceUID {series_uid!r}", f"series {[s['series_uid'] for s in summary]}"
         )
     items = series[series_uid]
-    if len(items) == 1 and int(items[0][1].get("NumberOfFrames", 1) or 1) > 1:
+    if len(items) == 1 and _number(items[0][1], "NumberOfFrames", 1, items[0][0]) > 1:
         volume = _read_multiframe(items[0][0], pydicom)
     else:
         volume = _read_slices(where, items, pydicom)
     volume.metadata["series_count"] = len(series)
     volume.metadata["other_series"] = [s for s in summary if s["series_uid"] != series_uid]
     return volume
+
+
+def _number(header, name, default, path, kind=int):
+    """One numeric attribute as kind, default when absent or empty; a clear error for a list or a non-number
+    (a damaged or hostile header can hold several values or text where one number belongs)."""
+    value = header.get(name, default)
+    if value is None or value == "":
+        return kind(default)
+    if not isinstance(value, (str, bytes, int, float)):
+        try:
+            count = len(value)
+        except TypeError:
+            count = None
+        if count is not None:
+            raise VolumeReadError(path, f"one {name} value", f"{count} values")
+    try:
+        number = kind(value)
+    except (TypeError, ValueError, OverflowError):
+        raise VolumeReadError(path, f"a numeric {name}", repr(value)[:80]) from None
+    if kind is float and not np.isfinite(number):
+        raise VolumeReadError(path, f"a finite {name}", repr(value)[:80])
+    return number
+
+
+def _vector(values, name, path, size=None):
+    """A list of numbers (positions, offsets) as float64, a clear error when one is not a number."""
+    try:
+        vector = np.array([float(v) for v in values], dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise VolumeReadError(path, f"numbers in {name}", repr(values)[:80]) from None
+    if (size is not None and vector.size != size) or not np.all(np.isfinite(vector)):
+        raise VolumeReadError(path, f"{size or 'finite'} finite numbers in {name}", repr(vector.tolist())[:80])
+    return vector
 
 
 def _read_header(path, pydicom):
@@ -109,7 +142,7 @@ def _group_series(files, pydicom):
 
 
 def _image_count(items):
-    return sum(int(header.get("NumberOfFrames", 1) or 1) for _, header in items)
+    return sum(_number(header, "NumberOfFrames", 1, file_path) for file_path, header in items)
 
 
 def _orientation(header, path):
@@ -130,23 +163,28 @@ def _orientation(header, path):
 def _pixel_spacing(header, path):
     """(row spacing, column spacing) in mm: PixelSpacing (or ImagerPixelSpacing)."""
     spacing = header.get("PixelSpacing") or header.get("ImagerPixelSpacing")
-    if spacing is None or len(spacing) != 2:
-        raise VolumeReadError(path, "PixelSpacing (2 values, mm)", repr(spacing))
-    return float(spacing[0]), float(spacing[1])
+    if spacing is None or isinstance(spacing, (str, bytes, int, float)) or len(spacing) != 2:
+        raise VolumeReadError(path, "PixelSpacing (2 values, mm)", repr(spacing)[:80])
+    row_spacing, column_spacing = _vector(spacing, "PixelSpacing", path, 2)
+    if row_spacing <= 0 or column_spacing <= 0:
+        raise VolumeReadError(path, "positive PixelSpacing (mm)", f"{spacing!r}"[:80])
+    return float(row_spacing), float(column_spacing)
 
 
-def _rescale(headers):
+def _rescale(headers, path):
     """(slopes, intercepts) per image."""
-    slopes = np.array([float(h.get("RescaleSlope", 1) or 1) for h in headers])
-    intercepts = np.array([float(h.get("RescaleIntercept", 0) or 0) for h in headers])
+    slopes = np.array([_number(h, "RescaleSlope", 1, path, float) for h in headers])
+    intercepts = np.array([_number(h, "RescaleIntercept", 0, path, float) for h in headers])
     return slopes, intercepts
 
 
-def _output_dtype(header, slopes, intercepts):
+def _output_dtype(header, slopes, intercepts, path):
     """The dtype of rescaled values: integer when every slope is 1 and every intercept whole."""
     if np.all(slopes == 1.0) and np.all(intercepts == np.round(intercepts)):
-        bits = int(header.get("BitsStored", header.get("BitsAllocated", 16)))
-        signed = int(header.get("PixelRepresentation", 0)) == 1
+        bits = _number(header, "BitsStored", _number(header, "BitsAllocated", 16, path), path)
+        if not 1 <= bits <= 64:
+            raise VolumeReadError(path, "BitsStored between 1 and 64", f"{bits}")
+        signed = _number(header, "PixelRepresentation", 0, path) == 1
         low = -(2 ** (bits - 1)) if signed else 0
         high = 2 ** (bits - 1) - 1 if signed else 2**bits - 1
         low, high = low + intercepts.min(), high + intercepts.max()
@@ -160,7 +198,7 @@ def _output_dtype(header, slopes, intercepts):
 
 def _pixels(dataset, path):
     """The decoded pixel array of a full dataset, as a clear error when no decoder is available."""
-    if int(dataset.get("SamplesPerPixel", 1)) != 1:
+    if _number(dataset, "SamplesPerPixel", 1, path) != 1:
         raise VolumeReadError(
             path,
             "grey-value images (SamplesPerPixel 1)",
@@ -188,7 +226,7 @@ def _units_and_modality(header):
     return units, modality
 
 
-def _base_metadata(header, pydicom):
+def _base_metadata(header, pydicom, path):
     return {
         "reader": f"pydicom {pydicom.__version__}",
         "space": "LPS",
@@ -198,7 +236,7 @@ def _base_metadata(header, pydicom):
         "modality_dicom": str(header.get("Modality", "")),
         "manufacturer": str(header.get("Manufacturer", "")),
         "photometric": str(header.get("PhotometricInterpretation", "")),
-        "stored_bits": int(header.get("BitsStored", 0) or 0),
+        "stored_bits": _number(header, "BitsStored", 0, path),
     }
 
 
@@ -235,7 +273,8 @@ def _read_slices(where, items, pydicom):
     groups = {}
     for file_path, header in items:
         row, column, _ = _orientation(header, file_path)
-        key = tuple(np.round(np.concatenate([row, column]), 4)) + (int(header.Rows), int(header.Columns))
+        size = (_number(header, "Rows", 0, file_path), _number(header, "Columns", 0, file_path))
+        key = tuple(np.round(np.concatenate([row, column]), 4)) + size
         groups.setdefault(key, []).append((file_path, header))
     chosen = max(groups.values(), key=len)
     if len(chosen) < 2:
@@ -248,15 +287,15 @@ def _read_slices(where, items, pydicom):
     row, column, normal = _orientation(first, chosen[0][0])
     pixel_spacing = _pixel_spacing(first, chosen[0][0])
     try:
-        positions = np.array([[float(v) for v in h.ImagePositionPatient] for _, h in chosen])
+        positions = np.array([_vector(h.ImagePositionPatient, "ImagePositionPatient", p, 3) for p, h in chosen])
     except AttributeError:
         raise VolumeReadError(where, "ImagePositionPatient on every slice", "a slice without it") from None
     order, k_step, extra = _sorted_positions(positions, normal, where)
     chosen = [chosen[n] for n in order]
     headers = [h for _, h in chosen]
-    slopes, intercepts = _rescale(headers)
-    dtype = _output_dtype(first, slopes, intercepts)
-    rows, columns = int(first.Rows), int(first.Columns)
+    slopes, intercepts = _rescale(headers, where)
+    dtype = _output_dtype(first, slopes, intercepts, chosen[0][0])
+    rows, columns = (_number(first, "Rows", 0, where), _number(first, "Columns", 0, where))
     data = np.empty((columns, rows, len(chosen)), dtype=dtype, order="F")
     for k, (file_path, _) in enumerate(chosen):
         cancel.checkpoint(k / len(chosen), "reading DICOM slices")
@@ -274,7 +313,7 @@ def _read_slices(where, items, pydicom):
     data = check_array(data, where)
     units, modality = _units_and_modality(first)
     metadata = {
-        **_base_metadata(first, pydicom),
+        **_base_metadata(first, pydicom, chosen[0][0]),
         **extra,
         "slice_count": len(chosen),
         "rescale_slope": sorted(set(slopes.tolist())),
@@ -315,10 +354,10 @@ def _enhanced_geometry(dataset, frames, path, pydicom):
 
     def rescale(attribute, default):
         values = [_frame_attribute(dataset, f, "PixelValueTransformationSequence", attribute) for f in range(frames)]
-        return np.array([float(v or default) for v in values])
+        return np.array([default if v is None or v == "" else _vector([v], attribute, path, 1)[0] for v in values])
 
     row, column, normal = _orientation(header, path)
-    positions = np.array([[float(v) for v in p] for p in positions])
+    positions = np.array([_vector(p, "ImagePositionPatient", path, 3) for p in positions])
     return (
         row,
         column,
@@ -337,17 +376,19 @@ def _legacy_geometry(dataset, frames, path, pydicom):
     pixel_spacing = _pixel_spacing(dataset, path)
     if "ImagePositionPatient" not in dataset:
         raise VolumeReadError(path, "ImagePositionPatient", "none")
-    first = np.array([float(v) for v in dataset.ImagePositionPatient])
+    first = _vector(dataset.ImagePositionPatient, "ImagePositionPatient", path, 3)
     offsets = dataset.get("GridFrameOffsetVector")
     if offsets is None:
-        step = float(dataset.get("SpacingBetweenSlices", 0) or dataset.get("SliceThickness", 0) or 0)
+        step = _number(dataset, "SpacingBetweenSlices", 0, path, float) or _number(
+            dataset, "SliceThickness", 0, path, float
+        )
         if step <= 0:
             raise VolumeReadError(path, "GridFrameOffsetVector, SpacingBetweenSlices or SliceThickness", "none of them")
         offsets = np.arange(frames) * step
-    positions = first + np.outer(np.array([float(v) for v in offsets]), normal)
-    slopes, intercepts = _rescale([dataset] * frames)
+    positions = first + np.outer(_vector(offsets, "GridFrameOffsetVector", path, frames), normal)
+    slopes, intercepts = _rescale([dataset] * frames, path)
     if "DoseGridScaling" in dataset:
-        slopes = slopes * float(dataset.DoseGridScaling)
+        slopes = slopes * _number(dataset, "DoseGridScaling", 1, path, float)
     return row, column, normal, pixel_spacing, positions, slopes, intercepts
 
 
@@ -357,7 +398,7 @@ def _read_multiframe(path, pydicom):
         dataset = pydicom.dcmread(path)
     except (pydicom.errors.InvalidDicomError, OSError, ValueError, EOFError) as exc:
         raise VolumeReadError(path, "a readable multi-frame DICOM file", f"{type(exc).__name__}: {exc}") from exc
-    frames = int(dataset.NumberOfFrames)
+    frames = _number(dataset, "NumberOfFrames", 1, path)
     pixels = _pixels(dataset, path)
     if pixels.ndim != 3 or pixels.shape[0] != frames:
         raise VolumeReadError(
@@ -367,7 +408,7 @@ def _read_multiframe(path, pydicom):
     geometry = _enhanced_geometry if enhanced else _legacy_geometry
     row, column, normal, pixel_spacing, positions, slopes, intercepts = geometry(dataset, frames, path, pydicom)
     order, k_step, extra = _sorted_positions(positions, normal, path)
-    dtype = _output_dtype(dataset, slopes, intercepts)
+    dtype = _output_dtype(dataset, slopes, intercepts, path)
     stack = np.transpose(pixels, (2, 1, 0))[:, :, order]
     if np.all(slopes == 1.0) and np.all(intercepts == 0.0):
         data = stack.astype(dtype, copy=False)
@@ -376,7 +417,7 @@ def _read_multiframe(path, pydicom):
     data = check_array(data, path)
     units, modality = _units_and_modality(dataset)
     metadata = {
-        **_base_metadata(dataset, pydicom),
+        **_base_metadata(dataset, pydicom, path),
         **extra,
         "frame_source": "enhanced" if enhanced else "legacy",
         "slice_count": frames,

@@ -154,6 +154,40 @@ def _dicom_junk(folder):
     return junk
 
 
+def _dicom_series(folder, patch=None, **change):
+    """Three 4×4 CT slices written by pydicom, with the attributes in change set on each and the bytes of patch
+    (old, new) replaced in each file (damaged headers that pydicom would not write)."""
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
+
+    where, series = os.path.join(folder, "series"), generate_uid()
+    os.makedirs(where)
+    for k in range(3):
+        meta = FileMetaDataset()
+        meta.MediaStorageSOPClassUID, meta.MediaStorageSOPInstanceUID = CTImageStorage, generate_uid()
+        meta.TransferSyntaxUID = ExplicitVRLittleEndian
+        ds = Dataset()
+        ds.file_meta = meta
+        ds.SOPClassUID, ds.SOPInstanceUID = CTImageStorage, meta.MediaStorageSOPInstanceUID
+        ds.Modality, ds.SeriesInstanceUID = "CT", series
+        ds.Rows, ds.Columns, ds.PixelSpacing = 4, 4, [0.5, 0.5]
+        ds.ImagePositionPatient, ds.ImageOrientationPatient = [0, 0, k], [1, 0, 0, 0, 1, 0]
+        ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 1
+        ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+        ds.RescaleSlope, ds.RescaleIntercept = 1, -1024
+        for name, value in change.items():
+            setattr(ds, name, value)
+        ds.PixelData = np.full((4, 4), k, dtype="<i2").tobytes()
+        path = os.path.join(where, f"slice{k}.dcm")
+        ds.save_as(path, enforce_file_format=True)
+        if patch:
+            with open(path, "rb") as handle:
+                raw = handle.read()
+            with open(path, "wb") as handle:
+                handle.write(raw.replace(*patch))
+    return where
+
+
 def _spec(folder, change, raw=None):
     path = os.path.join(folder, "spec.json")
     with open(path, "w") as handle:
@@ -260,6 +294,16 @@ CASES = [
         "27",
     ),
     ("a folder of files that are not DICOM", lambda d: _read(_dicom_junk(d)), "DICOM"),
+    (
+        "a DICOM series whose NumberOfFrames holds two numbers",
+        lambda d: _read(_dicom_series(d, NumberOfFrames=[2, 3])),
+        "expected one NumberOfFrames value, found 2 values",
+    ),
+    (
+        "a DICOM series whose RescaleSlope is not a number",
+        lambda d: _read(_dicom_series(d, (b"1.25", b"stee"), RescaleSlope="1.25")),
+        "expected a numeric RescaleSlope",
+    ),
     ("an OME-Zarr in furlongs", lambda d: _read(_ome_zarr(d, unit="furlong")), "expected a length unit among"),
     (
         "an OME-Zarr whose level is missing",
