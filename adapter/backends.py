@@ -289,17 +289,51 @@ def prepare_inputs(context, obj, mode, engine, quality, classification):
     return functools.partial(prepare_grids, *arguments, quality, classification, drawn, label_source)
 
 
-def check_volume(obj, mode, engine, classification):
+def check_volume(obj, mode, engine, classification, method="AUTO"):
     """A ModeError, before any work, for what the volume's own classification rules out on ``engine``: a
-    multichannel volume's modes and renderers (adapter.channels), a 2D transfer function's (adapter.transfer2d)."""
+    multichannel volume's modes and renderers (adapter.channels), a 2D transfer function's (adapter.transfer2d),
+    and what a method other than ray casting cannot render (:func:`check_method`)."""
     channel_rows.check(obj, mode, engine, classification)
     two_d.check(obj, engine, classification)
     labelled.check(obj, mode, engine, classification)
+    check_method(obj, mode, engine, classification, method)
 
 
-def applied_key(mode, engine, quality, classification):
-    """What the Mode panel compares with its settings to say whether Apply Mode is still to be pressed."""
-    return "|".join((mode, engine, quality, classification))
+def check_method(obj, mode, engine, classification, method):
+    """A ModeError when ``engine`` does not render ``mode`` by ``method`` (core.modes.check_method), or when the
+    method is shear-warp or splatting and the volume or the classification asks for what only ray casting does."""
+    try:
+        registry.check_method(engine, mode, method)
+    except ValueError as error:
+        raise ModeError(str(error)) from None
+    used = registry.method_used(engine, method)
+    if used not in ("SHEAR_WARP", "SPLATTING"):
+        return
+    label = registry.method(used).label
+    if classification != "POST":
+        raise ModeError(
+            f"{label} classifies as it goes (post-classified slices, pre-classified splats): classification must be "
+            f"Post, found {classification.title()}"
+        )
+    kind = (
+        "a multichannel volume"
+        if channel_rows.is_multichannel(obj)
+        else "a label map"
+        if label_rows.is_label_map(obj)
+        else "a 2D transfer function"
+        if two_d.is_2d(obj)
+        else "label colours"
+        if labelled.colouring(obj) is not None
+        else None
+    )
+    if kind is not None:
+        raise ModeError(f"{label} renders one intensity with a 1D transfer function, not {kind}: use Ray Casting")
+
+
+def applied_key(mode, engine, quality, classification, method="AUTO"):
+    """What the Mode panel compares with its settings to say whether Apply Mode is still to be pressed (the
+    method only when not Automatic, so that what files saved before it say still matches)."""
+    return "|".join((mode, engine, quality, classification) + ((method,) if method != "AUTO" else ()))
 
 
 def apply_mode(
@@ -314,15 +348,19 @@ def apply_mode(
     jitter=True,
     eevee_shadows=False,
     prepared=None,
+    method="AUTO",
 ):
-    """Set ``obj`` to ``mode`` on ``engine``: material and exactly the render settings it needs; the report dict.
-    ``prepared``: the grids :func:`prepare_inputs`' work made in a worker thread (Cycles and EEVEE)."""
+    """Set ``obj`` to ``mode`` on ``engine`` by ``method`` (core.modes.METHODS): material and exactly the render
+    settings it needs; the report dict. ``prepared``: the grids :func:`prepare_inputs`' work made in a worker thread
+    (Cycles and EEVEE)."""
     backend = get(engine)
     request = ModeRequest(mode, quality, classification, phase, anisotropy, jitter, eevee_shadows, prepared)
     backend.check(request)
-    check_volume(obj, mode, engine, classification)
+    check_volume(obj, mode, engine, classification, method)
     report = backend.apply(context, obj, request)
-    obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification)
+    obj.data.voxel_optics.method = method
+    obj.data.voxel_optics.applied = applied_key(mode, engine, quality, classification, method)
+    report["method"] = registry.method_used(engine, method)
     classify = obj.data.voxel_optics_classify
     if channel_rows.is_multichannel(obj):  # one transfer function per channel: the rows say them
         report["transfer_function"] = channel_rows.describe(obj)

@@ -23,6 +23,7 @@ from mathutils import Matrix, Vector
 
 from ..core import atomic, cancel
 from ..core import io as core_io
+from ..core import modes as core_modes
 from ..core import spec as core_spec
 from ..core.spec import SpecError, apply_overrides, frame_done, report_path
 from ..nodes import modes
@@ -355,7 +356,7 @@ def _build(context, spec, tf, with_histogram):
     camera = staging.place_camera(scene, obj, spec.camera)
     settings = obj.data.voxel_optics
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
-    settings.classification = spec.classification
+    settings.classification, settings.method = spec.classification, spec.method
     if ome_zarr.is_pyramid_volume(obj):  # the level this camera needs, the chunks these planes leave (not a sweep's)
         try:
             ome_zarr.match_camera(context, obj, use_planes=spec.animation.kind != "SWEEP", rebuild=False)
@@ -452,11 +453,19 @@ def prepare_render(context, obj, spec):
     scene = context.scene
     settings, classify = obj.data.voxel_optics, obj.data.voxel_optics_classify
     settings.mode, settings.engine, settings.quality = spec.mode, spec.engine, spec.quality
-    settings.classification = spec.classification
+    settings.classification, settings.method = spec.classification, spec.method
     classify.phase, classify.anisotropy = spec.phase, spec.anisotropy
     try:
         report = apply_mode(
-            context, obj, spec.mode, spec.engine, spec.quality, spec.classification, spec.phase, spec.anisotropy
+            context,
+            obj,
+            spec.mode,
+            spec.engine,
+            spec.quality,
+            spec.classification,
+            spec.phase,
+            spec.anisotropy,
+            method=spec.method,
         )
     except (modes.ModeError, OSLBuildError, OSError) as error:
         raise RenderError(f"{spec.source or 'spec'}: mode {spec.mode} on {spec.engine}: {error}") from None
@@ -682,10 +691,14 @@ def load_spec(path, output=None, output_dir=None, resolution=None, samples=None)
     spec = apply_overrides(core_spec.RenderSpec.load(path), output, output_dir, resolution, samples)
     spec.check_files()
     _say(
-        f"rendering {spec.source}: {spec.mode} on {spec.engine} ({spec.quality}), "
+        f"rendering {spec.source}: {spec.mode} on {spec.engine}{_by_method(spec)} ({spec.quality}), "
         f"{len(spec.animation.frame_numbers())} frame(s) → {spec.output_path(spec.animation.frame_numbers()[0])}"
     )
     return spec
+
+
+def _by_method(spec):
+    return "" if spec.method == "AUTO" else f" by {core_modes.method(spec.method).label}"
 
 
 def set_threads(scene, threads):
@@ -752,6 +765,7 @@ def spec_from_scene(context, base_dir=None, obj=None):
         mode=settings.mode,
         engine=settings.engine,
         classification=settings.classification,
+        method=settings.method,
         quality=settings.quality,
         samples=s.samples or None,
         phase=classify.phase,

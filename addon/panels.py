@@ -435,12 +435,13 @@ def draw_mode(layout, context):
     layout.prop(settings, "engine")
     layout.prop(settings, "quality")
     layout.prop(settings, "classification")
+    layout.prop(settings, "method")
     if settings.mode == "LIT":
         layout.prop(classify, "phase")
         if classify.phase in ("HENYEY_GREENSTEIN", "SCHLICK", "DRAINE"):  # (the ones with a g)
             layout.prop(classify, "anisotropy")
     layout.operator("voxel_optics.set_mode", text="Apply Mode", icon="SHADING_RENDERED")  # (the settings above)
-    current = applied_key(settings.mode, settings.engine, settings.quality, settings.classification)
+    current = applied_key(settings.mode, settings.engine, settings.quality, settings.classification, settings.method)
     if settings.applied != current:
         layout.label(text="Apply Mode to use these settings", icon="INFO")
     scene_engine = context.scene.render.engine

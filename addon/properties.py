@@ -27,6 +27,7 @@ QUALITY_ITEMS = [
     ("FINAL", "Final", "Slow, low error"),
 ]
 CLASSIFICATION_ITEMS = registry.enum_items(registry.CLASSIFICATIONS)
+METHOD_ITEMS = registry.enum_items(registry.METHODS)
 
 
 class VolumeSettings(bpy.types.PropertyGroup):
@@ -106,8 +107,17 @@ class VolumeSettings(bpy.types.PropertyGroup):
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
     classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS, default="POST")
+    method: EnumProperty(
+        name="Method",
+        items=METHOD_ITEMS,
+        default="AUTO",
+        description="How the renderer goes through the grid (Automatic: ray casting, EEVEE's froxel volumes; the "
+        "Voxel Optics engine also renders by shear-warp and splatting)",
+    )
     applied: StringProperty(
-        name="Applied", description="mode|engine|quality|classification as Apply Mode last set them", options={"HIDDEN"}
+        name="Applied",
+        description="mode|engine|quality|classification[|method] as Apply Mode last set them",
+        options={"HIDDEN"},
     )
     jitter: BoolProperty(
         name="Jitter", description="Random start per pixel against wood-grain (OSL, engine)", default=True

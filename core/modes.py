@@ -177,6 +177,84 @@ PHASES = tuple(dict.fromkeys(p for renderer in RENDERERS for p in renderer.phase
 """Every phase function some renderer scatters with, Blender's first: the UI's and the spec's choices."""
 
 
+@dataclass(frozen=True)
+class Method:
+    """One way through the grid (the classic DVR chapter's): which renderers take it, and for which modes."""
+
+    name: str
+    label: str
+    description: str
+    renderers: Tuple[str, ...]
+    modes: Optional[Tuple[str, ...]] = None
+    """The modes it renders (None: every mode of its renderers)."""
+
+
+METHOD_MODES = ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP")
+METHODS = (
+    Method("AUTO", "Automatic", "The renderer's own method: ray casting, EEVEE's froxel volumes", ()),
+    Method(
+        "RAY_CASTING",
+        "Ray Casting",
+        "Sample along each pixel's ray (every mode)",
+        ("VOXEL_OPTICS", "OSL", "CYCLES"),
+    ),
+    Method(
+        "SHEAR_WARP",
+        "Shear-Warp",
+        "Composite the slices across the axis nearest the view into a sheared image, then warp it to the pixels "
+        "(Lacroute & Levoy)",
+        ("VOXEL_OPTICS",),
+        METHOD_MODES,
+    ),
+    Method(
+        "SPLATTING",
+        "Splatting",
+        "Throw each visible voxel as a Gaussian footprint, one sheet buffer per slice (Westover)",
+        ("VOXEL_OPTICS",),
+        METHOD_MODES,
+    ),
+    Method("VOLUME", "Volume", "EEVEE's own view-aligned froxel volumes", ("EEVEE",)),
+)
+METHOD_BY_NAME = {m.name: m for m in METHODS}
+DEFAULT_METHOD = {"VOXEL_OPTICS": "RAY_CASTING", "OSL": "RAY_CASTING", "CYCLES": "RAY_CASTING", "EEVEE": "VOLUME"}
+"""What AUTO means for each renderer (today's behaviour)."""
+
+
+def method(name):
+    """The Method called ``name``, or a ValueError naming the methods there are."""
+    try:
+        return METHOD_BY_NAME[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown method {name!r}: expected one of {', '.join(METHOD_BY_NAME)}") from None
+
+
+def method_used(renderer, name):
+    """The method a renderer uses for ``name`` (AUTO: its default)."""
+    return DEFAULT_METHOD[renderer] if name == "AUTO" else name
+
+
+def methods_of(renderer, mode=None):
+    """The method names a renderer takes (for ``mode``, when given), AUTO first."""
+    return tuple(
+        m.name
+        for m in METHODS
+        if m.name == "AUTO" or (renderer in m.renderers and (mode is None or m.modes is None or mode in m.modes))
+    )
+
+
+def check_method(renderer, mode, name):
+    """A ValueError saying what is offered when ``renderer`` cannot render ``mode`` by method ``name``."""
+    chosen = method(name)
+    if name == "AUTO":
+        return
+    label = RENDERER_BY_NAME[renderer].label
+    if renderer not in chosen.renderers:
+        offered = ", ".join(methods_of(renderer))
+        raise ValueError(f"{label} does not render by {chosen.label}: its methods are {offered}")
+    if chosen.modes is not None and mode not in chosen.modes:
+        raise ValueError(f"{chosen.label} renders {', '.join(chosen.modes)}, not {mode}: use Ray Casting for {mode}")
+
+
 def names(kind=None, renderer=None, marched=None, terminating=None):
     """Mode names in the registry's order, filtered: by kind, by a renderer's modes, by whether our own
     marchers (kernel, OSL, reference) render them (``marched``: code is not None), by early termination."""

@@ -1184,6 +1184,7 @@ class RenderSpec:
     mode: str = "EMISSION_ABSORPTION"
     engine: str = "CYCLES"
     classification: str = "POST"
+    method: str = "AUTO"
     quality: str = "STANDARD"
     samples: Optional[int] = None
     phase: str = "HENYEY_GREENSTEIN"
@@ -1281,6 +1282,8 @@ class RenderSpec:
         }
         if self.classification != "POST":
             d["classification"] = self.classification
+        if self.method != "AUTO":
+            d["method"] = self.method
         if self.samples is not None:
             d["samples"] = self.samples
         if self.mode == "LIT":
@@ -1457,6 +1460,13 @@ def _read_rendering(f, spec):
         raise f.error("mode", f"one of {', '.join(modes)} for engine {spec.engine}{extra}", mode)
     spec.mode = mode.upper()
     spec.classification = f.choice("classification", ENGINE_CLASSIFICATIONS[spec.engine], "POST")
+    spec.method = f.choice("method", registry.methods_of(spec.engine), "AUTO")
+    try:
+        registry.check_method(spec.engine, spec.mode, spec.method)
+    except ValueError as error:
+        raise f.error("method", f"a method of engine {spec.engine} that renders {spec.mode}", spec.method) from error
+    if registry.method_used(spec.engine, spec.method) in ("SHEAR_WARP", "SPLATTING") and spec.classification != "POST":
+        raise f.error("classification", f"'POST' with method {spec.method}", spec.classification)
     spec.quality = f.choice("quality", QUALITIES, "STANDARD")
     spec.samples = f.integer("samples", None, lo=1, hi=ENGINE_MAX_SAMPLES.get(spec.engine, 1 << 20))
     phases = registry.RENDERER_BY_NAME[spec.engine].phases if spec.mode == "LIT" else PHASE_FUNCTIONS

@@ -23,7 +23,7 @@ from ..adapter import labels as label_rows
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
-from ..core import cancel, composite
+from ..core import cancel, composite, modes
 from ..core import labels as core_labels
 from ..core import vdb as core_vdb
 from ..core.camera import Camera
@@ -249,6 +249,15 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
     multichannel = channel_rows.is_multichannel(obj)
     if multichannel and classification != "POST":
         raise EngineError(f"{obj.name} has channels: each is classified per sample (Post-classification)")
+    method = modes.method_used("VOXEL_OPTICS", settings.method)
+    try:
+        modes.check_method("VOXEL_OPTICS", settings.mode, method)
+    except ValueError as error:
+        raise EngineError(f"{obj.name}: {error}") from None
+    if method != "RAY_CASTING" and (multichannel or label_rows.is_label_map(obj) or classification != "POST"):
+        raise EngineError(
+            f"{obj.name}: {modes.method(method).label} renders one intensity, post-classified: use Ray Casting"
+        )
     if multichannel:  # its channels, together or each alone (engine/channels.py)
         prepared = engine_channels.prepared(
             obj, settings.mode, lambda storage: ready_kernel(storage, status, cancelled, wait)
@@ -294,11 +303,17 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
     )
     if multichannel:
         image, alpha, stats = engine_channels.render(prepared, camera, settings.mode, **options)
-    else:
+    elif method == "RAY_CASTING":
         image, alpha, stats = kernel.render(prepared, camera, settings.mode, **options)
+    else:
+        try:  # (a camera these methods cannot factor: inside the slab, too close)
+            image, alpha, stats = kernel.render(prepared, camera, settings.mode, method=method, **options)
+        except ValueError as error:
+            raise EngineError(f"{obj.name}: {error}") from None
     report = {
         "engine": "VOXEL_OPTICS",
         "mode": settings.mode,
+        "method": method,
         "quality": settings.quality,
         "classification": stats.get("classification"),
         "step_voxels": stats.get("step_voxels"),

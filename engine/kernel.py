@@ -215,6 +215,8 @@ class KernelScene:
     _step_tables: dict = field(default_factory=dict, repr=False)
     _preintegration: dict = field(default_factory=dict, repr=False)
     _psi: object = field(default=None, repr=False)
+    _methods: dict = field(default_factory=dict, repr=False)
+    """engine/methods.py's slices and spans, per orientation."""
 
     @property
     def shape(self):
@@ -880,6 +882,7 @@ def render(
     phase="HENYEY_GREENSTEIN",
     anisotropy=0.0,
     light_irradiance=1.0,
+    method="AUTO",
 ):
     """Render ``scene`` as ``camera`` sees it in ``mode``: (image (H, W, 3) float32, alpha (H, W) float32, stats).
 
@@ -902,10 +905,21 @@ def render(
     phase, anisotropy, light_irradiance  LIT: SHADOWS' image with single scattering of the light, E·p(cos θ)
                     per ray (core.reference.lit_from_shadows; core.optics.phase_value's phase functions).
 
+    method          'AUTO' or 'RAY_CASTING' (this function), 'SHEAR_WARP' or 'SPLATTING' (engine/methods.py, which
+                    takes cutting_planes, background, early_termination, empty_space_skipping, threads and
+                    tile_callback; core.modes.METHODS says which modes).
+
     stats: samples, light_samples, rays (that reach the volume), rays_total, rays_stopped
     (terminated early / hit), seconds, light_seconds, step, step_voxels, voxel_size, mode,
     classification, threads, cancelled.
     """
+    modes.check_method("VOXEL_OPTICS", mode, method)
+    if modes.method_used("VOXEL_OPTICS", method) != "RAY_CASTING":
+        from . import methods
+
+        options = dict(cutting_planes=cutting_planes, background=background, early_termination=early_termination)
+        options.update(empty_space_skipping=empty_space_skipping, threads=threads, tile_callback=tile_callback)
+        return methods.render(scene, camera, mode, method, **options)
     if mode == "LIT":
         check_lit(phase, anisotropy, light_irradiance)
         arguments = {key: value for key, value in locals().items() if key not in LIT_ONLY}
@@ -1070,5 +1084,8 @@ def warm_up(storage=STORAGE):
         for mode in MODES:
             render(scene, camera, mode, iso_value=0.5)
         render(scene, camera, "EMISSION_ABSORPTION", classification="PREINTEGRATED")
+        for method in ("SHEAR_WARP", "SPLATTING"):
+            for mode in ("EMISSION_ABSORPTION", "MIP"):
+                render(scene, camera, mode, method=method)
     kernel_rays(camera)
     return time.perf_counter() - started

@@ -12,7 +12,14 @@ from ..adapter import labels as label_rows
 from ..adapter.backends import ModeRequest, apply_mode, check_volume, follow_series_osl, prepare_inputs
 from ..adapter.backends import get as get_backend
 from ..adapter.volume_object import active_volume, cutting_planes, voxel_optics_volumes
-from ..addon.properties import CLASSIFICATION_ITEMS, ENGINE_ITEMS, MODE_ITEMS, PHASE_ITEMS, QUALITY_ITEMS
+from ..addon.properties import (
+    CLASSIFICATION_ITEMS,
+    ENGINE_ITEMS,
+    METHOD_ITEMS,
+    MODE_ITEMS,
+    PHASE_ITEMS,
+    QUALITY_ITEMS,
+)
 from ..core import labels as core_labels
 from ..core.cancel import Cancelled
 from ..nodes import modes, osl_material
@@ -31,6 +38,7 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
     engine: EnumProperty(name="Engine", items=ENGINE_ITEMS, default="CYCLES")
     quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="STANDARD")
     classification: EnumProperty(name="Classification", items=CLASSIFICATION_ITEMS, default="POST")
+    method: EnumProperty(name="Method", items=METHOD_ITEMS, default="AUTO")
     phase: EnumProperty(name="Phase Function", items=PHASE_ITEMS)
     anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-1.0, max=1.0)
     jitter: BoolProperty(name="Jitter", description="Random start per pixel against wood-grain (OSL)", default=True)
@@ -60,7 +68,7 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
     @refusing(modes.ModeError, osl_material.OSLBuildError, OSError)
     def execute(self, context):
         obj = active_volume(context)
-        unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "jitter"))
+        unset_from(self, obj.data.voxel_optics, ("mode", "engine", "quality", "classification", "method", "jitter"))
         unset_from(self, obj.data.voxel_optics_classify, ("phase", "anisotropy"))
         get_backend(self.engine).check(ModeRequest(self.mode, self.quality, self.classification))
         if label_rows.is_label_map(obj) and self.classification != "POST":
@@ -68,7 +76,7 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
                 f"{obj.name} is a label map: classification must be Post (per sample), found "
                 f"{self.classification.title()}, which would pass through the labels between two"
             )
-        check_volume(obj, self.mode, self.engine, self.classification)  # (before a worker writes any grid)
+        check_volume(obj, self.mode, self.engine, self.classification, self.method)  # (before a worker writes)
         work = prepare_inputs(context, obj, self.mode, self.engine, self.quality, self.classification)
         if work is not None and self.in_background and self.in_window(context):
             self._volume_name = obj.name
@@ -101,6 +109,7 @@ class VOXEL_OPTICS_OT_set_mode(InBackground, bpy.types.Operator):
             self.jitter,
             self.eevee_shadows,
             prepared,
+            self.method,
         )
         settings = obj.data.voxel_optics
         settings.mode, settings.engine, settings.quality = self.mode, self.engine, self.quality

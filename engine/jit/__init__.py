@@ -8,6 +8,7 @@ macrocells; engine/kernel.py is the Python half and the only importer (it choose
     segments  the classification of one segment (post, mean extinction, Ψ, pre-integration)
     trace     MIP/MINIP's walk, skipping, one function per event, the trace of one ray, the parallel entry
               points run, macrocells, camera_rays
+    methods   shear-warp and splatting (engine/methods.py is their Python half)
 
 Everything is plain data in, plain data out: float32 grids and tables in records of fixed field types
 (layout.make), so that one compiled specialisation serves every mode and every scene (one signature per
@@ -43,6 +44,7 @@ or this folder's __pycache__, then one folder per version of these sources."""
 
 _previous, numba.core.config.CACHE_DIR = numba.core.config.CACHE_DIR, CACHE_DIR  # read when each @njit is made
 try:
+    from . import methods  # noqa: E402, F401  (shear-warp and splatting)
     from .layout import *  # noqa: E402, F403  (the parameter layout engine/kernel.py fills)
     from .trace import camera_rays, macrocells, run  # noqa: E402, F401
 finally:

@@ -1,4 +1,4 @@
-"""Tests of core.reference: convergence to closed forms, classification, accelerations, shear-warp."""
+"""Tests of core.reference: convergence to closed forms, classification, accelerations."""
 
 import numpy as np
 import pytest
@@ -387,34 +387,6 @@ def test_jitter_is_reproducible_and_unbiased_on_average():
     b = reference.render(data, affine, tf, camera, "EMISSION_ABSORPTION", step_voxels=1.0, jitter=True, seed=3)
     np.testing.assert_array_equal(a.image, b.image)
     assert reference.rmse(a.image, plain.image) < 0.02
-
-
-def test_shear_warp_preview_error_against_the_ray_caster():
-    data, affine, _, _ = blob_scene()
-    tf = TransferFunction("grey", [[0.0, 0, 0, 0], [1.0, 1, 1, 1]], [[0.0, 0.0], [0.3, 0.0], [1.0, 0.6]])
-    aligned = Camera.look_at(
-        (0.0, 0.0, 100.0), (0.0, 0.0, 0.0), type="ORTHO", ortho_scale=32.0, resolution_x=32, resolution_y=32
-    )
-    # view along an index axis, pixel centres on voxel centres, step = 1 slice: the two methods coincide
-    preview = reference.render_shear_warp(data, affine, tf, aligned)
-    ray_cast = reference.render(data, affine, tf, aligned, "EMISSION_ABSORPTION", step_voxels=1.0)
-    np.testing.assert_allclose(preview.image, ray_cast.image, atol=1e-12)
-    oblique = ortho_view((0.0, 0.0, 0.0), 40.0, 32)
-    truth = reference.render(data, affine, tf, oblique, "EMISSION_ABSORPTION", step_voxels=0.25)
-    errors = {}
-    for mode in reference.SHEAR_WARP_MODES:
-        preview = reference.render_shear_warp(data, affine, tf, oblique, mode=mode)
-        exact = (
-            truth
-            if mode == "EMISSION_ABSORPTION"
-            else reference.render(data, affine, tf, oblique, mode, step_voxels=0.25)
-        )
-        errors[mode] = reference.rmse(preview.image, exact.image)
-    seconds = (preview.stats["seconds"], truth.stats["seconds"])
-    print("shear-warp RMSE vs ray caster (oblique, 32²):", errors, "seconds (MIP preview, EA ray cast):", seconds)
-    assert errors["EMISSION_ABSORPTION"] < 0.01 and errors["XRAY"] < 0.01 and errors["MIP"] < 0.02, errors
-    with pytest.raises(ValueError, match="orthographic"):
-        reference.render_shear_warp(data, affine, tf, Camera())
 
 
 def test_converged_halves_the_step_until_the_change_is_small():

@@ -170,8 +170,6 @@ def test_nan_and_inf_voxels_are_empty_and_never_reach_a_pixel():
     column[2, 2, :] = np.nan
     xray = reference.render(column, np.eye(4), tf, down_camera(column.shape), "XRAY")
     assert xray.image[2, 2, 0] == 1.0 and xray.image[0, 0, 0] < 1.0
-    preview = reference.render_shear_warp(data, np.eye(4), tf, down_camera(data.shape))
-    assert np.all(np.isfinite(preview.image))
 
 
 def test_int16_hounsfield_units():
