@@ -93,6 +93,7 @@ from ..core.reference import (
     voxel_size_of,
 )
 from ..core.transfer2d import is_2d
+from . import methods
 
 MODES = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].modes
 CLASSIFICATIONS = modes.RENDERER_BY_NAME["VOXEL_OPTICS"].classifications
@@ -915,11 +916,10 @@ def render(
     """
     modes.check_method("VOXEL_OPTICS", mode, method)
     if modes.method_used("VOXEL_OPTICS", method) != "RAY_CASTING":
-        from . import methods
-
         options = dict(cutting_planes=cutting_planes, background=background, early_termination=early_termination)
-        options.update(empty_space_skipping=empty_space_skipping, threads=threads, tile_callback=tile_callback)
-        return methods.render(scene, camera, mode, method, **options)
+        options.update(empty_space_skipping=empty_space_skipping, tile_callback=tile_callback)
+        with _chunks(1, threads):
+            return methods.render(_jit().methods, scene, camera, mode, method, **options)
     if mode == "LIT":
         check_lit(phase, anisotropy, light_irradiance)
         arguments = {key: value for key, value in locals().items() if key not in LIT_ONLY}

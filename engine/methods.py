@@ -26,6 +26,8 @@ import time
 import numpy as np
 
 from ..core import modes
+from ..core.reference import termination_opacity
+from ..core.transfer2d import is_2d
 
 METHOD_MODES = ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP")
 """What shear-warp and splatting render (core.modes.METHODS says the same)."""
@@ -39,13 +41,8 @@ MAX_INTERMEDIATE = 4096
 refused (ray casting renders it)."""
 
 
-def _jit():
-    from . import kernel
-
-    return kernel._jit()
-
-
 def render(
+    jit,
     scene,
     camera,
     mode,
@@ -55,20 +52,15 @@ def render(
     background=(0.0, 0.0, 0.0),
     early_termination=True,
     empty_space_skipping=True,
-    threads=None,
     tile_callback=None,
-    **ignored,
 ):
-    """Render ``scene`` (engine.kernel.KernelScene) as ``camera`` sees it by ``method`` ('SHEAR_WARP' or 'SPLATTING'):
-    (image (H, W, 3) float32, alpha (H, W) float32, stats) as engine.kernel.render gives them. Options the
-    methods have no use for (a step: theirs is one slice; jitter; shading) are ignored; stats say what was used."""
-    from . import kernel
-
+    """Render ``scene`` (engine.kernel.KernelScene) as ``camera`` sees it by ``method`` ('SHEAR_WARP' or 'SPLATTING')
+    with ``jit`` (engine.jit.methods): (image (H, W, 3) float32, alpha (H, W) float32, stats) as engine.kernel.render
+    gives them (which calls this, with its thread count in force)."""
     started = time.perf_counter()
-    jit = _jit().methods
     if mode not in METHOD_MODES:
         raise ValueError(f"{modes.method(method).label} renders {', '.join(METHOD_MODES)}, not {mode!r}")
-    if scene.channels is not None or scene.labels is not None or scene.nearest or kernel.is_2d(scene.tf):
+    if scene.channels is not None or scene.labels is not None or scene.nearest or is_2d(scene.tf):
         raise ValueError(
             f"{modes.method(method).label} renders one intensity field with a 1D transfer function (no channels, "
             "labels, label maps or 2D functions): use ray casting"
@@ -79,30 +71,29 @@ def render(
     frame = _frame(scene, camera)
     code = modes.mode(mode).code
     optical = modes.mode(mode).optical
-    threshold = kernel.termination_opacity(early_termination) if mode in kernel.TERMINATING_MODES else None
+    threshold = termination_opacity(early_termination) if modes.mode(mode).terminates_early else None
     t_stop = 0.0 if threshold is None else 1.0 - threshold
     volume = _slices(scene, frame["axes"])
     planes = _plane_rows(scene, frame["axes"], cutting_planes)
     tables = (np.float64(scene.lut_lo), np.float64(scene.lut_scale), scene.lut_color, scene.lut_sigma)
     out = np.empty((frame["nu"], frame["nv"], 4), dtype=np.float32)
-    with kernel._chunks(1, threads):
-        if method == "SHEAR_WARP":
-            spans = _cell_spans(scene, volume, frame["axes"], mode, empty_space_skipping)
-            arguments = (volume, frame["slices"], frame["scale"], frame["shift"], spans, frame["steps"], planes, code)
-            samples = jit.shear_warp(*arguments, *tables, np.float64(t_stop), out)
-        elif method == "SPLATTING":
-            spans = _voxel_spans(scene, volume, frame["axes"], mode, empty_space_skipping)
-            arguments = (volume, frame["slices"], frame["scale"], frame["shift"], spans, frame["steps"], planes, code)
-            table = footprint_table()
-            samples = jit.splat(*arguments, *tables, np.float64(t_stop), table, np.float64(FOOTPRINT_RADIUS), out)
-        else:
-            raise ValueError(f"the engine's methods here are SHEAR_WARP and SPLATTING, not {method!r}")
-        height, width = camera.resolution_y, camera.resolution_x
-        image = np.empty((height * width, 3), dtype=np.float32)
-        alpha = np.empty(height * width, dtype=np.float32)
-        pu, pv, hits = frame["pixels"]
-        back = np.asarray(background, dtype=np.float64).reshape(3)
-        jit.warp(out, pu, pv, hits, code, tables[0], tables[1], scene.lut_color, back, image, alpha)
+    if method == "SHEAR_WARP":
+        spans = _cell_spans(scene, volume, frame["axes"], mode, empty_space_skipping)
+        arguments = (volume, frame["slices"], frame["scale"], frame["shift"], spans, frame["steps"], planes, code)
+        samples = jit.shear_warp(*arguments, *tables, np.float64(t_stop), out)
+    elif method == "SPLATTING":
+        spans = _voxel_spans(scene, volume, frame["axes"], mode, empty_space_skipping)
+        arguments = (volume, frame["slices"], frame["scale"], frame["shift"], spans, frame["steps"], planes, code)
+        table = footprint_table()
+        samples = jit.splat(*arguments, *tables, np.float64(t_stop), table, np.float64(FOOTPRINT_RADIUS), out)
+    else:
+        raise ValueError(f"the engine's methods here are SHEAR_WARP and SPLATTING, not {method!r}")
+    height, width = camera.resolution_y, camera.resolution_x
+    image = np.empty((height * width, 3), dtype=np.float32)
+    alpha = np.empty(height * width, dtype=np.float32)
+    pu, pv, hits = frame["pixels"]
+    back = np.asarray(background, dtype=np.float64).reshape(3)
+    jit.warp(out, pu, pv, hits, code, tables[0], tables[1], scene.lut_color, back, image, alpha)
     image, alpha = image.reshape(height, width, 3), alpha.reshape(height, width)
     cancelled = bool(tile_callback(0, height, image, alpha)) if tile_callback is not None else False
     stats = {
