@@ -116,3 +116,45 @@ def summary(rows):
             f"{r['speed_vs_ray_casting']:.2f} | {r['rmse']:.2e} |"
         )
     return "\n".join(lines)
+
+
+COLOURS = {"RAY_CASTING": "#1f77b4", "SHEAR_WARP": "#ff7f0e", "SPLATTING": "#2ca02c"}
+MARKERS = {"aligned": "o", "30°": "s", "45°": "^"}
+
+
+def plot(ctx, rows):
+    """Time against error, one panel per dataset and mode: colour the method, marker the view."""
+    from ..plot import _matplotlib
+
+    plt = _matplotlib()
+    if plt is None:
+        return None
+    from matplotlib import ticker
+
+    datasets = list(dict.fromkeys(r["dataset"] for r in rows))
+    figure, axes = plt.subplots(len(MODES), len(datasets), figsize=(3.4 * len(datasets), 2.9 * len(MODES)), dpi=110)
+    for i, mode in enumerate(MODES):
+        for j, dataset in enumerate(datasets):
+            axis = axes[i][j]
+            for r in rows:
+                if r["mode"] == mode and r["dataset"] == dataset:
+                    axis.scatter(r["seconds"], r["rmse"], color=COLOURS[r["method"]], marker=MARKERS[r["view"]], s=30)
+            axis.set_xscale("log")
+            axis.set_yscale("log")
+            axis.set_title(f"{dataset}, {mode.lower()}", fontsize=9)
+            axis.tick_params(labelsize=7)
+            for which in (axis.xaxis, axis.yaxis):
+                which.set_minor_formatter(ticker.NullFormatter())
+            axis.grid(True, which="both", alpha=0.3)
+            if i == len(MODES) - 1:
+                axis.set_xlabel("seconds per render", fontsize=8)
+            if j == 0:
+                axis.set_ylabel("RMSE against the truth", fontsize=8)
+    handles = [plt.Line2D([], [], color=c, marker="o", linestyle="", label=m.lower()) for m, c in COLOURS.items()]
+    handles += [plt.Line2D([], [], color="grey", marker=k, linestyle="", label=v) for v, k in MARKERS.items()]
+    figure.legend(handles=handles, loc="lower center", ncol=6, fontsize=8, frameon=False)
+    figure.tight_layout(rect=(0, 0.05, 1, 1))
+    name = f"{NAME}.png"
+    figure.savefig(os.path.join(ctx.results_dir, name))
+    plt.close(figure)
+    return name
