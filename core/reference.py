@@ -921,4 +921,3 @@ def converged(
     current.stats["rmse_change"] = change
     current.stats["converged"] = bool(change < tol)
     return current, step
-
