@@ -24,6 +24,7 @@ from . import channels as channel_rows
 from . import grid_files, labelled, staging
 from . import labels as label_rows
 from . import transfer2d as two_d
+from .methods import check_method
 from .paths import cache_dir
 from .scene_camera import core_camera
 from .volume_object import (
@@ -297,37 +298,6 @@ def check_volume(obj, mode, engine, classification, method="AUTO"):
     two_d.check(obj, engine, classification)
     labelled.check(obj, mode, engine, classification)
     check_method(obj, mode, engine, classification, method)
-
-
-def check_method(obj, mode, engine, classification, method):
-    """A ModeError when ``engine`` does not render ``mode`` by ``method`` (core.modes.check_method), or when the
-    method is shear-warp or splatting and the volume or the classification asks for what only ray casting does."""
-    try:
-        registry.check_method(engine, mode, method)
-    except ValueError as error:
-        raise ModeError(str(error)) from None
-    used = registry.method_used(engine, method)
-    if used not in ("SHEAR_WARP", "SPLATTING"):
-        return
-    label = registry.method(used).label
-    if classification != "POST":
-        raise ModeError(
-            f"{label} classifies as it goes (post-classified slices, pre-classified splats): classification must be "
-            f"Post, found {classification.title()}"
-        )
-    kind = (
-        "a multichannel volume"
-        if channel_rows.is_multichannel(obj)
-        else "a label map"
-        if label_rows.is_label_map(obj)
-        else "a 2D transfer function"
-        if two_d.is_2d(obj)
-        else "label colours"
-        if labelled.colouring(obj) is not None
-        else None
-    )
-    if kind is not None:
-        raise ModeError(f"{label} renders one intensity with a 1D transfer function, not {kind}: use Ray Casting")
 
 
 def applied_key(mode, engine, quality, classification, method="AUTO"):

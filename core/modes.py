@@ -187,6 +187,10 @@ class Method:
     renderers: Tuple[str, ...]
     modes: Optional[Tuple[str, ...]] = None
     """The modes it renders (None: every mode of its renderers)."""
+    classifications: Optional[Tuple[str, ...]] = None
+    """The classifications it takes (None: every one of its renderers)."""
+    one_intensity: bool = False
+    """Renders one intensity with a 1D transfer function only (no channels, labels or 2D functions)."""
 
 
 METHOD_MODES = ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP")
@@ -205,6 +209,8 @@ METHODS = (
         "(Lacroute & Levoy)",
         ("VOXEL_OPTICS",),
         METHOD_MODES,
+        ("POST",),
+        True,
     ),
     Method(
         "SPLATTING",
@@ -212,6 +218,8 @@ METHODS = (
         "Throw each visible voxel as a Gaussian footprint, one sheet buffer per slice (Westover)",
         ("VOXEL_OPTICS",),
         METHOD_MODES,
+        ("POST",),
+        True,
     ),
     Method("VOLUME", "Volume", "EEVEE's own view-aligned froxel volumes", ("EEVEE",)),
 )
@@ -253,6 +261,16 @@ def check_method(renderer, mode, name):
         raise ValueError(f"{label} does not render by {chosen.label}: its methods are {offered}")
     if chosen.modes is not None and mode not in chosen.modes:
         raise ValueError(f"{chosen.label} renders {', '.join(chosen.modes)}, not {mode}: use Ray Casting for {mode}")
+
+
+def check_method_classification(renderer, name, classification):
+    """A ValueError when the method ``renderer`` uses for ``name`` does not take ``classification``."""
+    chosen = method(method_used(renderer, name))
+    if chosen.classifications is not None and classification not in chosen.classifications:
+        raise ValueError(
+            f"{chosen.label} classifies as it goes (post-classified slices, pre-classified splats): classification "
+            f"must be Post, found {classification.title()}"
+        )
 
 
 def names(kind=None, renderer=None, marched=None, terminating=None):

@@ -1465,8 +1465,10 @@ def _read_rendering(f, spec):
         registry.check_method(spec.engine, spec.mode, spec.method)
     except ValueError as error:
         raise f.error("method", f"a method of engine {spec.engine} that renders {spec.mode}", spec.method) from error
-    if registry.method_used(spec.engine, spec.method) in ("SHEAR_WARP", "SPLATTING") and spec.classification != "POST":
-        raise f.error("classification", f"'POST' with method {spec.method}", spec.classification)
+    try:
+        registry.check_method_classification(spec.engine, spec.method, spec.classification)
+    except ValueError:
+        raise f.error("classification", f"'POST' with method {spec.method}", spec.classification) from None
     spec.quality = f.choice("quality", QUALITIES, "STANDARD")
     spec.samples = f.integer("samples", None, lo=1, hi=ENGINE_MAX_SAMPLES.get(spec.engine, 1 << 20))
     phases = registry.RENDERER_BY_NAME[spec.engine].phases if spec.mode == "LIT" else PHASE_FUNCTIONS

@@ -20,6 +20,7 @@ from ..adapter import channels as channel_rows
 from ..adapter import grid_files
 from ..adapter import labelled as label_colours
 from ..adapter import labels as label_rows
+from ..adapter.methods import check_method
 from ..adapter.paths import ADDON_ID
 from ..adapter.scene_camera import core_camera
 from ..adapter.volume_object import cutting_planes
@@ -30,6 +31,7 @@ from ..core.camera import Camera
 from ..core.modes import RENDERER_BY_NAME
 from ..core.transfer import TransferFunction
 from ..core.transfer2d import TransferFunction2D
+from ..nodes.modes import ModeError
 from . import channels as engine_channels
 from . import compile_ahead, kernel
 
@@ -250,14 +252,10 @@ def render_volume(scene, camera, obj, tile_callback=None, status=None, cancelled
     if multichannel and classification != "POST":
         raise EngineError(f"{obj.name} has channels: each is classified per sample (Post-classification)")
     method = modes.method_used("VOXEL_OPTICS", settings.method)
-    try:
-        modes.check_method("VOXEL_OPTICS", settings.mode, method)
-    except ValueError as error:
+    try:  # (what set_mode checked: the settings may have changed since)
+        check_method(obj, settings.mode, "VOXEL_OPTICS", classification, method)
+    except ModeError as error:
         raise EngineError(f"{obj.name}: {error}") from None
-    if method != "RAY_CASTING" and (multichannel or label_rows.is_label_map(obj) or classification != "POST"):
-        raise EngineError(
-            f"{obj.name}: {modes.method(method).label} renders one intensity, post-classified: use Ray Casting"
-        )
     if multichannel:  # its channels, together or each alone (engine/channels.py)
         prepared = engine_channels.prepared(
             obj, settings.mode, lambda storage: ready_kernel(storage, status, cancelled, wait)

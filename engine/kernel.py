@@ -1084,8 +1084,9 @@ def warm_up(storage=STORAGE):
         for mode in MODES:
             render(scene, camera, mode, iso_value=0.5)
         render(scene, camera, "EMISSION_ABSORPTION", classification="PREINTEGRATED")
-        for method in ("SHEAR_WARP", "SPLATTING"):
-            for mode in ("EMISSION_ABSORPTION", "MIP"):
-                render(scene, camera, mode, method=method)
+        for method in modes.methods_of("VOXEL_OPTICS"):
+            if modes.method_used("VOXEL_OPTICS", method) != "RAY_CASTING":  # shear-warp, splatting
+                for mode in ("EMISSION_ABSORPTION", "MIP"):
+                    render(scene, camera, mode, method=method)
     kernel_rays(camera)
     return time.perf_counter() - started

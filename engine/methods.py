@@ -29,8 +29,6 @@ from ..core import modes
 from ..core.reference import termination_opacity
 from ..core.transfer2d import is_2d
 
-METHOD_MODES = ("EMISSION_ABSORPTION", "XRAY", "EMISSION", "MIP", "MINIP")
-"""What shear-warp and splatting render (core.modes.METHODS says the same)."""
 FOOTPRINT_SIGMA = 0.7
 """The splat's Gaussian in voxels: its sum over a unit lattice ripples by 1.3e-4."""
 FOOTPRINT_RADIUS = 2.5
@@ -57,9 +55,7 @@ def render(
     """Render ``scene`` (engine.kernel.KernelScene) as ``camera`` sees it by ``method`` ('SHEAR_WARP' or 'SPLATTING')
     with ``jit`` (engine.jit.methods): (image (H, W, 3) float32, alpha (H, W) float32, stats) as engine.kernel.render
     gives them (which calls this, with its thread count in force)."""
-    started = time.perf_counter()
-    if mode not in METHOD_MODES:
-        raise ValueError(f"{modes.method(method).label} renders {', '.join(METHOD_MODES)}, not {mode!r}")
+    started = time.perf_counter()  # (engine.kernel.render checked the method and mode: core.modes.check_method)
     if scene.channels is not None or scene.labels is not None or scene.nearest or is_2d(scene.tf):
         raise ValueError(
             f"{modes.method(method).label} renders one intensity field with a 1D transfer function (no channels, "
